@@ -1,0 +1,5 @@
+import sys
+
+from atloc.cli import main
+
+sys.exit(main())

@@ -1,0 +1,68 @@
+"""The ``atloc`` command.
+
+Each subcommand lives in its own module of this package and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` to a
+callable taking the parsed namespace and returning an exit code. The modules
+mirror a ``main()`` in the library one to one, hloc-style, so everything the
+CLI does is callable from Python too.
+
+Errors caused by bad input (``AtLocError``) are printed as one line and exit
+with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from atloc import __version__
+from atloc.errors import AtLocError
+
+#: Subcommand modules, in the order ``atloc --help`` lists them.
+SUBCOMMANDS = ("info", "synth", "data")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="atloc",
+        description="AtLoc workbench: attention-guided camera pose regression, training and analysis.",
+    )
+    parser.add_argument("--version", action="version", version=f"atloc {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"atloc.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"atloc.cli.{name}":
+                continue  # a subcommand not yet part of this build
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0 if args.command is None else 2
+    try:
+        return int(args.func(args) or 0)
+    except AtLocError as exc:
+        print(f"atloc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"atloc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

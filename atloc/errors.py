@@ -1,0 +1,30 @@
+"""The project's exception types.
+
+Every error caused by bad input (a file, a value, a name) is an ``AtLocError``
+with a one-line message naming the file (and line) or value. The CLI prints
+that line and exits non-zero without a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class AtLocError(Exception):
+    """Bad input to the project: the message is one line naming the culprit."""
+
+
+class DatasetError(AtLocError):
+    """A dataset on disk is missing, malformed or inconsistent."""
+
+    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None):
+        where = ""
+        if path is not None:
+            where = f"{path}:{line}: " if line is not None else f"{path}: "
+        super().__init__(f"{where}{message}")
+        self.path = None if path is None else Path(path)
+        self.line = line
+
+
+class CheckpointError(AtLocError):
+    """A checkpoint file cannot be loaded into the requested model."""

@@ -1,0 +1,289 @@
+"""Rotations, quaternions and poses, batched, for NumPy arrays and torch tensors.
+
+Conventions (DESIGN §3):
+
+- A quaternion is ``(..., 4)`` ordered ``(u, v) = (w, x, y, z)``, real part first.
+- ``q`` and ``-q`` are the same rotation; ``quat_hemisphere`` picks ``u >= 0``.
+- ``qlog(q) = arccos(u) v / |v|`` (0 when ``|v| = 0``) after restricting to
+  ``u >= 0``; ``qexp(w) = (cos|w|, sin|w| w / |w|)``. The rotation angle is
+  ``2 |qlog(q)|``.
+- A pose is a ``(..., 4, 4)`` rigid transform. For 7-Scenes it is
+  camera-to-world; for RobotCar it is body-to-world (DESIGN §4).
+
+Every function accepts either NumPy arrays or torch tensors and returns the
+same kind (NumPy results are float64). The implementation is written once in torch: NumPy inputs are
+wrapped without copying and the result is converted back, so both paths share
+one code path (and torch inputs keep their gradients).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable, TypeVar
+
+import numpy as np
+import torch
+
+Array = TypeVar("Array", np.ndarray, torch.Tensor)
+
+_EPS = 1e-12
+
+
+def _array_api(fn: Callable) -> Callable:
+    """Let a torch implementation take and return NumPy arrays too."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        if not any(isinstance(a, np.ndarray) for a in args):
+            return fn(*args, **kwargs)
+        targs = [torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)) if isinstance(a, np.ndarray) else a for a in args]
+        out = fn(*targs, **kwargs)
+        if isinstance(out, tuple):
+            return tuple(o.numpy() for o in out)
+        return out.numpy()
+
+    return wrapper
+
+
+def _check_last(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
+    if tuple(x.shape[x.ndim - len(shape):]) != shape or x.ndim < len(shape):
+        want = "(..., " + ", ".join(map(str, shape)) + ")"
+        raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
+
+
+# ---------------------------------------------------------------- quaternions
+
+
+@_array_api
+def quat_normalize(q: Array) -> Array:
+    """Unit quaternion. ``q``: (..., 4) -> (..., 4)."""
+    _check_last(q, (4,), "q")
+    return q / torch.linalg.norm(q, dim=-1, keepdim=True).clamp_min(_EPS)
+
+
+@_array_api
+def quat_hemisphere(q: Array) -> Array:
+    """Flip ``q`` to ``-q`` where its real part is negative. (..., 4) -> (..., 4)."""
+    _check_last(q, (4,), "q")
+    sign = torch.where(q[..., :1] < 0, -torch.ones_like(q[..., :1]), torch.ones_like(q[..., :1]))
+    return q * sign
+
+
+@_array_api
+def quat_conjugate(q: Array) -> Array:
+    """``(u, -v)``, the inverse of a unit quaternion. (..., 4) -> (..., 4)."""
+    _check_last(q, (4,), "q")
+    return torch.cat([q[..., :1], -q[..., 1:]], dim=-1)
+
+
+@_array_api
+def quat_multiply(a: Array, b: Array) -> Array:
+    """Hamilton product ``a b`` (apply ``b`` then ``a``). (..., 4), (..., 4) -> (..., 4)."""
+    _check_last(a, (4,), "a")
+    _check_last(b, (4,), "b")
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
+
+
+@_array_api
+def quat_to_matrix(q: Array) -> Array:
+    """Rotation matrix of a quaternion (normalised first). (..., 4) -> (..., 3, 3)."""
+    _check_last(q, (4,), "q")
+    w, x, y, z = quat_normalize(q).unbind(-1)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
+
+
+@_array_api
+def matrix_to_quat(R: Array) -> Array:
+    """Unit quaternion with ``u >= 0`` of a rotation matrix. (..., 3, 3) -> (..., 4).
+
+    Shepperd's method: of the four candidate formulas take, per matrix, the one
+    whose divisor is largest, so the result is accurate for every angle
+    including 180 degrees.
+    """
+    _check_last(R, (3, 3), "R")
+    m = R
+    r00, r11, r22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    trace = r00 + r11 + r22
+    # 4*u^2, 4*x^2, 4*y^2, 4*z^2 up to the same constant
+    cand = torch.stack([1 + trace, 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22], dim=-1)
+    best = cand.argmax(dim=-1, keepdim=True)
+    s = 2 * torch.sqrt(cand.clamp_min(_EPS))  # 4 * |component|
+    q_w = torch.stack([s[..., 0] / 4, (m[..., 2, 1] - m[..., 1, 2]) / s[..., 0],
+                       (m[..., 0, 2] - m[..., 2, 0]) / s[..., 0], (m[..., 1, 0] - m[..., 0, 1]) / s[..., 0]], -1)
+    q_x = torch.stack([(m[..., 2, 1] - m[..., 1, 2]) / s[..., 1], s[..., 1] / 4,
+                       (m[..., 0, 1] + m[..., 1, 0]) / s[..., 1], (m[..., 0, 2] + m[..., 2, 0]) / s[..., 1]], -1)
+    q_y = torch.stack([(m[..., 0, 2] - m[..., 2, 0]) / s[..., 2], (m[..., 0, 1] + m[..., 1, 0]) / s[..., 2],
+                       s[..., 2] / 4, (m[..., 1, 2] + m[..., 2, 1]) / s[..., 2]], -1)
+    q_z = torch.stack([(m[..., 1, 0] - m[..., 0, 1]) / s[..., 3], (m[..., 0, 2] + m[..., 2, 0]) / s[..., 3],
+                       (m[..., 1, 2] + m[..., 2, 1]) / s[..., 3], s[..., 3] / 4], -1)
+    all_q = torch.stack([q_w, q_x, q_y, q_z], dim=-2)  # (..., 4 candidates, 4)
+    q = torch.take_along_dim(all_q, best[..., None].expand(*best.shape[:-1], 1, 4), dim=-2).squeeze(-2)
+    return quat_hemisphere(quat_normalize(q))
+
+
+@_array_api
+def qlog(q: Array) -> Array:
+    """Log-quaternion ``arccos(u) v / |v|`` of a unit quaternion, on ``u >= 0``. (..., 4) -> (..., 3).
+
+    ``atan2(|v|, u)`` equals ``arccos(u)`` for unit quaternions and stays
+    accurate (and differentiable) as ``|v| -> 0``, where the result tends to 0.
+    """
+    _check_last(q, (4,), "q")
+    q = quat_hemisphere(quat_normalize(q))
+    u, v = q[..., :1], q[..., 1:]
+    n = torch.linalg.norm(v, dim=-1, keepdim=True)
+    small = n < 1e-8
+    n_safe = torch.where(small, torch.ones_like(n), n)
+    # atan2(n, u) / n -> 1 / u as n -> 0 (u -> 1 on the hemisphere)
+    scale = torch.where(small, 1.0 / u.clamp_min(_EPS), torch.atan2(n, u) / n_safe)
+    return v * scale
+
+
+@_array_api
+def qexp(w: Array) -> Array:
+    """Unit quaternion ``(cos|w|, sin|w| w / |w|)`` of a log-quaternion. (..., 3) -> (..., 4)."""
+    _check_last(w, (3,), "w")
+    n = torch.linalg.norm(w, dim=-1, keepdim=True)
+    small = n < 1e-8
+    n_safe = torch.where(small, torch.ones_like(n), n)
+    sinc = torch.where(small, 1.0 - n * n / 6.0, torch.sin(n) / n_safe)
+    return torch.cat([torch.cos(n), w * sinc], dim=-1)
+
+
+# ---------------------------------------------------------------- rotations
+
+
+@_array_api
+def rotation_deviation(R: Array) -> tuple[Array, Array]:
+    """How far matrices are from rotations. (..., 3, 3) -> (max |R^T R - I| (...), det (...))."""
+    _check_last(R, (3, 3), "R")
+    eye = torch.eye(3, dtype=R.dtype, device=R.device)
+    dev = (R.transpose(-1, -2) @ R - eye).abs().amax(dim=(-1, -2))
+    return dev, torch.linalg.det(R)
+
+
+def is_rotation(R: Array, atol: float = 1e-3) -> Array:
+    """True where ``R`` is orthonormal within ``atol`` and has det +1. (..., 3, 3) -> (...) bool."""
+    dev, det = rotation_deviation(R)
+    if isinstance(dev, np.ndarray):
+        return (dev <= atol) & (np.abs(det - 1) <= atol)
+    return (dev <= atol) & ((det - 1).abs() <= atol)
+
+
+def euler_zyx_to_matrix(roll: Array, pitch: Array, yaw: Array) -> Array:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (the RobotCar INS convention). (...) x3 -> (..., 3, 3)."""
+    return _euler_zyx(roll, pitch, yaw)
+
+
+@_array_api
+def _euler_zyx(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    cr, sr = torch.cos(roll), torch.sin(roll)
+    cp, sp = torch.cos(pitch), torch.sin(pitch)
+    cy, sy = torch.cos(yaw), torch.sin(yaw)
+    return torch.stack(
+        [
+            cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr,
+        ],
+        dim=-1,
+    ).reshape(*roll.shape, 3, 3)
+
+
+# ---------------------------------------------------------------- poses
+
+
+@_array_api
+def make_pose(R: Array, t: Array) -> Array:
+    """4x4 rigid transform from rotation and translation. (..., 3, 3), (..., 3) -> (..., 4, 4)."""
+    _check_last(R, (3, 3), "R")
+    _check_last(t, (3,), "t")
+    batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    T = torch.zeros(*batch, 4, 4, dtype=R.dtype, device=R.device)
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1
+    return T
+
+
+@_array_api
+def pose_inverse(T: Array) -> Array:
+    """Inverse of a rigid transform. (..., 4, 4) -> (..., 4, 4)."""
+    _check_last(T, (4, 4), "T")
+    Rt = T[..., :3, :3].transpose(-1, -2)
+    return make_pose(Rt, -(Rt @ T[..., :3, 3:]).squeeze(-1))
+
+
+@_array_api
+def pose_to_tq(T: Array) -> tuple[Array, Array]:
+    """Translation and unit quaternion (``u >= 0``) of a pose. (..., 4, 4) -> ((..., 3), (..., 4))."""
+    _check_last(T, (4, 4), "T")
+    return T[..., :3, 3].clone(), matrix_to_quat(T[..., :3, :3])
+
+
+@_array_api
+def tq_to_pose(t: Array, q: Array) -> Array:
+    """Pose from translation and quaternion. (..., 3), (..., 4) -> (..., 4, 4)."""
+    return make_pose(quat_to_matrix(q), t)
+
+
+@_array_api
+def relative_pose(T_a: Array, T_b: Array) -> Array:
+    """``T_a^-1 T_b``: pose of b in the frame of a. (..., 4, 4) x2 -> (..., 4, 4)."""
+    return pose_inverse(T_a) @ T_b
+
+
+# ---------------------------------------------------------------- errors
+
+
+@_array_api
+def position_error(t_hat: Array, t: Array) -> Array:
+    """Euclidean distance ``|t_hat - t|_2`` (in the units of t, metres). (..., 3) x2 -> (...)."""
+    _check_last(t_hat, (3,), "t_hat")
+    _check_last(t, (3,), "t")
+    return torch.linalg.norm(t_hat - t, dim=-1)
+
+
+@_array_api
+def rotation_error_deg(q_hat: Array, q: Array) -> Array:
+    """Angle ``2 arccos |<q_hat, q>|`` in degrees, both normalised first. (..., 4) x2 -> (...)."""
+    _check_last(q_hat, (4,), "q_hat")
+    _check_last(q, (4,), "q")
+    d = (quat_normalize(q_hat) * quat_normalize(q)).sum(-1).abs().clamp(max=1.0)
+    return 2 * torch.rad2deg(torch.arccos(d))
+
+
+def pose_errors(T_hat: Array, T: Array) -> tuple[Array, Array]:
+    """Position (metres) and rotation (degrees) error of poses. (..., 4, 4) x2 -> ((...), (...))."""
+    t_hat, q_hat = pose_to_tq(T_hat)
+    t, q = pose_to_tq(T)
+    return position_error(t_hat, t), rotation_error_deg(q_hat, q)
+
+
+def angle_of(q: Array) -> Array:
+    """Rotation angle in degrees of a quaternion, in [0, 180]. (..., 4) -> (...)."""
+    if isinstance(q, np.ndarray):
+        identity = np.zeros_like(q, dtype=np.float64)
+        identity[..., 0] = 1
+    else:
+        identity = torch.zeros_like(q)
+        identity[..., 0] = 1
+    return rotation_error_deg(q, identity)
+

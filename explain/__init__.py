@@ -1,0 +1,4 @@
+"""Analyses over a trained run: saliency, attention, feature distances, embeddings, viewers.
+
+Depends on ``atloc``; never imports ``app``.
+"""
