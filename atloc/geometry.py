@@ -36,13 +36,18 @@ def _array_api(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         if not any(isinstance(a, np.ndarray) for a in args):
             return fn(*args, **kwargs)
-        targs = [torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)) if isinstance(a, np.ndarray) else a for a in args]
+        targs = [torch.from_numpy(_c_float64(a)) if isinstance(a, np.ndarray) else a for a in args]
         out = fn(*targs, **kwargs)
         if isinstance(out, tuple):
             return tuple(o.numpy() for o in out)
         return out.numpy()
 
     return wrapper
+
+
+def _c_float64(a: np.ndarray) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    return a if a.flags.c_contiguous else a.copy()  # torch.from_numpy refuses negative strides
 
 
 def _check_last(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
@@ -63,10 +68,17 @@ def quat_normalize(q: Array) -> Array:
 
 @_array_api
 def quat_hemisphere(q: Array) -> Array:
-    """Flip ``q`` to ``-q`` where its real part is negative. (..., 4) -> (..., 4)."""
+    """Pick the sign of ``q`` with ``u >= 0``. (..., 4) -> (..., 4).
+
+    Where ``u == 0`` exactly (180 degree rotations) both signs qualify; the
+    first non-zero imaginary component is then made positive, so ``q`` and
+    ``-q`` always map to the same quaternion (and the same log).
+    """
     _check_last(q, (4,), "q")
-    sign = torch.where(q[..., :1] < 0, -torch.ones_like(q[..., :1]), torch.ones_like(q[..., :1]))
-    return q * sign
+    nonzero = q != 0
+    first = nonzero.to(torch.int8).argmax(dim=-1, keepdim=True)  # index of the first non-zero component
+    lead = torch.take_along_dim(q, first, dim=-1)
+    return torch.where(lead < 0, -q, q)
 
 
 @_array_api

@@ -1,0 +1,112 @@
+"""Where the model runs and in which precision.
+
+bf16 autocast is fast on CPUs with AMX or AVX512-BF16 (measured on this
+project's build machine, a Xeon with AMX: ResNet34 training at 256x256 about
+3.4x faster than fp32) and on CUDA GPUs of compute capability 8.0 and newer.
+Elsewhere bf16 is emulated and slower than fp32.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import platform
+import time
+from pathlib import Path
+from typing import Literal
+
+import torch
+
+Precision = Literal["auto", "bf16", "fp32"]
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_flags() -> frozenset[str]:
+    """The CPU feature flags Linux reports (empty elsewhere)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def cpu_bf16_native() -> bool:
+    """Whether the CPU has bf16 matrix instructions (AMX or AVX512-BF16)."""
+    return bool({"amx_bf16", "avx512_bf16"} & cpu_flags())
+
+
+def default_device() -> torch.device:
+    return torch.device("cuda") if torch.cuda.is_available() else torch.device("cpu")
+
+
+def bf16_is_fast(device: torch.device | str) -> bool:
+    """Whether bf16 autocast beats fp32 on ``device`` (from hardware features, no timing)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.get_device_capability(device)[0] >= 8
+    if device.type == "cpu":
+        return cpu_bf16_native()
+    return False
+
+
+def resolve_precision(precision: Precision, device: torch.device | str) -> Literal["bf16", "fp32"]:
+    """``auto`` -> bf16 where it runs fast on ``device``, else fp32."""
+    if precision == "auto":
+        return "bf16" if bf16_is_fast(device) else "fp32"
+    if precision not in ("bf16", "fp32"):
+        raise ValueError(f"precision must be auto, bf16 or fp32, got {precision!r}")
+    return precision
+
+
+def autocast(precision: Literal["bf16", "fp32"], device: torch.device | str):
+    """A context running the forward pass in ``precision`` on ``device``."""
+    device = torch.device(device)
+    if precision == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def time_matmul(dtype: torch.dtype, n: int = 1024, repeats: int = 10) -> float:
+    """Seconds per n x n matmul under CPU autocast to ``dtype`` (fp32 for float32)."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if dtype == torch.bfloat16 else contextlib.nullcontext()
+    with ctx:
+        for _ in range(2):
+            a @ b
+        start = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+    return (time.perf_counter() - start) / repeats
+
+
+def environment_info(measure: bool = True) -> dict:
+    """Versions, threads, bf16 support, GPUs; with ``measure`` a short bf16-vs-fp32 matmul timing."""
+    import torchvision
+
+    from atloc import __version__
+    from atloc.models.backbone import imagenet_weights_path
+
+    weights = imagenet_weights_path()
+    info = {
+        "atloc": __version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "torch": torch.__version__,
+        "torchvision": torchvision.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cpu_bf16_native": cpu_bf16_native(),
+        "bf16_fast_cpu": bf16_is_fast("cpu"),
+        "cuda_available": torch.cuda.is_available(),
+        "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
+        "default_device": str(default_device()),
+        "precision_auto": resolve_precision("auto", default_device()),
+        "imagenet_weights": str(weights) if weights.is_file() else f"absent (expected {weights})",
+    }
+    if measure:
+        fp32, bf16 = time_matmul(torch.float32), time_matmul(torch.bfloat16)
+        info["matmul_1024_ms"] = {"fp32": round(fp32 * 1e3, 2), "bf16": round(bf16 * 1e3, 2),
+                                  "bf16_speedup": round(fp32 / bf16, 2)}
+    return info

@@ -1,0 +1,50 @@
+"""Models: ``build_model(name)`` for AtLoc and the paper's ablations, and the original-checkpoint loader."""
+
+from __future__ import annotations
+
+from torch import nn
+
+from atloc.models.atloc import AtLoc, AtLocPlus, Features, check_image_batch
+from atloc.models.backbone import Pretrained, imagenet_weights_path
+from atloc.models.checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
+
+#: name -> what it is (DESIGN §2)
+MODEL_NAMES: dict[str, str] = {
+    "atloc": "ResNet34 + non-local self-attention (AtLoc)",
+    "atloc-basic": "ResNet34 without attention (PoseNet+ / MapNet's PoseNet)",
+    "atloc-lstm": "ResNet34 + four-directional LSTM (the paper's ablation)",
+    "atloc-plus": "AtLoc applied per frame of a tuple, trained with temporal constraints (AtLoc+)",
+}
+
+
+def build_model(name: str, pretrained: Pretrained = "auto", dropout: float = 0.5) -> nn.Module:
+    """Build one of ``MODEL_NAMES``.
+
+    pretrained: ``"auto"`` loads ImageNet weights from the torch hub cache if
+    present, otherwise random init with one warning; ``True`` requires the
+    file; ``False`` never looks.
+    """
+    if name == "atloc":
+        return AtLoc("attention", pretrained, dropout)
+    if name == "atloc-basic":
+        return AtLoc("none", pretrained, dropout)
+    if name == "atloc-lstm":
+        return AtLoc("lstm", pretrained, dropout)
+    if name == "atloc-plus":
+        return AtLocPlus(pretrained, dropout)
+    raise ValueError(f"unknown model {name!r}; valid: {', '.join(MODEL_NAMES)}")
+
+
+def model_name_of(model: nn.Module) -> str:
+    """The ``MODEL_NAMES`` key a built model answers to."""
+    if isinstance(model, AtLocPlus):
+        return "atloc-plus"
+    if isinstance(model, AtLoc):
+        return {"attention": "atloc", "none": "atloc-basic", "lstm": "atloc-lstm"}[model.head]
+    raise TypeError(f"not an AtLoc model: {type(model).__name__}")
+
+
+__all__ = [
+    "AtLoc", "AtLocPlus", "Features", "MODEL_NAMES", "OriginalCheckpoint", "build_model", "check_image_batch",
+    "imagenet_weights_path", "infer_model_name", "load_original_checkpoint", "model_name_of",
+]

@@ -1,0 +1,137 @@
+"""AtLoc, its ablations and AtLoc+ (DESIGN §2)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from atloc.models.attention import AttentionBlock
+from atloc.models.backbone import Pretrained, build_resnet34, encoder_trunk
+from atloc.models.lstm import FourDirectionalLSTM
+
+FEAT_DIM = 2048
+
+
+class Features(NamedTuple):
+    """What the explain layer reads off a forward pass.
+
+    encoder: (B, 2048) the encoder output after ReLU.
+    attended: (B, D) the feature the pose heads see, before dropout: the
+        attention output (D = 2048), the LSTM output (D = 1024) or, for
+        ``atloc-basic``, the encoder feature itself.
+    attention: (B, 256, 256) the row-softmaxed channel affinity, or None
+        for models without attention.
+    """
+
+    encoder: torch.Tensor
+    attended: torch.Tensor
+    attention: torch.Tensor | None
+
+
+def check_image_batch(x: torch.Tensor, rank: int = 4) -> None:
+    """Raise ValueError unless x is a floating (B, 3, H, W) (rank 4) or (B, T, 3, H, W) (rank 5) batch."""
+    want = "(B, 3, H, W)" if rank == 4 else "(B, T, 3, H, W)"
+    if not isinstance(x, torch.Tensor):
+        raise ValueError(f"expected a torch.Tensor of shape {want}, got {type(x).__name__}")
+    if x.ndim != rank or x.shape[-3] != 3:
+        raise ValueError(f"expected an image batch of shape {want}, got {tuple(x.shape)}")
+    if not x.is_floating_point():
+        raise ValueError(f"expected a floating-point image batch {want}, got dtype {x.dtype}")
+    if min(x.shape[-2:]) < 32:
+        raise ValueError(f"images of {tuple(x.shape[-2:])} are too small for ResNet34 (at least 32x32)")
+
+
+class AtLoc(nn.Module):
+    """ResNet34 encoder -> (attention | 4-dir LSTM | nothing) -> dropout -> position and log-quaternion heads.
+
+    ``forward``: (B, 3, H, W) -> (B, 6) = [t (3), log q (3)].
+    State-dict keys follow the original release: ``feature_extractor.*``,
+    ``att.*`` or ``lstm4dir.*``, ``fc_xyz.*``, ``fc_wpqr.*``.
+    """
+
+    def __init__(self, head: str = "attention", pretrained: Pretrained = "auto", dropout: float = 0.5,
+                 feat_dim: int = FEAT_DIM):
+        super().__init__()
+        if head not in ("attention", "lstm", "none"):
+            raise ValueError(f"head must be 'attention', 'lstm' or 'none', got {head!r}")
+        self.head = head
+        resnet, self.pretrained = build_resnet34(pretrained)
+        self.feature_extractor = encoder_trunk(resnet, feat_dim)
+        out_dim = feat_dim
+        if head == "attention":
+            self.att = AttentionBlock(feat_dim)
+        elif head == "lstm":
+            self.lstm4dir = FourDirectionalLSTM(seq_size=32, origin_feat_size=feat_dim, hidden_size=256)
+            out_dim = self.lstm4dir.out_features
+        # a module, so dropout follows train()/eval() (the original's functional call did not)
+        self.dropout = nn.Dropout(dropout)
+        self.fc_xyz = nn.Linear(out_dim, 3)
+        self.fc_wpqr = nn.Linear(out_dim, 3)
+        # as the original: with ImageNet weights only the new encoder layer is re-initialised
+        init_modules = [self.feature_extractor.fc] if self.pretrained else self.modules()
+        for m in init_modules:
+            if isinstance(m, (nn.Conv2d, nn.Linear)):
+                nn.init.kaiming_normal_(m.weight)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+
+    def forward_features(self, x: torch.Tensor) -> Features:
+        """(B, 3, H, W) -> Features(encoder (B, 2048), attended (B, D), attention (B, 256, 256) | None)."""
+        check_image_batch(x, 4)
+        encoder = torch.relu(self.feature_extractor(x))
+        attention = None
+        if self.head == "attention":
+            attended, attention = self.att.forward_with_attention(encoder)
+        elif self.head == "lstm":
+            attended = self.lstm4dir(encoder)
+        else:
+            attended = encoder
+        return Features(encoder, attended, attention)
+
+    def pose_from_features(self, attended: torch.Tensor) -> torch.Tensor:
+        """(B, D) -> (B, 6): dropout (training only) and the two heads."""
+        h = self.dropout(attended)
+        return torch.cat([self.fc_xyz(h), self.fc_wpqr(h)], dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, 6)."""
+        return self.pose_from_features(self.forward_features(x).attended)
+
+
+class AtLocPlus(nn.Module):
+    """AtLoc+ : the same AtLoc network applied to every frame of a tuple.
+
+    ``forward``: (B, T, 3, H, W) -> (B, T, 6); temporal coupling comes from
+    the loss only. At test time it predicts single frames like AtLoc, so a
+    (B, 3, H, W) batch -> (B, 6) is accepted as well. Keys are those of AtLoc
+    under ``atlocplus.*``, as in the original release.
+    """
+
+    def __init__(self, pretrained: Pretrained = "auto", dropout: float = 0.5, feat_dim: int = FEAT_DIM):
+        super().__init__()
+        self.atlocplus = AtLoc("attention", pretrained=pretrained, dropout=dropout, feat_dim=feat_dim)
+
+    @property
+    def pretrained(self) -> bool:
+        return self.atlocplus.pretrained
+
+    def _frames(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[int, ...]]:
+        if isinstance(x, torch.Tensor) and x.ndim == 4:
+            check_image_batch(x, 4)
+            return x, (x.shape[0],)
+        check_image_batch(x, 5)
+        return x.reshape(-1, *x.shape[2:]), tuple(x.shape[:2])
+
+    def forward_features(self, x: torch.Tensor) -> Features:
+        """(B, T, 3, H, W) -> Features with leading dims (B, T); (B, 3, H, W) -> leading (B,)."""
+        frames, lead = self._frames(x)
+        f = self.atlocplus.forward_features(frames)
+        att = None if f.attention is None else f.attention.reshape(*lead, *f.attention.shape[1:])
+        return Features(f.encoder.reshape(*lead, -1), f.attended.reshape(*lead, -1), att)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, T, 3, H, W) -> (B, T, 6), or (B, 3, H, W) -> (B, 6)."""
+        frames, lead = self._frames(x)
+        return self.atlocplus(frames).reshape(*lead, 6)

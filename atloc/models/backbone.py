@@ -1,0 +1,84 @@
+"""The ResNet34 encoder and its ImageNet weights.
+
+torchvision keeps downloaded weights in the torch hub cache
+(``torch.hub.get_dir()/checkpoints/resnet34-b627a593.pth``). Nothing is ever
+downloaded here: ``pretrained="auto"`` uses that file when present and falls
+back to random init with one warning; ``True`` fails naming the file and
+folder; ``False`` never looks.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+from typing import Literal, Union
+
+import torch
+from torch import nn
+from torchvision.models import ResNet, ResNet34_Weights, resnet34
+
+from atloc.errors import AtLocError
+
+log = logging.getLogger(__name__)
+
+Pretrained = Union[bool, Literal["auto"]]
+_WEIGHTS = ResNet34_Weights.IMAGENET1K_V1
+
+
+def imagenet_weights_path() -> Path:
+    """Where torchvision keeps (or would download) the ImageNet ResNet34 weights."""
+    return Path(torch.hub.get_dir()) / "checkpoints" / Path(_WEIGHTS.url).name
+
+
+_warned_random_init = False
+
+
+def _resolve_pretrained(pretrained: Pretrained) -> Path | None:
+    """The weights file to load, or None for random init."""
+    global _warned_random_init
+    if pretrained is False or pretrained in ("off", "false"):
+        return None
+    path = imagenet_weights_path()
+    if path.is_file():
+        return path
+    if pretrained is True or pretrained == "on":
+        raise AtLocError(
+            f"ImageNet ResNet34 weights not found: expected {path.name} in {path.parent} "
+            f"(download {_WEIGHTS.url} there, or use pretrained='auto'/False)"
+        )
+    if pretrained != "auto":
+        raise ValueError(f"pretrained must be True, False or 'auto', got {pretrained!r}")
+    if not _warned_random_init:
+        warnings.warn(
+            f"ImageNet ResNet34 weights not in {path.parent} ({path.name}); the encoder starts from random init",
+            stacklevel=3,
+        )
+        _warned_random_init = True
+    return None
+
+
+def build_resnet34(pretrained: Pretrained = "auto") -> tuple[ResNet, bool]:
+    """A torchvision ResNet34; returns (model, whether ImageNet weights were loaded)."""
+    path = _resolve_pretrained(pretrained)
+    net = resnet34(weights=None)
+    if path is not None:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            net.load_state_dict(state)
+        except Exception as exc:  # a truncated download, another architecture
+            raise AtLocError(f"{path}: cannot load as ResNet34 ImageNet weights ({exc})") from None
+        log.info("ResNet34 encoder initialised from %s", path)
+    return net, path is not None
+
+
+def encoder_trunk(net: ResNet, feat_dim: int) -> ResNet:
+    """Turn a ResNet into the AtLoc encoder: global average pool, then ``Linear(512, feat_dim)``.
+
+    The original release kept the torchvision module and swapped its
+    classifier, so state-dict keys stay ``feature_extractor.conv1.*``, ...,
+    ``feature_extractor.fc.*``.
+    """
+    net.avgpool = nn.AdaptiveAvgPool2d(1)
+    net.fc = nn.Linear(net.fc.in_features, feat_dim)
+    return net

@@ -1,0 +1,85 @@
+"""Loading checkpoints written by the original AtLoc release.
+
+The original ``train.py`` saved ``{"epoch", "model_state_dict",
+"optim_state_dict", "criterion_state_dict"}`` with ``torch.save``. Our
+models keep its key names, so ``model_state_dict`` loads directly with
+``load_state_dict``; a ``module.`` prefix left by DataParallel is removed.
+Files are read with ``weights_only=True``: a checkpoint is data, not code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from atloc.errors import CheckpointError
+
+
+@dataclass
+class OriginalCheckpoint:
+    model: nn.Module
+    name: str
+    epoch: int | None
+    #: the loss weights (``sax``, ``saq`` and for AtLoc+ ``srx``, ``srq``) as floats
+    criterion: dict[str, float] = field(default_factory=dict)
+
+
+def infer_model_name(state_dict: dict) -> str:
+    """Which variant a state dict belongs to, from its key names."""
+    keys = list(state_dict)
+    if any(k.startswith("atlocplus.") for k in keys):
+        return "atloc-plus"
+    if any(k.startswith("lstm4dir.") for k in keys):
+        return "atloc-lstm"
+    if any(k.startswith("att.") for k in keys):
+        return "atloc"
+    if any(k.startswith("feature_extractor.") for k in keys):
+        return "atloc-basic"
+    raise CheckpointError("no AtLoc weights (expected keys feature_extractor.*, att.*, fc_xyz.*, ...)")
+
+
+def _strip_prefix(state: dict, prefix: str = "module.") -> dict:
+    if state and all(k.startswith(prefix) for k in state):
+        return {k[len(prefix):]: v for k, v in state.items()}
+    return state
+
+
+def load_original_checkpoint(path: str | Path, name: str | None = None) -> OriginalCheckpoint:
+    """Build the model a checkpoint of the original release holds and load its weights.
+
+    name: the expected model (``MODEL_NAMES``); by default inferred from the keys.
+    Raises CheckpointError naming the file when it is unreadable, holds no
+    ``model_state_dict`` or does not fit the model.
+    """
+    from atloc.models import build_model
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({first})") from None
+    if not isinstance(raw, dict) or "model_state_dict" not in raw:
+        raise CheckpointError(f"{path}: no 'model_state_dict' in the checkpoint")
+    state = _strip_prefix(raw["model_state_dict"])
+    try:
+        found = infer_model_name(state)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
+    if name is not None and name != found:
+        raise CheckpointError(f"{path}: holds a {found!r} model, not {name!r}")
+    model = build_model(found, pretrained=False)
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())[:300]
+        raise CheckpointError(f"{path}: weights do not fit {found!r}: {detail}") from None
+    criterion = {k: float(v.reshape(-1)[0]) for k, v in _strip_prefix(raw.get("criterion_state_dict") or {}).items()
+                 if isinstance(v, torch.Tensor) and v.numel() == 1}
+    epoch = raw.get("epoch")
+    return OriginalCheckpoint(model, found, int(epoch) if epoch is not None else None, criterion)
