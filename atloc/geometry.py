@@ -47,7 +47,8 @@ def _array_api(fn: Callable) -> Callable:
 
 def _c_float64(a: np.ndarray) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
-    return a if a.flags.c_contiguous else a.copy()  # torch.from_numpy refuses negative strides
+    # torch.from_numpy refuses negative strides and warns on read-only memory
+    return a if a.flags.c_contiguous and a.flags.writeable else a.copy()
 
 
 def _check_last(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:

@@ -1,0 +1,405 @@
+"""Reader for Oxford RobotCar in its on-disk format (DESIGN §4).
+
+Layout::
+
+    <root>/<scene>/train_split.txt, test_split.txt    one sequence name (or alias) per line, # comments
+    <root>/<scene>/<seq>/stereo.timestamps            lines "<microseconds> <chunk>"
+    <root>/<scene>/<seq>/gps/ins.csv                  the INS solution, header on line 1
+    <root>/<scene>/<seq>/stereo/centre/<timestamp>.png  raw Bayer GBRG, 1280x960
+    <root>/<scene>/atloc_dataset.json                 only in generated datasets
+
+Without split files the paper splits (``PAPER_SPLITS``) are used for the
+scenes ``loop`` and ``full``. Generated datasets (``atloc synth street``) are
+written in the same format and load through this very reader; their
+``atloc_dataset.json`` declares intrinsics and aliases (LOOP1, ...).
+
+Ground truth. Image ``i`` gets the INS pose interpolated at its own
+timestamp (no one-frame lag, DESIGN §6). Only rows with
+``ins_status == INS_SOLUTION_GOOD`` are used. Position
+``(northing, easting, altitude)`` is interpolated linearly, rotation
+``R = Rz(yaw) Ry(pitch) Rx(roll)`` by slerp. The pose is body-to-world: the
+INS pose is the camera pose, as in the papers.
+
+Coverage policy (what happens to images the GOOD rows do not bracket):
+
+- **Gaps.** An image inside a gap between consecutive GOOD rows longer than
+  ``max_gap_s`` (default 5 s) is dropped. Shorter gaps are interpolated
+  across, as the papers do. On the real LOOP training sequences the GOOD
+  rows are up to 4.0 s apart (stretches flagged ``INS_BAD_GPS_AGREEMENT``)
+  and interpolating across them stays within 0.73 m of the INS's own
+  flagged solution, so the default keeps every frame there.
+- **Ends.** An image up to ``max_extrapolation_s`` (default 1 s) before the
+  first or after the last GOOD row is extrapolated with that row's velocity
+  (``velocity_north``, ``velocity_east``, ``-velocity_down``), holding its
+  rotation; farther out it is dropped. (One real LOOP sequence starts 12 ms
+  before its INS log; others end up to about a second after it.)
+- An image exactly at a GOOD row's timestamp gets that row's pose.
+
+Dropped frames are counted in ``Sequence.dropped`` and reported by one
+warning per sequence. Nothing wraps around or shifts by an index.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation, Slerp
+
+from atloc.data.aliases import PAPER_SPLITS, SPLITS, merged_aliases, resolve_sequences
+from atloc.data.bayer import demosaic_gbrg
+from atloc.data.index import METADATA_FILE, DatasetIndex, DatasetMetadata, Intrinsics, Sequence
+from atloc.errors import DatasetError
+from atloc.geometry import euler_zyx_to_matrix, make_pose
+
+log = logging.getLogger(__name__)
+
+INS_GOOD = "INS_SOLUTION_GOOD"
+#: Columns of ins.csv the reader uses; the others of the published header are ignored.
+INS_COLUMNS: tuple[str, ...] = (
+    "timestamp", "ins_status", "northing", "easting", "altitude",
+    "velocity_north", "velocity_east", "velocity_down", "roll", "pitch", "yaw",
+)
+_INS_NUMERIC = tuple(c for c in INS_COLUMNS if c != "ins_status")
+SPLIT_FILES = {"train": "train_split.txt", "test": "test_split.txt"}
+
+#: Bumblebee XB3 stereo_narrow_left (the centre camera) at 1280x960, from the SDK's camera models.
+DEFAULT_INTRINSICS = Intrinsics(fx=964.828979, fy=964.828979, cx=643.788025, cy=484.407990, width=1280, height=960)
+MAX_GAP_S = 5.0
+MAX_EXTRAPOLATION_S = 1.0
+
+
+@dataclass
+class InsLog:
+    """The GOOD rows of one ins.csv.
+
+    Attributes:
+        path: the file.
+        timestamps: (N,) int64 microseconds, strictly increasing.
+        positions: (N, 3) float64 (northing, easting, altitude), metres.
+        velocities: (N, 3) float64 time derivative of ``positions``, m/s.
+        rotations: (N, 3, 3) float64 body-to-world, ``Rz(yaw) Ry(pitch) Rx(roll)``.
+        lines: (N,) int64 line number of each row in the file (for messages).
+        rows: total data rows in the file, GOOD or not.
+    """
+
+    path: Path
+    timestamps: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    rotations: np.ndarray
+    lines: np.ndarray
+    rows: int
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+
+# ---------------------------------------------------------------- files
+
+
+def read_timestamps(path: Path) -> np.ndarray:
+    """``stereo.timestamps`` -> (N,) int64 microseconds, validated strictly increasing."""
+    text = _read_text(path)
+    stamps, lines = [], []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != 2:
+            raise DatasetError(f"expected '<microseconds> <chunk>', got {len(fields)} fields", path, lineno)
+        try:
+            stamps.append(int(fields[0]))
+            int(fields[1])
+        except ValueError:
+            raise DatasetError(f"not an integer in {line.strip()[:60]!r}", path, lineno) from None
+        lines.append(lineno)
+    if not stamps:
+        raise DatasetError("no timestamps", path)
+    t = np.array(stamps, dtype=np.int64)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = bad[0] + 1
+        raise DatasetError(f"timestamps not strictly increasing ({t[i]} after {t[i - 1]})", path, lines[i])
+    return t
+
+
+def read_ins(path: Path) -> InsLog:
+    """Parse and validate ``gps/ins.csv``; keep the GOOD rows.
+
+    Parsed with pandas in one pass after a cheap per-line field count (so a
+    malformed line is reported with its number rather than silently padded).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError("INS file not found", path)
+    raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise DatasetError("empty INS file", path)
+    header = [h.strip() for h in lines[0].decode("utf-8", "replace").strip().split(",")]
+    missing = [c for c in INS_COLUMNS if c not in header]
+    if missing:
+        raise DatasetError(f"missing columns {', '.join(missing)}", path, 1)
+    body = lines[1:]
+    if not body:
+        raise DatasetError("no data rows", path)
+    commas = np.fromiter((b.count(b",") for b in body), dtype=np.int64, count=len(body))
+    bad = np.flatnonzero(commas != len(header) - 1)
+    if bad.size:
+        i = bad[0]
+        what = "blank line" if not body[i].strip() else f"{commas[i] + 1} fields, expected {len(header)}"
+        raise DatasetError(f"malformed row: {what}", path, i + 2)
+    try:
+        df = pd.read_csv(io.BytesIO(raw), usecols=list(INS_COLUMNS), skip_blank_lines=True)
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise DatasetError(f"cannot parse ({_one_line(exc)})", path) from None
+    # no blank lines remain inside the body, so row i is on line i + 2
+    for col in _INS_NUMERIC:
+        s = df[col]
+        if not pd.api.types.is_numeric_dtype(s):
+            num = pd.to_numeric(s, errors="coerce")
+            i = int(np.flatnonzero((num.isna() & s.notna()).to_numpy())[0])
+            raise DatasetError(f"{col} {str(s.iloc[i])[:30]!r} is not a number", path, i + 2)
+    ts = df["timestamp"]
+    if not pd.api.types.is_integer_dtype(ts):
+        v = ts.to_numpy(dtype=np.float64)
+        i = int(np.flatnonzero(~np.isfinite(v) | (v != np.round(v)))[0])
+        raise DatasetError(f"timestamp {ts.iloc[i]!r} is not an integer", path, i + 2)
+    t_all = ts.to_numpy(dtype=np.int64)
+    bad = np.flatnonzero(np.diff(t_all) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise DatasetError(f"timestamps not strictly increasing ({t_all[i]} after {t_all[i - 1]})", path, i + 2)
+    good = (df["ins_status"].astype(str).str.strip() == INS_GOOD).to_numpy()
+    if not good.any():
+        raise DatasetError(f"no {INS_GOOD} row among {len(df)} rows", path)
+    values = np.array(df.loc[good, list(_INS_NUMERIC[1:])].to_numpy(dtype=np.float64))  # own, writable copy
+    line_no = np.flatnonzero(good).astype(np.int64) + 2
+    finite = np.isfinite(values).all(axis=1)
+    if not finite.all():
+        raise DatasetError("NaN or inf in a GOOD row", path, int(line_no[np.argmin(finite)]))
+    north, east, alt, vn, ve, vd, roll, pitch, yaw = np.ascontiguousarray(values.T)
+    return InsLog(
+        path=path,
+        timestamps=t_all[good],
+        positions=np.stack([north, east, alt], axis=1),
+        # altitude is up while the INS velocity is north-east-down
+        velocities=np.stack([vn, ve, -vd], axis=1),
+        rotations=euler_zyx_to_matrix(roll, pitch, yaw),
+        lines=line_no,
+        rows=len(df),
+    )
+
+
+def read_split(path: Path) -> list[tuple[str, int]]:
+    """(sequence name, line number) of each entry of a MapNet-style split file."""
+    out = []
+    for lineno, line in enumerate(_read_text(path).splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if len(line.split()) != 1:
+            raise DatasetError(f"expected one sequence name per line, got {line[:60]!r}", path, lineno)
+        out.append((line, lineno))
+    if not out:
+        raise DatasetError("split file lists no sequence", path)
+    return out
+
+
+# ---------------------------------------------------------------- interpolation
+
+
+def interpolate_ins(
+    ins: InsLog,
+    timestamps: np.ndarray,
+    max_gap_s: float = MAX_GAP_S,
+    max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
+) -> tuple[np.ndarray, np.ndarray]:
+    """INS poses at ``timestamps`` under the coverage policy (module docstring).
+
+    Args:
+        ins: GOOD rows of an INS log.
+        timestamps: (M,) int64 microseconds.
+
+    Returns:
+        poses (M, 4, 4) float64 body-to-world (identity where not kept) and
+        keep (M,) bool: the frames the policy keeps.
+    """
+    t = np.asarray(timestamps, dtype=np.int64)
+    tg = ins.timestamps
+    n = len(tg)
+    # Work in seconds from the first GOOD row: differences of int64 are exact
+    # and small, so float64 loses nothing.
+    x = (t - tg[0]) / 1e6
+    xg = (tg - tg[0]) / 1e6
+    k = np.searchsorted(tg, t, side="right") - 1  # last GOOD row at or before t; -1 before the log
+    exact = (k >= 0) & (tg[np.clip(k, 0, n - 1)] == t)
+    before = k < 0
+    after = (k == n - 1) & ~exact
+    inside = ~before & ~after & ~exact
+    kk = np.clip(k, 0, max(n - 2, 0))
+    gap = xg[np.minimum(kk + 1, n - 1)] - xg[kk]
+    keep_inside = inside & (gap <= max_gap_s)
+    keep_before = before & (xg[0] - x <= max_extrapolation_s)
+    keep_after = after & (x - xg[-1] <= max_extrapolation_s)
+    keep = exact | keep_inside | keep_before | keep_after
+
+    pos = np.zeros((len(t), 3))
+    rot = np.broadcast_to(np.eye(3), (len(t), 3, 3)).copy()
+    ke = k[exact]
+    pos[exact], rot[exact] = ins.positions[ke], ins.rotations[ke]
+    if keep_inside.any():  # needs n >= 2, which "inside" implies
+        xi = x[keep_inside]
+        pos[keep_inside] = np.stack([np.interp(xi, xg, ins.positions[:, d]) for d in range(3)], axis=1)
+        slerp = Slerp(xg, Rotation.from_matrix(ins.rotations))
+        rot[keep_inside] = slerp(xi).as_matrix()
+    for mask, i in ((keep_before, 0), (keep_after, n - 1)):
+        dt = x[mask] - xg[i]
+        pos[mask] = ins.positions[i] + dt[:, None] * ins.velocities[i]
+        rot[mask] = ins.rotations[i]
+    return make_pose(rot, pos), keep
+
+
+# ---------------------------------------------------------------- index
+
+
+def read_sequence(
+    seq_dir: Path,
+    require_images: bool = True,
+    max_gap_s: float = MAX_GAP_S,
+    max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
+) -> Sequence:
+    """One sequence folder: image timestamps with their interpolated INS poses."""
+    if not seq_dir.is_dir():
+        raise DatasetError("sequence folder not found", seq_dir)
+    stamps = read_timestamps(seq_dir / "stereo.timestamps")
+    ins = read_ins(seq_dir / "gps" / "ins.csv")
+    poses, keep = interpolate_ins(ins, stamps, max_gap_s, max_extrapolation_s)
+    dropped = int((~keep).sum())
+    if dropped == len(stamps):
+        raise DatasetError(
+            f"no image timestamp lies within the INS coverage ({ins.timestamps[0]}..{ins.timestamps[-1]})",
+            seq_dir / "stereo.timestamps",
+        )
+    if dropped:
+        log.warning(
+            "%s: %d of %d frames dropped (outside the INS coverage: gap > %g s or more than %g s beyond the GOOD rows)",
+            seq_dir.name, dropped, len(stamps), max_gap_s, max_extrapolation_s,
+        )
+    ids = stamps[keep]
+    centre = seq_dir / "stereo" / "centre"
+    paths = [centre / f"{ts}.png" for ts in ids]
+    if require_images:
+        present = set(os.listdir(centre)) if centre.is_dir() else set()  # one listing, not 3000 stats
+        for p in paths:
+            if p.name not in present:
+                raise DatasetError("missing image file", p)
+    return Sequence(name=seq_dir.name, frame_ids=ids, image_paths=paths, poses=poses[keep], dropped=dropped)
+
+
+def read_robotcar(
+    root: Path,
+    scene: str,
+    split: str = "train",
+    sequences: list[str] | None = None,
+    require_images: bool = True,
+    max_gap_s: float = MAX_GAP_S,
+    max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
+) -> DatasetIndex:
+    """Index of one split (or of the named ``sequences``) of a RobotCar scene.
+
+    Args:
+        root: the folder holding the scene folders.
+        scene: scene folder name (``loop``, ``full`` or a generated scene).
+        split: ``train`` or ``test``.
+        sequences: folder names or aliases (LOOP1, ...) to read instead of the split.
+        require_images: check that every kept frame's PNG exists.
+        max_gap_s, max_extrapolation_s: the coverage policy (module docstring).
+
+    Returns:
+        A ``DatasetIndex`` whose frame ids are the image timestamps (int64 us).
+    """
+    root = Path(root)
+    scene_dir = root / scene
+    if split not in SPLITS:
+        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
+    if not scene_dir.is_dir():
+        raise DatasetError("scene folder not found", scene_dir)
+    meta = DatasetMetadata.read(scene_dir)
+    if meta and meta.format != "robotcar":
+        raise DatasetError(f"declares format {meta.format!r}; read it as that kind", scene_dir / METADATA_FILE)
+    declared = dict(meta.aliases) if meta else {}
+    wanted: list[tuple[str, Path | None, int | None]]
+    if sequences:
+        wanted = [(name, None, None) for name in sequences]
+    else:
+        split_path = scene_dir / SPLIT_FILES[split]
+        if split_path.is_file():
+            wanted = [(name, split_path, ln) for name, ln in read_split(split_path)]
+        elif scene in PAPER_SPLITS:
+            wanted = [(name, None, None) for name in PAPER_SPLITS[scene][split]]
+        else:
+            raise DatasetError(f"split file not found (and {scene!r} has no paper split)", split_path)
+    seqs, seen = [], set()
+    for (name, src, line), folder in zip(wanted, resolve_sequences([w[0] for w in wanted], declared)):
+        shown = name if folder == name else f"{name} ({folder})"
+        if folder in seen:
+            raise DatasetError(f"sequence {shown} listed twice", src, line)
+        seen.add(folder)
+        if not (scene_dir / folder).is_dir():
+            if src is not None:
+                raise DatasetError(f"split names sequence {shown}, which does not exist in {scene_dir}", src, line)
+            raise DatasetError(f"sequence {shown} not found", scene_dir / folder)
+        seqs.append(read_sequence(scene_dir / folder, require_images, max_gap_s, max_extrapolation_s))
+    return DatasetIndex(
+        kind="robotcar", root=root, scene=scene, split=split, sequences=seqs,
+        intrinsics=meta.intrinsics_or(DEFAULT_INTRINSICS) if meta else DEFAULT_INTRINSICS,
+        aliases=merged_aliases(declared), metadata=asdict(meta) if meta else {},
+    )
+
+
+def load_image(path: Path) -> np.ndarray:
+    """A centre-camera PNG (raw Bayer GBRG) as (H, W, 3) uint8 RGB.
+
+    16-bit PNGs are demosaiced at 16 bits, then scaled to 8 (65535 -> 255).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError("image file not found", path)
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise DatasetError("cannot decode image", path)
+    if raw.ndim != 2:
+        raise DatasetError(f"expected a single-channel Bayer image, got shape {raw.shape}", path)
+    if raw.dtype not in (np.uint8, np.uint16):
+        raise DatasetError(f"unsupported pixel type {raw.dtype}", path)
+    rgb = demosaic_gbrg(raw)
+    if rgb.dtype == np.uint16:
+        rgb = np.round(rgb / 257.0).astype(np.uint8)
+    return rgb
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _read_text(path: Path) -> str:
+    if not path.is_file():
+        raise DatasetError("file not found", path)
+    try:
+        return path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
+
+
+def _one_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

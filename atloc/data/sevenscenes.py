@@ -1,0 +1,239 @@
+"""Reader for Microsoft 7-Scenes in its on-disk format (DESIGN §4).
+
+Layout::
+
+    <root>/<scene>/TrainSplit.txt, TestSplit.txt   lines "sequence1" -> folder seq-01
+    <root>/<scene>/seq-01/frame-000000.pose.txt    4x4 camera-to-world, whitespace text, metres
+    <root>/<scene>/seq-01/frame-000000.color.png   640x480 RGB
+    <root>/<scene>/atloc_dataset.json              only in generated datasets
+
+When a split file is absent the official split (``SEVENSCENES_SPLITS``) is
+used for the seven published scenes. The pose files carry no RGB intrinsics:
+the principal point is the image centre and the focal length a parameter
+(525 px at 640x480 in the relocalisation literature), unless the scene's
+``atloc_dataset.json`` declares intrinsics.
+
+Everything is validated while the index is built, so a bad dataset fails at
+once with a one-line ``DatasetError`` naming the file and line.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import asdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from atloc.data.aliases import SEVENSCENES_SPLITS, SPLITS, resolve_sequences
+from atloc.data.index import METADATA_FILE, DatasetIndex, DatasetMetadata, Intrinsics, Sequence
+from atloc.errors import DatasetError
+from atloc.geometry import rotation_deviation
+
+SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
+ROTATION_ATOL = 1e-3
+
+_SPLIT_LINE = re.compile(r"^sequence(\d+)$", re.IGNORECASE)
+# "seq-03", "seq3", "sequence3" or a bare "3" all name folder seq-03
+_SEQ_NAME = re.compile(r"^(?:sequence|seq-?)?(\d+)$", re.IGNORECASE)
+_POSE_FILE = re.compile(r"^frame-(\d+)\.pose\.txt$")
+_COLOR_FILE = re.compile(r"^frame-(\d+)\.color\.png$")
+
+
+def default_intrinsics(focal: float = 525.0) -> Intrinsics:
+    """Kinect RGB camera at 640x480, principal point at the centre."""
+    return Intrinsics(fx=focal, fy=focal, cx=320.0, cy=240.0, width=640, height=480)
+
+
+def sequence_folder(name: str) -> str:
+    """``"3"``, ``"sequence3"``, ``"seq3"`` -> ``"seq-03"``; other names unchanged."""
+    m = _SEQ_NAME.match(name.strip())
+    return f"seq-{int(m.group(1)):02d}" if m else name.strip()
+
+
+def read_split_file(path: Path) -> list[tuple[str, int]]:
+    """(folder, line number) for each ``sequenceN`` line; blank lines skipped."""
+    out = []
+    for lineno, line in enumerate(_read_text(path).splitlines(), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        m = _SPLIT_LINE.match(line)
+        if not m:
+            raise DatasetError(f"expected a line like 'sequence1', got {line[:60]!r}", path, lineno)
+        out.append((f"seq-{int(m.group(1)):02d}", lineno))
+    if not out:
+        raise DatasetError("split file lists no sequence", path)
+    return out
+
+
+def read_pose_file(path: Path) -> np.ndarray:
+    """One ``frame-*.pose.txt``: (4, 4) float64 camera-to-world, validated."""
+    T = _parse_pose_file(path)
+    check_poses(T[None], [path])
+    return T
+
+
+def check_poses(T: np.ndarray, paths: list[Path]) -> None:
+    """Raise ``DatasetError`` naming the first file whose pose is not rigid. ``T``: (N, 4, 4)."""
+    finite = np.isfinite(T).all(axis=(1, 2))
+    for i in np.flatnonzero(~finite)[:1]:
+        raise DatasetError("NaN or inf in the pose", paths[i])
+    last = np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > ROTATION_ATOL
+    for i in np.flatnonzero(last)[:1]:
+        raise DatasetError(f"last row is {T[i, 3].tolist()}, not [0, 0, 0, 1]", paths[i])
+    dev, det = rotation_deviation(T[:, :3, :3])  # batched: one call for the whole sequence
+    for i in np.flatnonzero(det < 0)[:1]:
+        raise DatasetError(f"rotation has determinant {det[i]:.4f} (a reflection)", paths[i])
+    bad = (dev > ROTATION_ATOL) | (np.abs(det - 1) > ROTATION_ATOL)
+    for i in np.flatnonzero(bad)[:1]:
+        raise DatasetError(f"rotation is not orthonormal (max |R^T R - I| = {dev[i]:.2g}, det {det[i]:.4f})", paths[i])
+
+
+def _parse_pose_file(path: Path) -> np.ndarray:
+    text = _read_text(path)
+    rows = [r.split() for r in text.splitlines() if r.strip()]
+    if len(rows) != 4:
+        raise DatasetError(f"expected 4 rows of a 4x4 matrix, got {len(rows)}", path)
+    for i, r in enumerate(rows):
+        if len(r) != 4:
+            raise DatasetError(f"expected 4 numbers, got {len(r)}", path, _line_of(text, i))
+    try:
+        return np.array(rows, dtype=np.float64)
+    except ValueError:
+        bad = next(i for i, r in enumerate(rows) if not _all_float(r))
+        raise DatasetError("not a number in the pose matrix", path, _line_of(text, bad)) from None
+
+
+def read_sequence(seq_dir: Path, require_images: bool = True) -> Sequence:
+    """All frames of one ``seq-NN`` folder, sorted by frame number."""
+    if not seq_dir.is_dir():
+        raise DatasetError("sequence folder not found", seq_dir)
+    poses: dict[int, Path] = {}
+    colors: dict[int, Path] = {}
+    for p in seq_dir.iterdir():
+        if m := _POSE_FILE.match(p.name):
+            poses[int(m.group(1))] = p
+        elif m := _COLOR_FILE.match(p.name):
+            colors[int(m.group(1))] = p
+    orphans = sorted(set(colors) - set(poses))
+    if orphans:
+        raise DatasetError("missing pose file for an existing colour image", seq_dir / f"frame-{orphans[0]:06d}.pose.txt")
+    if not poses:
+        raise DatasetError("no frame-*.pose.txt files in the sequence folder", seq_dir)
+    ids = np.array(sorted(poses), dtype=np.int64)
+    image_paths = [colors.get(n, seq_dir / f"frame-{n:06d}.color.png") for n in ids]
+    if require_images:
+        for n, img in zip(ids, image_paths):
+            if n not in colors:
+                raise DatasetError("missing colour image", img)
+    pose_paths = [poses[n] for n in ids]
+    T = np.stack([_parse_pose_file(p) for p in pose_paths])
+    check_poses(T, pose_paths)
+    return Sequence(name=seq_dir.name, frame_ids=ids, image_paths=image_paths, poses=T)
+
+
+def read_sevenscenes(
+    root: Path,
+    scene: str,
+    split: str = "train",
+    sequences: list[str] | None = None,
+    require_images: bool = True,
+    focal: float = 525.0,
+) -> DatasetIndex:
+    """Index of one split (or of the named ``sequences``) of a 7-Scenes scene.
+
+    Args:
+        root: the folder holding the scene folders.
+        scene: scene folder name (``chess``).
+        split: ``train`` or ``test``; which split file to read.
+        sequences: folder names (``seq-03``), numbers or aliases to read
+            instead of the split file.
+        require_images: check that every frame's colour image exists.
+        focal: focal length in pixels at 640x480 when the scene declares no
+            intrinsics.
+
+    Returns:
+        A ``DatasetIndex`` whose frame ids are the frame numbers.
+    """
+    root = Path(root)
+    scene_dir = root / scene
+    if split not in SPLITS:
+        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
+    if not scene_dir.is_dir():
+        raise DatasetError("scene folder not found", scene_dir)
+    meta = DatasetMetadata.read(scene_dir)
+    if meta and meta.format != "7scenes":
+        raise DatasetError(f"declares format {meta.format!r}; read it as that kind", scene_dir / METADATA_FILE)
+    aliases = dict(meta.aliases) if meta else {}
+    # (folder, where it was named) so a missing folder is blamed on its source
+    wanted: list[tuple[str, Path | None, int | None]]
+    if sequences:
+        wanted = [(sequence_folder(n), None, None) for n in resolve_sequences(sequences, aliases, paper={})]
+    else:
+        split_path = scene_dir / SPLIT_FILES[split]
+        if split_path.is_file():
+            wanted = [(f, split_path, ln) for f, ln in read_split_file(split_path)]
+        elif scene in SEVENSCENES_SPLITS:
+            wanted = [(f"seq-{n:02d}", None, None) for n in SEVENSCENES_SPLITS[scene][split]]
+        else:
+            raise DatasetError(f"split file not found (and {scene!r} is not a published 7-Scenes scene)", split_path)
+    seqs = []
+    seen = set()
+    for folder, src, line in wanted:
+        if folder in seen:
+            raise DatasetError(f"sequence {folder} listed twice", src, line)
+        seen.add(folder)
+        if not (scene_dir / folder).is_dir():
+            if src is not None:
+                raise DatasetError(f"split names sequence folder {folder}, which does not exist", src, line)
+            raise DatasetError("sequence folder not found", scene_dir / folder)
+        seqs.append(read_sequence(scene_dir / folder, require_images))
+    intrinsics = meta.intrinsics_or(default_intrinsics(focal)) if meta else default_intrinsics(focal)
+    return DatasetIndex(
+        kind="7scenes", root=root, scene=scene, split=split, sequences=seqs, intrinsics=intrinsics,
+        aliases=aliases, metadata=asdict(meta) if meta else {},
+    )
+
+
+def load_image(path: Path) -> np.ndarray:
+    """A colour image as (H, W, 3) uint8 RGB."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError("image file not found", path)
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise DatasetError("cannot decode image", path)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def _read_text(path: Path) -> str:
+    if not path.is_file():
+        raise DatasetError("file not found", path)
+    try:
+        return path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
+
+
+def _all_float(fields: list[str]) -> bool:
+    try:
+        [float(f) for f in fields]
+    except ValueError:
+        return False
+    return True
+
+
+def _line_of(text: str, row: int) -> int:
+    """1-based line number of the ``row``-th non-blank line."""
+    seen = -1
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if line.strip():
+            seen += 1
+            if seen == row:
+                return lineno
+    return row + 1

@@ -1,0 +1,159 @@
+"""Translation normalisation statistics, and the summary behind ``atloc data inspect``.
+
+RobotCar translations are normalised with the mean and population std of
+the training split (DESIGN §4) and the statistics are stored with the run;
+7-Scenes uses mean 0, std 1 (``PoseStats.identity()``).
+
+An axis whose std is below ``MIN_STD`` metres (a trajectory at constant
+altitude, a single frame) would make normalised values inf or huge; that
+axis gets std 1 instead, so normalising it only subtracts the mean.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from atloc.data.index import DatasetIndex
+from atloc.errors import DatasetError
+
+MIN_STD = 1e-6  # metres
+
+
+@dataclass
+class PoseStats:
+    """Mean and std of positions, each (3,) float64 metres; std is never below ``MIN_STD``."""
+
+    t_mean: np.ndarray
+    t_std: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.t_mean = np.asarray(self.t_mean, dtype=np.float64).reshape(-1)
+        self.t_std = np.asarray(self.t_std, dtype=np.float64).reshape(-1)
+        if self.t_mean.shape != (3,) or self.t_std.shape != (3,):
+            raise DatasetError(f"pose statistics need 3 values each, got {self.t_mean.size} and {self.t_std.size}")
+        if not (np.isfinite(self.t_mean).all() and np.isfinite(self.t_std).all()):
+            raise DatasetError("pose statistics contain NaN or inf")
+        if (self.t_std < 0).any():
+            raise DatasetError(f"negative std in pose statistics: {self.t_std.tolist()}")
+        self.t_std = np.where(self.t_std < MIN_STD, 1.0, self.t_std)
+
+    @classmethod
+    def from_index(cls, index: DatasetIndex) -> "PoseStats":
+        """Mean and population std (ddof 0) over all frames of ``index``."""
+        t = index.positions.astype(np.float64)
+        if len(t) == 0:
+            raise DatasetError("cannot compute pose statistics of an empty index", index.scene_dir)
+        return cls(t.mean(axis=0), t.std(axis=0))
+
+    @classmethod
+    def identity(cls) -> "PoseStats":
+        """Mean 0, std 1: no normalisation (7-Scenes)."""
+        return cls(np.zeros(3), np.ones(3))
+
+    def normalize(self, t: Any) -> Any:
+        """``(t - mean) / std``. (..., 3) NumPy array or torch tensor -> same kind, same dtype for tensors."""
+        mean, std = self._like(t)
+        return (t - mean) / std
+
+    def denormalize(self, t: Any) -> Any:
+        """``t * std + mean``, the inverse of ``normalize``. (..., 3) -> (..., 3)."""
+        mean, std = self._like(t)
+        return t * std + mean
+
+    def _like(self, t: Any) -> tuple[Any, Any]:
+        if isinstance(t, torch.Tensor):
+            dtype = t.dtype if t.is_floating_point() else torch.float32
+            return (torch.as_tensor(self.t_mean, dtype=dtype, device=t.device),
+                    torch.as_tensor(self.t_std, dtype=dtype, device=t.device))
+        return self.t_mean, self.t_std
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"t_mean": self.t_mean.tolist(), "t_std": self.t_std.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PoseStats":
+        try:
+            return cls(d["t_mean"], d["t_std"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DatasetError(f"not pose statistics ({type(exc).__name__}: {exc})") from None
+
+    def save(self, path: Path) -> Path:
+        """Write JSON atomically (temp file in the same folder, then ``os.replace``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(self.to_dict(), f, indent=2)
+                f.write("\n")
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> "PoseStats":
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError("pose statistics file not found", path)
+        try:
+            return cls.from_dict(json.loads(path.read_text()))
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"not valid JSON ({exc.msg}, line {exc.lineno})", path) from None
+        except DatasetError as exc:
+            raise DatasetError(str(exc), path) from None
+
+
+# ---------------------------------------------------------------- inspect
+
+
+def summarize(index: DatasetIndex, requested: list[str] | None = None) -> dict[str, Any]:
+    """A JSON-ready summary of an index: frames per sequence, translation statistics, extent."""
+    stats = PoseStats.from_index(index)
+    t = index.positions
+    raw_std = t.std(axis=0)  # as measured, before the MIN_STD guard
+    out: dict[str, Any] = {
+        "dataset": index.kind,
+        "root": str(index.root),
+        "scene": index.scene,
+        "split": index.split,
+        "frames": len(index),
+        "dropped": index.dropped,
+        "sequences": [{"name": s.name, "frames": len(s), "dropped": s.dropped} for s in index.sequences],
+        "t_mean": stats.t_mean.tolist(),
+        "t_std": raw_std.tolist(),
+        "t_min": t.min(axis=0).tolist(),
+        "t_max": t.max(axis=0).tolist(),
+        "extent_m": float(np.linalg.norm(t.max(axis=0) - t.min(axis=0))),
+        "path_length_m": float(sum(np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1).sum()
+                                   for s in index.sequences)),
+        "intrinsics": asdict(index.intrinsics),
+        "aliases": dict(index.aliases),
+    }
+    if requested:
+        out["requested"] = list(requested)
+    return out
+
+
+def main(
+    dataset: str,
+    root: Path,
+    scene: str | None = None,
+    split: str = "train",
+    sequences: list[str] | None = None,
+    **options: Any,
+) -> dict[str, Any]:
+    """``atloc data inspect``: read a split from pose files alone and summarise it."""
+    from atloc.data.readers import open_index
+
+    index = open_index(dataset, Path(root), scene, split, sequences, require_images=False, **options)
+    return summarize(index, sequences)

@@ -1,0 +1,392 @@
+import logging
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from atloc.data.bayer import mosaic_gbrg
+from atloc.data.index import Intrinsics
+from atloc.data.robotcar import (
+    DEFAULT_INTRINSICS, InsLog, interpolate_ins, load_image, read_ins, read_robotcar, read_timestamps,
+)
+from atloc.errors import DatasetError
+from atloc.geometry import euler_zyx_to_matrix, matrix_to_quat, rotation_error_deg
+
+SEQ_A, SEQ_B = "2014-06-26-08-53-56", "2014-06-26-09-24-58"
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    return rotation_error_deg(matrix_to_quat(Ra), matrix_to_quat(Rb))
+
+
+# ---------------------------------------------------------------- synthetic scene
+
+
+def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar, helpers):
+    root, stamps = robotcar
+    idx = read_robotcar(root, "loop", "train")
+    assert [s.name for s in idx.sequences] == [SEQ_A, SEQ_B]
+    assert idx.intrinsics == DEFAULT_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
+    circle = helpers.Circle()
+    for s in idx.sequences:
+        np.testing.assert_array_equal(s.frame_ids, stamps[s.name])
+        assert s.frame_ids.dtype == np.int64
+        assert s.image_paths[3] == root / "loop" / s.name / "stereo" / "centre" / f"{stamps[s.name][3]}.png"
+        secs = (s.frame_ids - helpers.T0) / 1e6
+        # non-GOOD rows are 50 m off: the error would show if they were used
+        assert np.abs(s.poses[:, :3, 3] - circle.position(secs)).max() < 0.01
+        assert _angle_deg(s.poses[:, :3, :3], circle.rotation(secs)).max() < 0.05
+        np.testing.assert_array_equal(s.poses[:, 3], np.tile([0, 0, 0, 1.0], (len(s), 1)))
+
+
+def test_yaw_convention_is_rz_ry_rx():
+    roll, pitch, yaw = np.array([0.3, -0.1]), np.array([0.2, 0.05]), np.array([6.1, 1.0])
+    expected = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1)).as_matrix()
+    np.testing.assert_allclose(euler_zyx_to_matrix(roll, pitch, yaw), expected, atol=1e-12)
+
+
+def test_frame_at_an_ins_timestamp_gets_that_row_no_lag(tmp_path, helpers):
+    circle = helpers.Circle()
+    ins = helpers.default_ins(circle, 2.0)
+    good = ins[ins.ins_status == "INS_SOLUTION_GOOD"]
+    # images exactly at three GOOD rows and one in between
+    rows = good.iloc[[3, 20, 40]]
+    image_s = np.sort(np.r_[(rows.timestamp.to_numpy() - helpers.T0) / 1e6, 0.5111])
+    helpers.write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
+    written = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv").set_index("timestamp")  # as rounded on disk
+    for _, row in written.loc[rows.timestamp].reset_index().iterrows():
+        i = int(np.flatnonzero(seq.frame_ids == row.timestamp)[0])
+        np.testing.assert_allclose(seq.poses[i, :3, 3], [row.northing, row.easting, row.altitude], atol=1e-9)
+        R = euler_zyx_to_matrix(*(np.array([row[c]]) for c in ("roll", "pitch", "yaw")))[0]
+        np.testing.assert_allclose(seq.poses[i, :3, :3], R, atol=1e-9)
+
+
+def test_interpolation_at_ins_timestamps_reproduces_the_rows(robotcar):
+    root, _ = robotcar
+    ins = read_ins(root / "loop" / SEQ_A / "gps" / "ins.csv")
+    poses, keep = interpolate_ins(ins, ins.timestamps)
+    assert keep.all()
+    np.testing.assert_allclose(poses[:, :3, 3], ins.positions, atol=1e-9)
+    np.testing.assert_allclose(poses[:, :3, :3], ins.rotations, atol=1e-9)
+
+
+def _two_row_log(p0, p1, R0, R1, dt_us: int) -> InsLog:
+    return InsLog(
+        path=None, timestamps=np.array([1_000_000, 1_000_000 + dt_us], np.int64),
+        positions=np.stack([p0, p1]), velocities=np.zeros((2, 3)), rotations=np.stack([R0, R1]),
+        lines=np.array([2, 3]), rows=2,
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    p=st.lists(st.floats(-1e3, 1e3), min_size=6, max_size=6),
+    q=st.lists(st.floats(-1, 1), min_size=8, max_size=8).filter(
+        lambda v: np.linalg.norm(v[:4]) > 0.1 and np.linalg.norm(v[4:]) > 0.1),
+    frac=st.floats(0, 1),
+    dt_us=st.integers(1_000, 4_000_000),
+)
+def test_interpolation_between_two_good_rows_lies_on_the_segment(p, q, frac, dt_us):
+    p0, p1 = np.array(p[:3]), np.array(p[3:])
+    R0, R1 = Rotation.from_quat(q[:4]).as_matrix(), Rotation.from_quat(q[4:]).as_matrix()
+    log = _two_row_log(p0, p1, R0, R1, dt_us)
+    t = log.timestamps[0] + int(round(frac * dt_us))
+    s = (t - log.timestamps[0]) / dt_us
+    poses, keep = interpolate_ins(log, np.array([t]))
+    assert keep.all()
+    np.testing.assert_allclose(poses[0, :3, 3], p0 + s * (p1 - p0), atol=1e-6)
+    # slerp: the rotation splits the angle from R0 to R1 in proportion s : 1 - s
+    total = _angle_deg(R0, R1)
+    assert abs(_angle_deg(R0, poses[0, :3, :3]) - s * total) < 1e-4
+    assert abs(_angle_deg(poses[0, :3, :3], R1) - (1 - s) * total) < 1e-4
+
+
+# ---------------------------------------------------------------- coverage policy
+
+
+def test_ends_are_extrapolated_within_tolerance_else_dropped(tmp_path, helpers, caplog):
+    circle = helpers.Circle()
+    ins = helpers.make_ins(circle, np.arange(1.0, 3.0 + 1e-9, 0.02))  # all GOOD, from 1 s to 3 s
+    image_s = np.array([-0.5, 0.988, 1.5, 2.5, 3.4, 4.2])  # 1.5 s before, 12 ms before, inside, 0.4 s after, 1.2 s after
+    helpers.write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
+    ins = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv")  # as rounded on disk
+    with caplog.at_level(logging.WARNING, logger="atloc.data.robotcar"):
+        seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
+    assert len(seq) == 4 and seq.dropped == 2
+    np.testing.assert_array_equal(seq.frame_ids, helpers.T0 + np.round(image_s[1:5] * 1e6).astype(np.int64))
+    first, last = ins.iloc[0], ins.iloc[-1]
+    v0 = np.array([first.velocity_north, first.velocity_east, -first.velocity_down])
+    p0 = np.array([first.northing, first.easting, first.altitude])
+    np.testing.assert_allclose(seq.poses[0, :3, 3], p0 - 0.012 * v0, atol=1e-6)
+    R0 = euler_zyx_to_matrix(*(np.array([first[c]]) for c in ("roll", "pitch", "yaw")))[0]
+    np.testing.assert_allclose(seq.poses[0, :3, :3], R0, atol=1e-9)
+    v1 = np.array([last.velocity_north, last.velocity_east, -last.velocity_down])
+    np.testing.assert_allclose(seq.poses[3, :3, 3], np.array([last.northing, last.easting, last.altitude]) + 0.4 * v1, atol=1e-6)
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "2 of 6 frames dropped" in warnings[0].getMessage()
+    # a wider tolerance keeps them all
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, max_extrapolation_s=2.0).sequences[0]
+    assert len(seq) == 6 and seq.dropped == 0
+
+
+def test_frames_in_a_long_gap_between_good_rows_are_dropped(tmp_path, helpers):
+    circle = helpers.Circle()
+    times = np.arange(0.0, 12.0 + 1e-9, 0.02)
+    bad = (times > 3.0) & (times < 9.0)  # GOOD rows 6 s apart
+    helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.arange(0.01, 12.0, 0.0625), helpers.make_ins(circle, times, bad),
+                                    images=False)
+    stamps = read_timestamps(tmp_path / "s" / "a" / "stereo.timestamps")
+    in_gap = ((stamps - helpers.T0) / 1e6 > 3.0) & ((stamps - helpers.T0) / 1e6 < 9.0)
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
+    assert seq.dropped == in_gap.sum() > 0 and len(seq) + seq.dropped == len(stamps)
+    np.testing.assert_array_equal(seq.frame_ids, stamps[~in_gap])
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, max_gap_s=7.0).sequences[0]
+    assert seq.dropped == 0 and len(seq) == len(stamps)
+
+
+def test_no_frame_in_coverage_is_an_error(tmp_path, helpers):
+    ins = helpers.make_ins(helpers.Circle(), np.arange(10.0, 11.0, 0.02))
+    helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.array([0.0, 0.1]), ins, images=False)
+    helpers.raises(tmp_path / "s" / "a" / "stereo.timestamps", read_robotcar, tmp_path, "s", sequences=["a"],
+                   require_images=False)
+
+
+# ---------------------------------------------------------------- splits, aliases, metadata
+
+
+def test_split_files_with_comments_and_aliases(tmp_path, helpers):
+    helpers.write_robotcar_scene(tmp_path, "street", sequences=("t1", "t2", "q1"), images=False,
+                                 split_files={"train": ["t1", "t2"], "test": ["LOOP1"]})
+    k = {"fx": 120.0, "fy": 120.0, "cx": 80.0, "cy": 60.0, "width": 160, "height": 120}
+    helpers.write_metadata(tmp_path / "street", "robotcar", aliases={"LOOP1": "q1", "LOOP2": "t2"}, intrinsics=k)
+    train = read_robotcar(tmp_path, "street", "train", require_images=False)
+    assert [s.name for s in train.sequences] == ["t1", "t2"] and train.intrinsics == Intrinsics(**k)
+    test = read_robotcar(tmp_path, "street", "test", require_images=False)
+    assert [s.name for s in test.sequences] == ["q1"]
+    assert test.aliases["LOOP1"] == "q1" and test.aliases["FULL1"] == "2014-12-09-13-21-02"
+    assert [s.name for s in read_robotcar(tmp_path, "street", sequences=["LOOP2"], require_images=False).sequences] == ["t2"]
+
+
+def test_paper_split_resolves_dataset_aliases_when_no_split_file(tmp_path, helpers):
+    # a generated "loop" scene without split files: the paper's test split is LOOP1, LOOP2
+    helpers.write_robotcar_scene(tmp_path, "loop", sequences=("gen-a", "gen-b"), images=False)
+    helpers.write_metadata(tmp_path / "loop", "robotcar", aliases={"LOOP1": "gen-b", "LOOP2": "gen-a"})
+    idx = read_robotcar(tmp_path, "loop", "test", require_images=False)
+    assert [s.name for s in idx.sequences] == ["gen-b", "gen-a"]
+
+
+def test_missing_split_file_for_a_scene_without_paper_split(tmp_path, helpers):
+    helpers.write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False)
+    helpers.raises(tmp_path / "street" / "train_split.txt", read_robotcar, tmp_path, "street", require_images=False)
+
+
+def test_split_naming_an_absent_sequence_and_empty_split(tmp_path, helpers):
+    helpers.write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False,
+                                 split_files={"train": ["a", "b"], "test": []})
+    split = tmp_path / "street" / "train_split.txt"
+    assert "b" in helpers.raises(split, read_robotcar, tmp_path, "street", require_images=False, line=3)
+    helpers.raises(tmp_path / "street" / "test_split.txt", read_robotcar, tmp_path, "street", "test", require_images=False)
+    msg = helpers.raises(tmp_path / "street" / "2014-06-23-15-41-25", read_robotcar, tmp_path, "street",
+                         sequences=["LOOP1"], require_images=False)
+    assert "LOOP1" in msg
+
+
+# ---------------------------------------------------------------- bad input, at index construction
+
+
+def test_missing_image_when_required(robotcar):
+    root, stamps = robotcar
+    img = root / "loop" / SEQ_B / "stereo" / "centre" / f"{stamps[SEQ_B][5]}.png"
+    img.unlink()
+    read_robotcar(root, "loop", require_images=False)
+    with pytest.raises(DatasetError, match=str(img)):
+        read_robotcar(root, "loop")
+
+
+def _ins_path(root):
+    return root / "loop" / SEQ_A / "gps" / "ins.csv"
+
+
+def _edit_ins_lines(path, fn):
+    lines = path.read_text().splitlines()
+    fn(lines)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_ins_missing_columns(robotcar, helpers):
+    root, _ = robotcar
+    path = _ins_path(root)
+    pd.read_csv(path).drop(columns=["yaw", "velocity_east"]).to_csv(path, index=False)
+    msg = helpers.raises(path, read_robotcar, root, "loop", line=1)
+    assert "yaw" in msg and "velocity_east" in msg
+
+
+def test_ins_without_good_rows(robotcar, helpers):
+    root, _ = robotcar
+    path = _ins_path(root)
+    df = pd.read_csv(path)
+    df["ins_status"] = "INS_BAD_GPS_AGREEMENT"
+    df.to_csv(path, index=False)
+    assert "INS_SOLUTION_GOOD" in helpers.raises(path, read_robotcar, root, "loop")
+
+
+@pytest.mark.parametrize(
+    "edit, line, why",
+    [
+        (lambda L: L.__setitem__(4, L[4] + ",extra"), 5, "fields"),
+        (lambda L: L.__setitem__(6, ",".join(L[6].split(",")[:-1])), 7, "fields"),
+        (lambda L: L.__setitem__(8, L[8].replace(L[8].split(",")[5], "north", 1)), 9, "not a number"),
+        (lambda L: L.__setitem__(3, L[3].replace(L[3].split(",")[0], "12x4", 1)), 4, "not a number"),
+        (lambda L: L.insert(10, ""), 11, "blank"),
+        (lambda L: L.__setitem__(12, L[12].replace(L[12].split(",")[-1], "nan")), 13, "NaN"),
+        (lambda L: L.__setitem__(20, L[19]), 21, "strictly increasing"),
+    ],
+)
+def test_malformed_ins_rows(robotcar, helpers, edit, line, why):
+    root, _ = robotcar
+    path = _ins_path(root)
+    _edit_ins_lines(path, edit)
+    assert why in helpers.raises(path, read_robotcar, root, "loop", line=line)
+
+
+def test_nan_in_a_non_good_row_is_tolerated(robotcar):
+    root, _ = robotcar
+    path = _ins_path(root)
+    df = pd.read_csv(path)
+    bad = df.index[df.ins_status != "INS_SOLUTION_GOOD"][0]
+    df.loc[bad, "yaw"] = np.nan
+    df.to_csv(path, index=False)
+    read_robotcar(root, "loop")
+
+
+@pytest.mark.parametrize(
+    "edit, line, why",
+    [
+        (lambda L: L.__setitem__(4, L[3]), 5, "strictly increasing"),
+        (lambda L: L.__setitem__(6, L[4]), 7, "strictly increasing"),
+        (lambda L: L.__setitem__(2, L[2] + " 7"), 3, "fields"),
+        (lambda L: L.__setitem__(2, "14037728x 1"), 3, "integer"),
+    ],
+)
+def test_bad_stereo_timestamps(robotcar, helpers, edit, line, why):
+    root, _ = robotcar
+    path = root / "loop" / SEQ_B / "stereo.timestamps"
+    _edit_ins_lines(path, edit)
+    assert why in helpers.raises(path, read_robotcar, root, "loop", line=line)
+
+
+def test_missing_ins_and_timestamps(robotcar, helpers):
+    root, _ = robotcar
+    _ins_path(root).unlink()
+    helpers.raises(_ins_path(root), read_robotcar, root, "loop")
+    (root / "loop" / SEQ_B / "stereo.timestamps").unlink()
+    helpers.raises(root / "loop" / SEQ_B / "stereo.timestamps", read_robotcar, root, "loop", sequences=[SEQ_B])
+
+
+# ---------------------------------------------------------------- images
+
+
+def test_load_image_demosaics_gbrg(robotcar):
+    root, stamps = robotcar
+    img = load_image(root / "loop" / SEQ_A / "stereo" / "centre" / f"{stamps[SEQ_A][0]}.png")
+    assert img.shape == (6, 8, 3) and img.dtype == np.uint8
+    assert tuple(img[2, 3]) == (200, 100, 30)
+
+
+def test_load_image_uint16_is_scaled(tmp_path):
+    rgb = np.zeros((8, 8, 3), np.uint16)
+    rgb[:] = (257 * 200, 257 * 100, 257 * 30)
+    raw = mosaic_gbrg(rgb)
+    cv2.imwrite(str(tmp_path / "x.png"), raw)
+    img = load_image(tmp_path / "x.png")
+    assert img.dtype == np.uint8 and tuple(img[3, 3]) == (200, 100, 30)
+
+
+def test_load_image_errors(tmp_path, helpers):
+    colour = tmp_path / "colour.png"
+    cv2.imwrite(str(colour), np.zeros((4, 4, 3), np.uint8))
+    assert "single-channel" in helpers.raises(colour, load_image, colour)
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00garbage")
+    helpers.raises(corrupt, load_image, corrupt)
+    helpers.raises(tmp_path / "absent.png", load_image, tmp_path / "absent.png")
+
+
+# ---------------------------------------------------------------- the real LOOP files
+
+
+@pytest.fixture(scope="module")
+def real_index(real_robotcar_root):
+    return read_robotcar(real_robotcar_root, "loop", "train", require_images=False)
+
+
+def test_real_frame_counts(real_index, real_robotcar_root, helpers):
+    assert [s.name for s in real_index.sequences] == list(helpers.REAL_LOOP_TRAIN)
+    for s in real_index.sequences:
+        lines = read_timestamps(real_robotcar_root / "loop" / s.name / "stereo.timestamps")
+        assert len(lines) == helpers.REAL_LOOP_TRAIN[s.name]
+        assert len(s) + s.dropped == len(lines)
+        # the default policy keeps every frame of the two training sequences
+        assert s.dropped == 0
+        np.testing.assert_array_equal(s.frame_ids, lines)
+
+
+def test_real_trajectory_is_continuous(real_index, real_robotcar_root):
+    for s in real_index.sequences:
+        ins = read_ins(real_robotcar_root / "loop" / s.name / "gps" / "ins.csv")
+        dt = np.diff(s.frame_ids) / 1e6
+        v_max = np.linalg.norm(ins.velocities, axis=1).max()
+        # The INS positions themselves jump by up to ~0.4 m between 50 Hz rows
+        # (GPS corrections) beyond what its speed explains; allow that once.
+        ins_step = np.linalg.norm(np.diff(ins.positions, axis=0), axis=1)
+        jitter = (ins_step - v_max * np.diff(ins.timestamps) / 1e6).max()
+        assert 0 < jitter < 1.0
+        step = np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1)
+        assert (step <= 1.2 * v_max * dt + jitter).all(), (step / dt).max()
+        # and never farther than the INS path between the two image times
+        cum = np.r_[0, np.cumsum(ins_step)]
+        path = np.interp(s.frame_ids[1:], ins.timestamps, cum) - np.interp(s.frame_ids[:-1], ins.timestamps, cum)
+        inside = (s.frame_ids[:-1] >= ins.timestamps[0]) & (s.frame_ids[1:] <= ins.timestamps[-1])
+        assert (step[inside] <= path[inside] + 1e-6).all()
+        # the angular rate between consecutive GOOD rows bounds the frames' rotation changes
+        ins_rate = _angle_deg(ins.rotations[:-1], ins.rotations[1:]) / (np.diff(ins.timestamps) / 1e6)
+        turn = _angle_deg(s.poses[:-1, :3, :3], s.poses[1:, :3, :3])
+        assert (turn <= 1.2 * ins_rate.max() * dt + 0.01).all()
+        assert turn.max() < 5.0  # degrees per frame; a yaw wrap or mis-index would be far larger
+
+
+def test_real_interpolation_reproduces_ins_rows(real_robotcar_root):
+    ins = read_ins(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
+    df = pd.read_csv(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
+    good = df[df.ins_status == "INS_SOLUTION_GOOD"]
+    assert len(ins) == len(good) == 9417 and ins.rows == 10219
+    poses, keep = interpolate_ins(ins, good.timestamp.to_numpy())
+    assert keep.all()
+    np.testing.assert_allclose(poses[:, :3, 3], good[["northing", "easting", "altitude"]].to_numpy(), atol=1e-6)
+    R = euler_zyx_to_matrix(*(good[c].to_numpy(copy=True) for c in ("roll", "pitch", "yaw")))
+    np.testing.assert_allclose(poses[:, :3, :3], R, atol=1e-9)
+
+
+def test_real_images_have_the_pose_of_their_own_timestamp(real_index, real_robotcar_root):
+    """No one-frame lag: frame i matches an independent interpolation at line i of stereo.timestamps."""
+    for s in real_index.sequences:
+        stamps = read_timestamps(real_robotcar_root / "loop" / s.name / "stereo.timestamps")
+        df = pd.read_csv(real_robotcar_root / "loop" / s.name / "gps" / "ins.csv")
+        g = df[df.ins_status == "INS_SOLUTION_GOOD"]
+        inside = (stamps >= g.timestamp.iloc[0]) & (stamps <= g.timestamp.iloc[-1])
+        own = np.stack([np.interp(stamps, g.timestamp, g[c]) for c in ("northing", "easting", "altitude")], 1)
+        err = np.linalg.norm(s.poses[:, :3, 3] - own, axis=1)[inside]
+        assert err.max() < 1e-6
+        lagged = np.linalg.norm(s.poses[1:, :3, 3] - own[:-1], axis=1)[inside[1:]]
+        assert np.median(lagged) > 0.05  # a lag would be visible: the car moves ~0.3 m per frame
+    # one sequence's first image is 12 ms before its first INS row: kept, extrapolated
+    a = real_index.sequences[0]
+    ins = read_ins(real_robotcar_root / "loop" / a.name / "gps" / "ins.csv")
+    lead = (ins.timestamps[0] - a.frame_ids[0]) / 1e6
+    assert 0.012 < lead < 0.0122
+    np.testing.assert_allclose(a.poses[0, :3, 3], ins.positions[0] - lead * ins.velocities[0], atol=1e-9)
