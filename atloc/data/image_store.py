@@ -1,0 +1,161 @@
+"""A cached store of pre-resized uint8 images, memory-mapped, one file per dataset split.
+
+Decoding PNGs (and demosaicing RobotCar's Bayer images) and resizing them
+costs milliseconds per frame; on 2 cores shared with the model that would be
+the bottleneck. So every image of an index is decoded once, resized so its
+short side is ``resize`` pixels, and kept in one ``(N, H, W, 3)`` uint8
+``.npy`` file that training reads with a memory map.
+
+The file name is a hash of everything the content depends on: the image
+paths with their sizes and modification times, the resize, the image
+loader and a format version. A changed dataset therefore gets a new key and
+is never served stale. Files are written to a temporary name and renamed, so
+an interrupted build leaves no half-written store behind. Building decodes
+every image, so a corrupt PNG fails here, at dataset construction.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from atloc.data.index import DatasetIndex
+from atloc.errors import DatasetError
+
+log = logging.getLogger(__name__)
+
+#: Bump when the stored content for the same inputs changes.
+STORE_VERSION = 1
+
+ImageLoader = Callable[[Path], np.ndarray]
+
+
+def default_cache_dir() -> Path:
+    """``$ATLOC_CACHE_DIR``, else ``$XDG_CACHE_HOME/atloc`` (``~/.cache/atloc``)."""
+    if os.environ.get("ATLOC_CACHE_DIR"):
+        return Path(os.environ["ATLOC_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "atloc"
+
+
+def image_loader(kind: str) -> ImageLoader:
+    """The reader's ``load_image`` for a dataset kind: RGB uint8 (H, W, 3)."""
+    if kind == "7scenes":
+        from atloc.data.sevenscenes import load_image
+    elif kind == "robotcar":
+        from atloc.data.robotcar import load_image
+    else:
+        raise DatasetError(f"unknown dataset kind {kind!r}; valid: 7scenes, robotcar")
+    return load_image
+
+
+def resized_shape(height: int, width: int, short_side: int) -> tuple[int, int]:
+    """(H, W) after scaling so that the shorter side is ``short_side``, keeping the aspect ratio."""
+    scale = short_side / min(height, width)
+    return max(short_side, round(height * scale)), max(short_side, round(width * scale))
+
+
+def resize_short_side(image: np.ndarray, short_side: int) -> np.ndarray:
+    """Resize (H, W, 3) so its short side is ``short_side``; INTER_AREA when shrinking."""
+    h, w = image.shape[:2]
+    nh, nw = resized_shape(h, w, short_side)
+    if (nh, nw) == (h, w):
+        return image
+    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
+    return cv2.resize(image, (nw, nh), interpolation=interp)
+
+
+def store_key(paths: list[Path], short_side: int, loader_name: str) -> str:
+    """Hash of the inputs the stored pixels depend on. Raises DatasetError for a missing image."""
+    h = hashlib.sha256()
+    h.update(f"v{STORE_VERSION}|{short_side}|{loader_name}|{len(paths)}\n".encode())
+    for p in paths:
+        try:
+            st = os.stat(p)
+        except FileNotFoundError:
+            raise DatasetError("image file missing", p) from None
+        h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:24]
+
+
+class ImageStore:
+    """Resized uint8 images of one index: ``store[i]`` is (H, W, 3) RGB, a memory-mapped view."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.images = np.load(self.path, mmap_mode="r")
+        meta_path = self.path.with_suffix(".json")
+        self.meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+
+    def __len__(self) -> int:
+        return self.images.shape[0]
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self.images[i]
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(H, W) of every stored image."""
+        return tuple(self.images.shape[1:3])
+
+    @classmethod
+    def for_index(cls, index: DatasetIndex, short_side: int, cache_dir: Path | None = None,
+                  loader: ImageLoader | None = None, threads: int = 2, progress: bool = True) -> "ImageStore":
+        """Open the store of ``index`` at ``short_side``, building it first if it is absent or stale."""
+        loader = loader or image_loader(index.kind)
+        loader_name = f"{getattr(loader, '__module__', '')}.{getattr(loader, '__qualname__', repr(loader))}"
+        paths = index.image_paths
+        if not paths:
+            raise DatasetError("no frames to store", index.scene_dir)
+        key = store_key(paths, short_side, loader_name)
+        cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        path = cache_dir / f"{index.kind}-{index.scene}-{index.split}-{short_side}-{key}.npy"
+        if not path.is_file():
+            build_store(path, paths, short_side, loader, threads=threads, progress=progress,
+                        meta={"kind": index.kind, "root": str(index.root), "scene": index.scene,
+                              "split": index.split, "short_side": short_side, "frames": len(paths),
+                              "loader": loader_name, "version": STORE_VERSION})
+        else:
+            log.debug("image store hit: %s", path)
+        return cls(path)
+
+
+def build_store(path: Path, paths: list[Path], short_side: int, loader: ImageLoader, threads: int = 2,
+                progress: bool = True, meta: dict | None = None) -> None:
+    """Decode, resize and write all images to ``path`` (.npy) atomically, with a .json beside it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    first = loader(paths[0])
+    h, w = resized_shape(*first.shape[:2], short_side)
+    native = first.shape[:2]
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(paths), h, w, 3))
+
+    def work(i: int) -> None:
+        image = first if i == 0 else loader(paths[i])
+        if image.shape[:2] != native or image.ndim != 3 or image.shape[2] != 3:
+            raise DatasetError(f"image is {image.shape}, the first image of the split is {native + (3,)}", paths[i])
+        out[i] = resize_short_side(image, short_side)
+
+    try:
+        # cv2 decoding and resizing release the GIL, so threads overlap
+        with ThreadPoolExecutor(max(1, threads)) as pool:
+            list(tqdm(pool.map(work, range(len(paths))), total=len(paths), disable=not progress,
+                      desc=f"caching images at {short_side}px", unit="img", leave=False))
+        out.flush()
+        del out
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    meta_tmp = path.with_suffix(".json.tmp")
+    meta_tmp.write_text(json.dumps({**(meta or {}), "shape": [len(paths), h, w, 3]}, indent=2) + "\n")
+    os.replace(meta_tmp, path.with_suffix(".json"))
+    log.info("cached %d images (%dx%d) in %s", len(paths), w, h, path)
