@@ -1,0 +1,28 @@
+"""``atloc eval RUN``: metrics, per-frame predictions and trajectory plots of a trained run."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def run(args: argparse.Namespace) -> int:
+    from atloc.evaluate import evaluate_run, format_table
+
+    metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
+                           batch_size=args.batch_size, workers=args.workers)
+    print(format_table(metrics, f"{metrics['model']} ({args.run}, epoch {metrics['checkpoint_epoch']}, "
+                                f"{metrics['split']} split)"))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("eval", help="evaluate a trained run: metrics.json, predictions/, trajectory plots")
+    p.add_argument("run", type=Path, help="run directory (from atloc train)")
+    p.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
+    p.add_argument("--seq", nargs="+", default=None, metavar="NAME",
+                   help="sequences or aliases (LOOP1, ...) instead of the split")
+    p.add_argument("--checkpoint", default="best", help="best, last or a checkpoint path (default: best)")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--workers", type=int, default=1)
+    p.set_defaults(func=run)

@@ -1,0 +1,184 @@
+"""Predictions, pose errors and the metrics of a run (DESIGN §5).
+
+Per frame: position error ``|t_hat - t|_2`` in metres after un-normalising,
+rotation error ``2 arccos |<q_hat, q>|`` in degrees. Reported per sequence
+and overall: median and mean of both, and the error of always predicting the
+training mean position (``baseline_median_t_m``), which says whether a model
+localises at all.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from atloc.data.index import DatasetIndex
+from atloc.data.stats import PoseStats
+from atloc.data.transforms import ImageNormalizer
+from atloc.device import autocast
+from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
+
+
+@torch.no_grad()
+def predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
+            device: torch.device, progress: bool = False, desc: str = "predicting") -> np.ndarray:
+    """Network outputs for every sample of ``loader``, in order. -> (N, 6) float32, normalised units."""
+    was_training = model.training
+    model.eval()
+    out = []
+    for batch in tqdm(loader, disable=not progress, desc=desc, unit="batch", leave=False):
+        x = normalizer(batch["image"].to(device, non_blocking=True))
+        with autocast(precision, device):
+            out.append(model(x).float().cpu())
+    model.train(was_training)
+    return torch.cat(out).numpy() if out else np.zeros((0, 6), np.float32)
+
+
+@dataclass
+class FramePoses:
+    """Ground-truth and predicted poses of N frames, metres and unit quaternions (u >= 0)."""
+
+    t_true: np.ndarray  # (N, 3)
+    q_true: np.ndarray  # (N, 4)
+    t_pred: np.ndarray  # (N, 3)
+    q_pred: np.ndarray  # (N, 4)
+
+    @classmethod
+    def from_outputs(cls, outputs: np.ndarray, index: DatasetIndex, stats: PoseStats) -> "FramePoses":
+        """From network outputs (N, 6) and the index they were predicted for."""
+        poses = index.poses
+        return cls(poses[:, :3, 3], matrix_to_quat(poses[:, :3, :3]),
+                   stats.denormalize(outputs[:, :3].astype(np.float64)),
+                   quat_hemisphere(qexp(outputs[:, 3:].astype(np.float64))))
+
+    @property
+    def t_error_m(self) -> np.ndarray:
+        return position_error(self.t_pred, self.t_true)
+
+    @property
+    def r_error_deg(self) -> np.ndarray:
+        return rotation_error_deg(self.q_pred, self.q_true)
+
+
+def summarize_errors(t_err: np.ndarray, r_err: np.ndarray) -> dict:
+    """``frames, median_t_m, mean_t_m, median_r_deg, mean_r_deg`` of per-frame errors."""
+    if len(t_err) == 0:
+        return {"frames": 0, "median_t_m": None, "mean_t_m": None, "median_r_deg": None, "mean_r_deg": None}
+    return {"frames": int(len(t_err)), "median_t_m": float(np.median(t_err)), "mean_t_m": float(np.mean(t_err)),
+            "median_r_deg": float(np.median(r_err)), "mean_r_deg": float(np.mean(r_err))}
+
+
+def sequence_metrics(poses: FramePoses, index: DatasetIndex, train_mean_m: np.ndarray) -> dict:
+    """Metrics per sequence and ``overall``, each with the mean-position baseline."""
+    t_err, r_err = poses.t_error_m, poses.r_error_deg
+    baseline = position_error(np.broadcast_to(train_mean_m, poses.t_true.shape), poses.t_true)
+    seq_of = index.sequence_index
+    result = {"sequences": {}, "overall": {}}
+    for i, seq in enumerate(index.sequences):
+        m = seq_of == i
+        result["sequences"][seq.name] = {**summarize_errors(t_err[m], r_err[m]),
+                                         "baseline_median_t_m": float(np.median(baseline[m])) if m.any() else None}
+    result["overall"] = {**summarize_errors(t_err, r_err),
+                         "baseline_median_t_m": float(np.median(baseline)) if len(baseline) else None}
+    return result
+
+
+def write_predictions_csv(path: Path, poses: FramePoses, frame_ids: np.ndarray, id_name: str) -> None:
+    """One row per frame: id, true and predicted position and quaternion (w x y z), both errors."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with tmp.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([id_name, "tx", "ty", "tz", "qw", "qx", "qy", "qz",
+                    "tx_pred", "ty_pred", "tz_pred", "qw_pred", "qx_pred", "qy_pred", "qz_pred",
+                    "t_error_m", "r_error_deg"])
+        t_err, r_err = poses.t_error_m, poses.r_error_deg
+        for i in range(len(frame_ids)):
+            w.writerow([int(frame_ids[i]), *np.round(poses.t_true[i], 6), *np.round(poses.q_true[i], 8),
+                        *np.round(poses.t_pred[i], 6), *np.round(poses.q_pred[i], 8),
+                        round(float(t_err[i]), 6), round(float(r_err[i]), 6)])
+    os.replace(tmp, path)
+
+
+def read_predictions_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a predictions CSV as arrays (the id column under its own name)."""
+    with Path(path).open() as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], np.array(rows[1:], dtype=np.float64).reshape(-1, len(rows[0]))
+    return {name: body[:, i] for i, name in enumerate(header)}
+
+
+def format_table(metrics: dict, title: str = "") -> str:
+    """The paper's layout: per sequence mean and median position / rotation error, then the baseline."""
+    lines = []
+    if title:
+        lines.append(title)
+    header = f"{'sequence':24s} {'frames':>6s}  {'mean':>16s}  {'median':>16s}  {'mean-position baseline':>22s}"
+    lines += [header, "-" * len(header)]
+
+    def row(name, m):
+        if not m["frames"]:
+            return f"{name:24s} {0:6d}"
+        return (f"{name:24s} {m['frames']:6d}  {m['mean_t_m']:7.2f} m {m['mean_r_deg']:6.2f}°  "
+                f"{m['median_t_m']:7.2f} m {m['median_r_deg']:6.2f}°  {m['baseline_median_t_m']:20.2f} m")
+
+    for name, m in metrics["sequences"].items():
+        lines.append(row(f"{m['alias']} {name}" if m.get("alias") else name, m))
+    lines.append(row("overall", metrics["overall"]))
+    return "\n".join(lines)
+
+
+def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "best",
+                 batch_size: int = 32, workers: int = 1, progress: bool = True) -> dict:
+    """``atloc eval``: predict every frame of the split (or sequences), write metrics, CSVs and plots.
+
+    Returns the metrics dict written to ``<run>/metrics.json``.
+    """
+    import json
+
+    from atloc.data.image_store import ImageStore
+    from atloc.device import default_device, resolve_precision
+    from atloc.plots import plot_trajectory
+    from atloc.runs import RunDir, RunStats, eval_loader, load_run_model, make_dataset, open_split
+
+    run_dir = RunDir(run)
+    run_dir.ensure_writable()
+    model, cfg, ck = load_run_model(run_dir.path, checkpoint)
+    stats = RunStats.load(run_dir.stats)
+    index = open_split(cfg.data, split, sequences)
+    store = ImageStore.for_index(index, cfg.data.resize, cfg.data.cache_dir, progress=progress)
+    dataset = make_dataset(index, store, stats, cfg.data, train=False)
+    device = default_device()
+    precision = resolve_precision(cfg.precision, device)
+    model = model.to(device).to(memory_format=torch.channels_last)
+    normalizer = ImageNormalizer(stats.image).to(device)
+    outputs = predict(model, eval_loader(dataset, batch_size, workers), normalizer, precision, device,
+                      progress=progress, desc=f"evaluating {run_dir.path.name}")
+    poses = FramePoses.from_outputs(outputs, index, stats.pose)
+    metrics = sequence_metrics(poses, index, stats.train_mean_m)
+    metrics.update(model=cfg.model, checkpoint_epoch=int(ck["epoch"]) + 1, split=split,
+                   precision=precision, dataset=index.kind, scene=index.scene)
+    folder_alias = {folder: alias for alias, folder in index.aliases.items()}
+    for name, s in metrics["sequences"].items():
+        s["alias"] = folder_alias.get(name)
+    seq_of = index.sequence_index
+    id_name = "timestamp" if index.kind == "robotcar" else "frame"
+    for i, seq in enumerate(index.sequences):
+        m = seq_of == i
+        part = FramePoses(poses.t_true[m], poses.q_true[m], poses.t_pred[m], poses.q_pred[m])
+        write_predictions_csv(run_dir.predictions / f"{seq.name}.csv", part, seq.frame_ids, id_name)
+        s = metrics["sequences"][seq.name]
+        plot_trajectory(run_dir.trajectory_plot(seq.name), part.t_true, part.t_pred, index.kind,
+                        f"{cfg.model} on {seq.name}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
+    tmp = run_dir.metrics.with_suffix(".tmp")
+    tmp.write_text(json.dumps(metrics, indent=2) + "\n")
+    tmp.replace(run_dir.metrics)
+    return metrics

@@ -1,0 +1,49 @@
+"""Plots saved next to the numbers they show (matplotlib, Agg backend, no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def top_view_axes(kind: str, positions: np.ndarray) -> tuple[int, int, str, str]:
+    """Which two position axes to plot, as a right-handed top view, with their labels.
+
+    RobotCar positions are (northing, easting, altitude): plot east right,
+    north up. 7-Scenes has no fixed up axis: plot the two axes the
+    ground-truth path spreads over most, in increasing index order.
+    """
+    if kind == "robotcar":
+        return 1, 0, "easting (m)", "northing (m)"
+    spread = positions.std(axis=0)
+    a, b = sorted(np.argsort(spread)[-2:])
+    names = "xyz"
+    return int(a), int(b), f"{names[a]} (m)", f"{names[b]} (m)"
+
+
+def plot_trajectory(path: Path, t_true: np.ndarray, t_pred: np.ndarray, kind: str, title: str) -> Path:
+    """Ground truth black, prediction red, start marked; axes in metres. (N, 3) x2 -> the PNG path."""
+    ax_x, ax_y, label_x, label_y = top_view_axes(kind, t_true)
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    ax.plot(t_true[:, ax_x], t_true[:, ax_y], "k-", lw=1.5, label="ground truth")
+    ax.plot(t_pred[:, ax_x], t_pred[:, ax_y], "r.", ms=3, alpha=0.7, label="prediction")
+    ax.plot(t_true[0, ax_x], t_true[0, ax_y], "g^", ms=10, label="start")
+    ax.set_xlabel(label_x)
+    ax.set_ylabel(label_y)
+    ax.set_title(title)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

@@ -1,0 +1,75 @@
+"""Run checkpoints: written atomically, readable with ``torch.load(weights_only=True)``.
+
+A checkpoint holds only tensors, numbers, strings, lists and dicts, so it
+loads without unpickling code. Key names extend the original release's
+(``model_state_dict``, ``optim_state_dict``, ``criterion_state_dict``,
+``epoch``), so ``atloc.models.load_original_checkpoint`` reads ours too.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from atloc.errors import CheckpointError
+
+FORMAT = "atloc-run-checkpoint/1"
+
+
+def rng_state() -> dict:
+    """Every RNG the training touches, as weights_only-loadable values."""
+    np_state = np.random.get_state()
+    state = {
+        "torch": torch.get_rng_state(),
+        "python": list(random.getstate()[1]) + [random.getstate()[2] or 0],
+        "python_version": random.getstate()[0],
+        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
+                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    py = state["python"]
+    random.setstate((state["python_version"], tuple(py[:-1]), py[-1] if py[-1] else None))
+    n = state["numpy"]
+    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: Path, payload: dict) -> None:
+    """Write ``payload`` to ``path`` through a temporary file and a rename: never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        torch.save({"format": FORMAT, **payload}, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def load_checkpoint(path: Path, model_name: str | None = None) -> dict:
+    """Read a run checkpoint (weights_only). Raises CheckpointError naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise CheckpointError(f"{path}: cannot read as a checkpoint ({first})") from None
+    if not isinstance(ck, dict) or ck.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not an atloc run checkpoint (format {FORMAT})")
+    if model_name is not None and ck.get("model_name") != model_name:
+        raise CheckpointError(f"{path}: holds a {ck.get('model_name')!r} model, the run trains {model_name!r}")
+    return ck

@@ -1,0 +1,250 @@
+"""``atloc train``: the training loop.
+
+Reproducibility: everything random in an epoch (shuffling, crops, jitter,
+dropout) is drawn from generators seeded by ``(seed, epoch, rank)`` at the
+start of the epoch, and checkpoints also carry the global RNG states. A run
+resumed from ``last.pt`` therefore continues exactly as the uninterrupted
+run would (``tests/atloc/train/test_train.py`` checks it).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+from tqdm import tqdm
+
+from atloc.data.image_store import ImageStore
+from atloc.data.transforms import ImageNormalizer
+from atloc.device import autocast, resolve_precision
+from atloc.errors import AtLocError
+from atloc.evaluate import FramePoses, predict, summarize_errors
+from atloc.losses import LossTerms, build_criterion
+from atloc.models import build_model
+from atloc.runs import RunDir, RunStats, compute_run_stats, eval_loader, make_dataset, open_split
+from atloc.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from atloc.train.config import TrainConfig
+from atloc.train.distributed import DistEnv, init_distributed, shutdown
+
+log = logging.getLogger(__name__)
+
+
+class TrainingError(AtLocError):
+    """Training cannot go on (a non-finite loss); the last good checkpoint is kept."""
+
+
+class TrainStep(nn.Module):
+    """Model and criterion in one module, so DDP averages the loss weights' gradients too."""
+
+    def __init__(self, model: nn.Module, criterion: nn.Module, precision: str, device: torch.device):
+        super().__init__()
+        self.model, self.criterion = model, criterion
+        self.precision, self.device = precision, device
+
+    def forward(self, x: torch.Tensor, y: torch.Tensor) -> LossTerms:
+        with autocast(self.precision, self.device):
+            pred = self.model(x)
+        return self.criterion(pred.float(), y)
+
+
+def epoch_seed(seed: int, epoch: int, rank: int = 0) -> int:
+    return (seed * 1_000_003 + epoch * 7919 + rank * 104_729) % (2**63)
+
+
+def lr_factor(schedule: str, step: int, total_steps: int, warmup_steps: int) -> float:
+    """Multiplier of the base learning rate at ``step`` (0-based)."""
+    if schedule == "none":
+        return 1.0
+    if warmup_steps and step < warmup_steps:
+        return (step + 1) / warmup_steps
+    if schedule == "cosine":
+        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+    raise ValueError(f"unknown schedule {schedule!r}")
+
+
+def _loss_weights(criterion: nn.Module) -> dict[str, float]:
+    return {name: float(p.detach()) for name, p in criterion.named_parameters()}
+
+
+def _check_new_run(run: RunDir, cfg: TrainConfig) -> None:
+    if cfg.resume:
+        if not run.last.is_file():
+            raise AtLocError(f"{run.last}: nothing to resume (no last checkpoint in {run.path})")
+    elif run.last.is_file():
+        raise AtLocError(f"{run.path}: already holds a trained run; pass --resume or choose another --out")
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Train ``cfg.model`` into the run directory ``cfg.out``; returns the last epoch's metrics row."""
+    env = init_distributed()
+    try:
+        return _train(cfg, env)
+    finally:
+        shutdown(env)
+
+
+def _train(cfg: TrainConfig, env: DistEnv) -> dict:
+    run = RunDir(cfg.out)
+    start_wall = time.perf_counter()
+    # every check that can fail on bad input runs before any training
+    if env.is_main:
+        run.ensure_writable()
+        _check_new_run(run, cfg)
+    device = env.device
+    precision = resolve_precision(cfg.precision, device)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+
+    train_index = open_split(cfg.data, "train")
+    val_index = open_split(cfg.data, "test", cfg.data.val_seqs)
+    cache = cfg.data.cache_dir
+    # rank 0 builds the image stores; the others open them once built
+    if env.is_main:
+        train_store = ImageStore.for_index(train_index, cfg.data.resize, cache, progress=cfg.progress)
+        val_store = ImageStore.for_index(val_index, cfg.data.resize, cache, progress=cfg.progress)
+    env.barrier()
+    if not env.is_main:
+        train_store = ImageStore.for_index(train_index, cfg.data.resize, cache, progress=False)
+        val_store = ImageStore.for_index(val_index, cfg.data.resize, cache, progress=False)
+
+    if cfg.resume:
+        stats = RunStats.load(run.stats)
+    else:
+        stats = compute_run_stats(train_index, train_store)
+        if env.is_main:
+            cfg.save(run.config)
+            stats.save(run.stats)
+
+    tuples = cfg.model == "atloc-plus"
+    train_set = make_dataset(train_index, train_store, stats, cfg.data, train=True, tuples=tuples)
+    val_set = make_dataset(val_index, val_store, stats, cfg.data, train=False)
+    per_rank_batch = max(1, cfg.optim.batch_size // env.world_size)
+    steps_per_epoch = max(1, len(train_set) // (per_rank_batch * env.world_size))
+
+    pretrained = {"auto": "auto", "on": True, "off": False}[cfg.pretrained]
+    model = build_model(cfg.model, pretrained=pretrained, dropout=cfg.dropout).to(device)
+    model = model.to(memory_format=torch.channels_last)
+    criterion = build_criterion(cfg.model, beta=cfg.beta, gamma=cfg.gamma,
+                                **({"relative": cfg.relative} if tuples else {})).to(device)
+    normalizer = ImageNormalizer(stats.image).to(device)
+    # the original decayed the loss weights too (DESIGN §6); they get their own group without decay
+    optimizer = torch.optim.Adam([
+        {"params": model.parameters(), "weight_decay": cfg.optim.weight_decay},
+        {"params": criterion.parameters(), "weight_decay": 0.0},
+    ], lr=cfg.optim.lr)
+    total_steps = steps_per_epoch * cfg.optim.epochs
+    warmup = int(cfg.optim.warmup_epochs * steps_per_epoch)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: lr_factor(cfg.optim.schedule, s, total_steps, warmup))
+
+    start_epoch, best = 0, math.inf
+    if cfg.resume:
+        ck = load_checkpoint(run.last, cfg.model)
+        model.load_state_dict(ck["model_state_dict"])
+        criterion.load_state_dict(ck["criterion_state_dict"])
+        optimizer.load_state_dict(ck["optim_state_dict"])
+        scheduler.load_state_dict(ck["scheduler_state_dict"])
+        start_epoch, best = ck["epoch"] + 1, ck["best_median_t_m"]
+        set_rng_state(ck["rng"])
+        if env.is_main:
+            log.info("resuming %s from epoch %d", run.path, start_epoch)
+
+    step_module = TrainStep(model, criterion, precision, device)
+    wrapped = DistributedDataParallel(step_module) if env.enabled else step_module
+    sampler = DistributedSampler(train_set, env.world_size, env.rank, shuffle=True, seed=cfg.seed, drop_last=True) \
+        if env.enabled else None
+    if env.is_main:
+        log.info("training %s on %d frames (%d val) with %s, %d process(es), %s", cfg.model, len(train_set),
+                 len(val_set), precision, env.world_size, device)
+
+    row: dict = {}
+    for epoch in range(start_epoch, cfg.optim.epochs):
+        seed = epoch_seed(cfg.seed, epoch, env.rank)
+        torch.manual_seed(seed)  # dropout and the in-process crops of this epoch
+        generator = torch.Generator().manual_seed(seed)
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        loader = DataLoader(train_set, batch_size=per_rank_batch, drop_last=True, num_workers=cfg.data.workers,
+                            sampler=sampler or RandomSampler(train_set, generator=generator), generator=generator,
+                            persistent_workers=False)
+        model.train()
+        sums = torch.zeros(5, dtype=torch.float64)
+        images, batches = 0, 0
+        t0 = time.perf_counter()
+        bar = tqdm(loader, total=len(loader), disable=not (cfg.progress and env.is_main), leave=False,
+                   desc=f"epoch {epoch + 1}/{cfg.optim.epochs}", unit="batch")
+        for b, batch in enumerate(bar):
+            x = normalizer(batch["image"].to(device, non_blocking=True))
+            if x.ndim == 4:
+                x = x.contiguous(memory_format=torch.channels_last)
+            y = batch["target"].to(device)
+            terms = wrapped(x, y)
+            if not torch.isfinite(terms.total.detach()):
+                kept = f"{run.last} (epoch {epoch})" if run.last.is_file() else "no checkpoint yet"
+                raise TrainingError(f"non-finite loss at epoch {epoch + 1}, batch {b + 1}; last good checkpoint: "
+                                    f"{kept}")
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            optimizer.step()
+            scheduler.step()
+            parts = [terms.total, terms.t_abs, terms.q_abs, terms.t_rel, terms.q_rel]
+            sums += torch.tensor([float(p.detach()) if p is not None else 0.0 for p in parts], dtype=torch.float64)
+            batches += 1
+            images += x.shape[0] * (x.shape[1] if x.ndim == 5 else 1)
+            rate = images * env.world_size / (time.perf_counter() - t0)
+            bar.set_postfix(loss=f"{float(terms.total.detach()):.3f}", img_s=f"{rate:.0f}")
+        bar.close()
+        epoch_s = time.perf_counter() - t0
+        means = env.all_reduce_mean(sums / max(1, batches))
+        row = {"epoch": epoch + 1, "loss": means[0].item(), "t_abs": means[1].item(), "q_abs": means[2].item()}
+        if tuples:
+            row.update(t_rel=means[3].item(), q_rel=means[4].item())
+        row.update(_loss_weights(criterion))
+        row.update(lr=optimizer.param_groups[0]["lr"], images_per_s=images * env.world_size / epoch_s,
+                   epoch_s=epoch_s)
+
+        last_epoch = epoch + 1 == cfg.optim.epochs
+        out_of_time = cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes
+        validate = (epoch + 1) % cfg.val_every == 0 or last_epoch or out_of_time
+        if env.is_main:
+            if validate:
+                outputs = predict(model, eval_loader(val_set, per_rank_batch, cfg.data.workers), normalizer,
+                                  precision, device)
+                poses = FramePoses.from_outputs(outputs, val_index, stats.pose)
+                row["val"] = summarize_errors(poses.t_error_m, poses.r_error_deg)
+            row["wall_s"] = time.perf_counter() - start_wall
+            improved = validate and row["val"]["median_t_m"] < best
+            if improved:
+                best = row["val"]["median_t_m"]
+            payload = {"epoch": epoch, "model_name": cfg.model, "model_state_dict": model.state_dict(),
+                       "criterion_state_dict": criterion.state_dict(), "optim_state_dict": optimizer.state_dict(),
+                       "scheduler_state_dict": scheduler.state_dict(), "best_median_t_m": best,
+                       "rng": rng_state(), "config": cfg.to_dict()}
+            save_checkpoint(run.last, payload)
+            if improved:
+                save_checkpoint(run.best, payload)
+            run.append_metrics(row)
+            log.info(_summary_line(row, cfg.optim.epochs))
+        env.barrier()
+        if out_of_time:
+            if env.is_main:
+                log.info("stopping after epoch %d: --max-minutes %.1f reached", epoch + 1, cfg.max_minutes)
+            break
+    return row
+
+
+def _summary_line(row: dict, epochs: int) -> str:
+    s = (f"epoch {row['epoch']}/{epochs}  loss {row['loss']:.4f}  t {row['t_abs']:.4f}  q {row['q_abs']:.4f}  "
+         f"beta {row['beta']:.2f} gamma {row['gamma']:.2f}  {row['images_per_s']:.0f} img/s  {row['epoch_s']:.0f} s")
+    if "val" in row:
+        v = row["val"]
+        s += f"  val median {v['median_t_m']:.2f} m {v['median_r_deg']:.1f}°  mean {v['mean_t_m']:.2f} m"
+    return s
