@@ -5,8 +5,11 @@ the training split (DESIGN §4) and the statistics are stored with the run;
 7-Scenes uses mean 0, std 1 (``PoseStats.identity()``).
 
 An axis whose std is below ``MIN_STD`` metres (a trajectory at constant
-altitude, a single frame) would make normalised values inf or huge; that
-axis gets std 1 instead, so normalising it only subtracts the mean.
+altitude, a single frame), or below ``FLAT_RATIO`` of the largest axis' std
+(millimetres of altitude jitter on a 100 m loop), would turn into
+unlearnable unit-variance noise or inf once normalised; that axis gets std
+1 instead, so normalising it only subtracts the mean. Real RobotCar LOOP
+keeps all three axes (altitude std 1.4 m against 111 m northing).
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from atloc.data.index import DatasetIndex
 from atloc.errors import DatasetError
 
 MIN_STD = 1e-6  # metres
+#: An axis whose std is below this fraction of the largest axis' std is treated as flat.
+FLAT_RATIO = 1e-3
 
 
 @dataclass
@@ -43,7 +48,8 @@ class PoseStats:
             raise DatasetError("pose statistics contain NaN or inf")
         if (self.t_std < 0).any():
             raise DatasetError(f"negative std in pose statistics: {self.t_std.tolist()}")
-        self.t_std = np.where(self.t_std < MIN_STD, 1.0, self.t_std)
+        flat = (self.t_std < MIN_STD) | (self.t_std < FLAT_RATIO * self.t_std.max())
+        self.t_std = np.where(flat, 1.0, self.t_std)
 
     @classmethod
     def from_index(cls, index: DatasetIndex) -> "PoseStats":

@@ -214,6 +214,8 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
         last_epoch = epoch + 1 == cfg.optim.epochs
         out_of_time = cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes
         validate = (epoch + 1) % cfg.val_every == 0 or last_epoch or out_of_time
+        if out_of_time and not last_epoch:
+            row["stopped"] = "max_minutes"
         if env.is_main:
             if validate:
                 outputs = predict(model, eval_loader(val_set, per_rank_batch, cfg.data.workers), normalizer,

@@ -98,3 +98,10 @@ def test_bad_stats_files_name_the_file(tmp_path):
 def test_empty_index_is_an_error():
     with pytest.raises(DatasetError):
         PoseStats.from_index(DatasetIndex("7scenes", Path("/r"), "x", "train", [], Intrinsics(1, 1, 0, 0, 2, 2)))
+
+
+def test_an_axis_flat_relative_to_the_others_is_not_blown_up():
+    s = PoseStats(np.zeros(3), np.array([36.8, 27.1, 0.007]))  # mm jitter of altitude on a 100 m loop
+    assert s.t_std.tolist() == [36.8, 27.1, 1.0]
+    real = PoseStats(np.zeros(3), np.array([110.9, 98.5, 1.38]))  # real RobotCar LOOP: all kept
+    assert real.t_std.tolist() == [110.9, 98.5, 1.38]
