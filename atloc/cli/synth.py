@@ -1,0 +1,46 @@
+"""``atloc synth indoor|street``: generate the embedded default scenes.
+
+Mirrors ``atloc.data.synth.indoor.main`` and ``atloc.data.synth.street.main``
+one to one. The generator modules are imported only when the command runs,
+so ``atloc --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+#: scene kind -> (module, default size and frames, what it writes)
+_SCENES = {
+    "street": ("atloc.data.synth.street", (160, 120, 480),
+               "a street loop in the Oxford RobotCar format (2 training traversals, LOOP1/LOOP2, 2 probes)"),
+    "indoor": ("atloc.data.synth.indoor", (160, 120, 400),
+               "a furnished room in the 7-Scenes format (2 training and 2 test sequences, 2 probes)"),
+}
+
+
+def _run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(_SCENES[args.synth_scene][0])
+    module.main(out=args.out, seed=args.seed, frames=args.frames, width=args.width, height=args.height,
+                scene=args.scene or args.synth_scene, overwrite=args.overwrite, workers=args.workers)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "synth", help="generate the embedded default scenes (indoor, street)",
+        description="Render a scene with known pinhole geometry and poses and write it in a real dataset format.")
+    scenes = parser.add_subparsers(dest="synth_scene", metavar="SCENE", required=True)
+    for name, (_, (width, height, frames), what) in _SCENES.items():
+        p = scenes.add_parser(name, help=what, description=f"Generate {what}.")
+        p.add_argument("--out", type=Path, required=True, help="dataset root; the scene goes to OUT/SCENE")
+        p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes; default 0)")
+        p.add_argument("--frames", type=int, default=frames,
+                       help=f"frames per training sequence; test sequences get 2/5 and probes 1/5 (default {frames})")
+        p.add_argument("--width", type=int, default=width, help=f"image width, even (default {width})")
+        p.add_argument("--height", type=int, default=height, help=f"image height, even (default {height})")
+        p.add_argument("--scene", default=None, help=f"scene folder name (default {name})")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing generated scene")
+        p.add_argument("--workers", type=int, default=None, help="render processes (default: the usable cores)")
+        p.set_defaults(func=_run)

@@ -1,0 +1,192 @@
+"""Writing generated scenes in the real on-disk formats, safely and in parallel.
+
+- ``staging``: a scene is built in ``<out>/.<scene>.partial`` and renamed to
+  ``<out>/<scene>`` only when complete (its ``atloc_dataset.json`` written
+  last), so an interrupted run never leaves a folder that looks like a
+  dataset.
+- RobotCar files: ``stereo.timestamps``, ``gps/ins.csv`` (the real header),
+  ``vo/vo.csv``, Bayer GBRG PNGs.
+- 7-Scenes files: ``frame-NNNNNN.pose.txt`` in the original text layout,
+  colour and depth PNGs, split files.
+- ``run_frames``: renders frames in worker processes (fork), in order, so the
+  output does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import os
+import shutil
+from pathlib import Path
+from typing import Any, Iterator, Protocol, Sequence
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from atloc.data.bayer import mosaic_gbrg
+from atloc.data.index import METADATA_FILE
+from atloc.errors import AtLocError
+
+log = logging.getLogger(__name__)
+
+INS_HEADER = ("timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
+              "velocity_north,velocity_east,velocity_down,roll,pitch,yaw")
+VO_HEADER = "source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw"
+INS_GOOD = "INS_SOLUTION_GOOD"
+INS_BAD = "INS_BAD_GPS_AGREEMENT"
+
+
+# ---------------------------------------------------------------- output folder
+
+
+@contextlib.contextmanager
+def staging(out: Path, scene: str, overwrite: bool) -> Iterator[Path]:
+    """Yield a fresh folder to build ``<out>/<scene>`` in; move it into place on success.
+
+    An existing non-empty ``<out>/<scene>`` is an error unless ``overwrite``,
+    and even then only a generated dataset (one with ``atloc_dataset.json``)
+    is replaced: a folder the project did not write is never deleted.
+    """
+    out = Path(out)
+    target = out / scene
+    if not scene or "/" in scene or scene.startswith("."):
+        raise AtLocError(f"--scene {scene!r}: expected a plain folder name")
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        if not overwrite:
+            raise AtLocError(f"{target} already exists and is not empty; pass --overwrite to replace it")
+        if not (target / METADATA_FILE).is_file():
+            raise AtLocError(f"{target} is not a generated dataset (no {METADATA_FILE}); refusing to replace it")
+    tmp = out / f".{scene}.partial"
+    if tmp.exists():
+        shutil.rmtree(tmp)  # left by an interrupted run; the name is ours
+    tmp.mkdir(parents=True)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if target.exists():
+        old = out / f".{scene}.old"
+        if old.exists():
+            shutil.rmtree(old)
+        target.rename(old)
+        tmp.rename(target)
+        shutil.rmtree(old)
+        log.info("replaced the existing %s", target)
+    else:
+        tmp.rename(target)
+
+
+def write_lines(path: Path, lines: Sequence[str]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{line}\n" for line in lines))
+
+
+# ---------------------------------------------------------------- RobotCar
+
+
+def write_bayer_png(path: Path, rgb: np.ndarray) -> None:
+    """An RGB frame as the single-channel GBRG mosaic RobotCar stores. (H, W, 3) uint8."""
+    if not cv2.imwrite(str(path), mosaic_gbrg(rgb)):
+        raise AtLocError(f"{path}: could not write the image")
+
+
+def write_stereo_timestamps(path: Path, timestamps: np.ndarray) -> None:
+    write_lines(path, [f"{int(t)} 1" for t in timestamps])
+
+
+def write_ins_csv(path: Path, timestamps: np.ndarray, status: Sequence[str], lat: np.ndarray, lon: np.ndarray,
+                  northing: np.ndarray, easting: np.ndarray, altitude: np.ndarray, velocity_ned: np.ndarray,
+                  rpy: np.ndarray, utm_zone: str = "30U") -> None:
+    """``gps/ins.csv`` with the real header; one row per timestamp (M,), velocities (M, 3), roll/pitch/yaw (M, 3)."""
+    rows = [INS_HEADER]
+    for i in range(len(timestamps)):
+        v, a = velocity_ned[i], rpy[i]
+        rows.append(
+            f"{int(timestamps[i])},{status[i]},{lat[i]:.6f},{lon[i]:.6f},{altitude[i]:.6f},{northing[i]:.6f},"
+            f"{easting[i]:.6f},{-altitude[i]:.6f},{utm_zone},{v[0]:.6f},{v[1]:.6f},{v[2]:.6f},"
+            f"{a[0]:.6f},{a[1]:.6f},{a[2]:.6f}"
+        )
+    write_lines(path, rows)
+
+
+def write_vo_csv(path: Path, src: np.ndarray, dst: np.ndarray, xyz: np.ndarray, rpy: np.ndarray) -> None:
+    """``vo/vo.csv``: relative poses between consecutive images, (M,) timestamps and (M, 3) values."""
+    rows = [VO_HEADER]
+    for i in range(len(src)):
+        rows.append(f"{int(src[i])},{int(dst[i])}," + ",".join(f"{x:.6e}" for x in (*xyz[i], *rpy[i])))
+    write_lines(path, rows)
+
+
+# ---------------------------------------------------------------- 7-Scenes
+
+
+def _e3(x: float) -> str:
+    """``% .7e`` with a three-digit exponent, as the 7-Scenes pose files are printed."""
+    mant, exp = f"{x: .7e}".split("e")
+    return f"{mant}e{int(exp):+04d}"
+
+
+def format_pose_txt(T: np.ndarray) -> str:
+    """A 4x4 camera-to-world matrix in the 7-Scenes text layout (tab separated, trailing tab)."""
+    return "".join("\t".join(_e3(float(x)) for x in row) + "\t\n" for row in np.asarray(T, np.float64))
+
+
+def write_color_png(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+        raise AtLocError(f"{path}: could not write the image")
+
+
+def write_depth_png(path: Path, depth_m: np.ndarray) -> None:
+    """z-depth in metres (H, W) -> uint16 millimetres, 0 where unknown (like 7-Scenes' Kinect maps)."""
+    mm = np.where(np.isfinite(depth_m), np.round(depth_m * 1000.0), 0).clip(0, 65535).astype(np.uint16)
+    if not cv2.imwrite(str(path), mm):
+        raise AtLocError(f"{path}: could not write the image")
+
+
+# ---------------------------------------------------------------- parallel rendering
+
+
+class FrameJob(Protocol):
+    def render_frame(self, seq: int, frame: int) -> Any: ...
+
+
+_JOB: FrameJob | None = None
+
+
+def _run_task(task: tuple[int, int]) -> Any:
+    assert _JOB is not None
+    return _JOB.render_frame(*task)
+
+
+def default_workers() -> int:
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 8))
+
+
+def run_frames(job: FrameJob, tasks: list[tuple[int, int]], workers: int | None, desc: str) -> list[Any]:
+    """``job.render_frame(seq, frame)`` for every task, in order, with a progress bar.
+
+    Workers are forked so they inherit the scene (textures, layout) without
+    pickling it; each frame's randomness is seeded by (seed, sequence, frame)
+    inside ``render_frame``, so results do not depend on ``workers``.
+    """
+    global _JOB
+    workers = default_workers() if workers is None else max(1, workers)
+    if "fork" not in multiprocessing.get_all_start_methods():
+        workers = 1
+    bar = dict(total=len(tasks), desc=desc, unit="frame", disable=None, leave=False)
+    _JOB = job
+    try:
+        if workers == 1 or len(tasks) < 8:
+            return [job.render_frame(*t) for t in tqdm(tasks, **bar)]
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            return list(tqdm(pool.imap(_run_task, tasks, chunksize=4), **bar))
+    finally:
+        _JOB = None
