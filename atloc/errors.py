@@ -28,3 +28,9 @@ class DatasetError(AtLocError):
 
 class CheckpointError(AtLocError):
     """A checkpoint file cannot be loaded into the requested model."""
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type name when the message is empty."""
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__

@@ -52,10 +52,11 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation, Slerp
 
-from atloc.data.aliases import PAPER_SPLITS, SPLITS, merged_aliases, resolve_sequences
+from atloc.data.aliases import PAPER_SPLITS, merged_aliases, resolve_sequences
 from atloc.data.bayer import demosaic_gbrg
-from atloc.data.index import METADATA_FILE, DatasetIndex, DatasetMetadata, Intrinsics, Sequence
-from atloc.errors import DatasetError
+from atloc.data.index import DatasetIndex, Intrinsics, Sequence
+from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
+from atloc.errors import DatasetError, first_line
 from atloc.geometry import euler_zyx_to_matrix, make_pose
 
 log = logging.getLogger(__name__)
@@ -106,7 +107,7 @@ class InsLog:
 
 def read_timestamps(path: Path) -> np.ndarray:
     """``stereo.timestamps`` -> (N,) int64 microseconds, validated strictly increasing."""
-    text = _read_text(path)
+    text = read_text(path)
     stamps, lines = [], []
     for lineno, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
@@ -161,7 +162,7 @@ def read_ins(path: Path) -> InsLog:
     try:
         df = pd.read_csv(io.BytesIO(raw), usecols=list(INS_COLUMNS), skip_blank_lines=True)
     except (ValueError, pd.errors.ParserError) as exc:
-        raise DatasetError(f"cannot parse ({_one_line(exc)})", path) from None
+        raise DatasetError(f"cannot parse ({first_line(exc)})", path) from None
     # no blank lines remain inside the body, so row i is on line i + 2
     for col in _INS_NUMERIC:
         s = df[col]
@@ -202,17 +203,11 @@ def read_ins(path: Path) -> InsLog:
 
 def read_split(path: Path) -> list[tuple[str, int]]:
     """(sequence name, line number) of each entry of a MapNet-style split file."""
-    out = []
-    for lineno, line in enumerate(_read_text(path).splitlines(), start=1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
+    entries = split_lines(path, comments=True)
+    for line, lineno in entries:
         if len(line.split()) != 1:
             raise DatasetError(f"expected one sequence name per line, got {line[:60]!r}", path, lineno)
-        out.append((line, lineno))
-    if not out:
-        raise DatasetError("split file lists no sequence", path)
-    return out
+    return entries
 
 
 # ---------------------------------------------------------------- interpolation
@@ -329,37 +324,16 @@ def read_robotcar(
         A ``DatasetIndex`` whose frame ids are the image timestamps (int64 us).
     """
     root = Path(root)
-    scene_dir = root / scene
-    if split not in SPLITS:
-        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
-    if not scene_dir.is_dir():
-        raise DatasetError("scene folder not found", scene_dir)
-    meta = DatasetMetadata.read(scene_dir)
-    if meta and meta.format != "robotcar":
-        raise DatasetError(f"declares format {meta.format!r}; read it as that kind", scene_dir / METADATA_FILE)
+    scene_dir, meta = open_scene(root, scene, split, "robotcar")
     declared = dict(meta.aliases) if meta else {}
-    wanted: list[tuple[str, Path | None, int | None]]
-    if sequences:
-        wanted = [(name, None, None) for name in sequences]
-    else:
-        split_path = scene_dir / SPLIT_FILES[split]
-        if split_path.is_file():
-            wanted = [(name, split_path, ln) for name, ln in read_split(split_path)]
-        elif scene in PAPER_SPLITS:
-            wanted = [(name, None, None) for name in PAPER_SPLITS[scene][split]]
-        else:
-            raise DatasetError(f"split file not found (and {scene!r} has no paper split)", split_path)
-    seqs, seen = [], set()
-    for (name, src, line), folder in zip(wanted, resolve_sequences([w[0] for w in wanted], declared)):
-        shown = name if folder == name else f"{name} ({folder})"
-        if folder in seen:
-            raise DatasetError(f"sequence {shown} listed twice", src, line)
-        seen.add(folder)
-        if not (scene_dir / folder).is_dir():
-            if src is not None:
-                raise DatasetError(f"split names sequence {shown}, which does not exist in {scene_dir}", src, line)
-            raise DatasetError(f"sequence {shown} not found", scene_dir / folder)
-        seqs.append(read_sequence(scene_dir / folder, require_images, max_gap_s, max_extrapolation_s))
+    paper = PAPER_SPLITS[scene][split] if scene in PAPER_SPLITS else None
+    wanted = wanted_sequences(sequences, scene_dir / SPLIT_FILES[split], read_split, paper,
+                              f"{scene!r} has no paper split")
+    folders = resolve_sequences([w[0] for w in wanted], declared)
+    seqs = [read_sequence(d, require_images, max_gap_s, max_extrapolation_s)
+            for d in sequence_dirs(scene_dir, wanted, folders,
+                                   named_missing="split names sequence {shown}, which does not exist in {scene_dir}",
+                                   missing="sequence {shown} not found")]
     return DatasetIndex(
         kind="robotcar", root=root, scene=scene, split=split, sequences=seqs,
         intrinsics=meta.intrinsics_or(DEFAULT_INTRINSICS) if meta else DEFAULT_INTRINSICS,
@@ -386,20 +360,3 @@ def load_image(path: Path) -> np.ndarray:
     if rgb.dtype == np.uint16:
         rgb = np.round(rgb / 257.0).astype(np.uint8)
     return rgb
-
-
-# ---------------------------------------------------------------- helpers
-
-
-def _read_text(path: Path) -> str:
-    if not path.is_file():
-        raise DatasetError("file not found", path)
-    try:
-        return path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
-
-
-def _one_line(exc: Exception) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__

@@ -26,8 +26,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from atloc.data.aliases import SEVENSCENES_SPLITS, SPLITS, resolve_sequences
-from atloc.data.index import METADATA_FILE, DatasetIndex, DatasetMetadata, Intrinsics, Sequence
+from atloc.data.aliases import SEVENSCENES_SPLITS, resolve_sequences
+from atloc.data.index import DatasetIndex, Intrinsics, Sequence
+from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.errors import DatasetError
 from atloc.geometry import rotation_deviation
 
@@ -55,16 +56,11 @@ def sequence_folder(name: str) -> str:
 def read_split_file(path: Path) -> list[tuple[str, int]]:
     """(folder, line number) for each ``sequenceN`` line; blank lines skipped."""
     out = []
-    for lineno, line in enumerate(_read_text(path).splitlines(), start=1):
-        line = line.strip()
-        if not line:
-            continue
+    for line, lineno in split_lines(path):
         m = _SPLIT_LINE.match(line)
         if not m:
             raise DatasetError(f"expected a line like 'sequence1', got {line[:60]!r}", path, lineno)
         out.append((f"seq-{int(m.group(1)):02d}", lineno))
-    if not out:
-        raise DatasetError("split file lists no sequence", path)
     return out
 
 
@@ -92,7 +88,7 @@ def check_poses(T: np.ndarray, paths: list[Path]) -> None:
 
 
 def _parse_pose_file(path: Path) -> np.ndarray:
-    text = _read_text(path)
+    text = read_text(path)
     rows = [r.split() for r in text.splitlines() if r.strip()]
     if len(rows) != 4:
         raise DatasetError(f"expected 4 rows of a 4x4 matrix, got {len(rows)}", path)
@@ -158,38 +154,18 @@ def read_sevenscenes(
         A ``DatasetIndex`` whose frame ids are the frame numbers.
     """
     root = Path(root)
-    scene_dir = root / scene
-    if split not in SPLITS:
-        raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
-    if not scene_dir.is_dir():
-        raise DatasetError("scene folder not found", scene_dir)
-    meta = DatasetMetadata.read(scene_dir)
-    if meta and meta.format != "7scenes":
-        raise DatasetError(f"declares format {meta.format!r}; read it as that kind", scene_dir / METADATA_FILE)
+    scene_dir, meta = open_scene(root, scene, split, "7scenes")
     aliases = dict(meta.aliases) if meta else {}
-    # (folder, where it was named) so a missing folder is blamed on its source
-    wanted: list[tuple[str, Path | None, int | None]]
-    if sequences:
-        wanted = [(sequence_folder(n), None, None) for n in resolve_sequences(sequences, aliases, paper={})]
-    else:
-        split_path = scene_dir / SPLIT_FILES[split]
-        if split_path.is_file():
-            wanted = [(f, split_path, ln) for f, ln in read_split_file(split_path)]
-        elif scene in SEVENSCENES_SPLITS:
-            wanted = [(f"seq-{n:02d}", None, None) for n in SEVENSCENES_SPLITS[scene][split]]
-        else:
-            raise DatasetError(f"split file not found (and {scene!r} is not a published 7-Scenes scene)", split_path)
-    seqs = []
-    seen = set()
-    for folder, src, line in wanted:
-        if folder in seen:
-            raise DatasetError(f"sequence {folder} listed twice", src, line)
-        seen.add(folder)
-        if not (scene_dir / folder).is_dir():
-            if src is not None:
-                raise DatasetError(f"split names sequence folder {folder}, which does not exist", src, line)
-            raise DatasetError("sequence folder not found", scene_dir / folder)
-        seqs.append(read_sequence(scene_dir / folder, require_images))
+    # aliases and numbers given as --seq become folder names here; split files and published splits name folders
+    named = [sequence_folder(n) for n in resolve_sequences(sequences, aliases, paper={})] if sequences else None
+    published = ([f"seq-{n:02d}" for n in SEVENSCENES_SPLITS[scene][split]] if scene in SEVENSCENES_SPLITS
+                 else None)
+    wanted = wanted_sequences(named, scene_dir / SPLIT_FILES[split], read_split_file, published,
+                              f"{scene!r} is not a published 7-Scenes scene")
+    seqs = [read_sequence(d, require_images)
+            for d in sequence_dirs(scene_dir, wanted, [w[0] for w in wanted],
+                                   named_missing="split names sequence folder {shown}, which does not exist",
+                                   missing="sequence folder not found")]
     intrinsics = meta.intrinsics_or(default_intrinsics(focal)) if meta else default_intrinsics(focal)
     return DatasetIndex(
         kind="7scenes", root=root, scene=scene, split=split, sequences=seqs, intrinsics=intrinsics,
@@ -209,15 +185,6 @@ def load_image(path: Path) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- helpers
-
-
-def _read_text(path: Path) -> str:
-    if not path.is_file():
-        raise DatasetError("file not found", path)
-    try:
-        return path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
 
 
 def _all_float(fields: list[str]) -> bool:

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from atloc.errors import CheckpointError
+from atloc.errors import CheckpointError, first_line
 
 
 @dataclass
@@ -41,6 +41,17 @@ def infer_model_name(state_dict: dict) -> str:
     raise CheckpointError("no AtLoc weights (expected keys feature_extractor.*, att.*, fc_xyz.*, ...)")
 
 
+def read_torch_file(path: Path, what: str = "a torch checkpoint") -> object:
+    """``torch.load`` on the CPU with ``weights_only=True``: a checkpoint is data, not code.
+
+    Any failure becomes a CheckpointError ``<path>: cannot read as <what> (<first line of the cause>)``.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path}: cannot read as {what} ({first_line(exc)})") from None
+
+
 def _strip_prefix(state: dict, prefix: str = "module.") -> dict:
     if state and all(k.startswith(prefix) for k in state):
         return {k[len(prefix):]: v for k, v in state.items()}
@@ -59,11 +70,7 @@ def load_original_checkpoint(path: str | Path, name: str | None = None) -> Origi
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({first})") from None
+    raw = read_torch_file(path)
     if not isinstance(raw, dict) or "model_state_dict" not in raw:
         raise CheckpointError(f"{path}: no 'model_state_dict' in the checkpoint")
     state = _strip_prefix(raw["model_state_dict"])

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from atloc.errors import CheckpointError
+from atloc.models.checkpoint import read_torch_file
 
 FORMAT = "atloc-run-checkpoint/1"
 
@@ -63,11 +64,7 @@ def load_checkpoint(path: Path, model_name: str | None = None) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise CheckpointError(f"{path}: cannot read as a checkpoint ({first})") from None
+    ck = read_torch_file(path, "a checkpoint")
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not an atloc run checkpoint (format {FORMAT})")
     if model_name is not None and ck.get("model_name") != model_name:

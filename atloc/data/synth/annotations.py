@@ -12,12 +12,36 @@ from pathlib import Path
 import numpy as np
 
 from atloc.data.index import ANNOTATIONS_FILE
+from atloc.data.synth.light import FrameLight
 from atloc.errors import DatasetError
 
 #: Keys every annotation file holds (more may follow in later versions).
 REQUIRED_KEYS = ("frame_ids", "poses", "cam_to_world", "K", "distractor_fraction", "distractor_mask",
                  "mask_shape", "distractor_count", "light_level", "ambient", "exposure", "glare_strength",
                  "glare_xy")
+#: The per-frame values a renderer records (``frame_record``), in the order they are stored, with their types;
+#: ``daylight`` only for scenes that have it (indoor).
+FRAME_VALUES = {"distractor_fraction": np.float32, "distractor_count": np.int64, "light_level": np.float32,
+                "ambient": np.float32, "exposure": np.float32, "daylight": np.float32, "glare_strength": np.float32,
+                "glare_xy": np.float32}
+
+
+def frame_record(owner: np.ndarray, light: FrameLight, glare: float, glare_xy: np.ndarray, **more: float) -> dict:
+    """What one rendered frame adds to its sequence's annotations.
+
+    ``owner`` (H, W) is the distractor id of each pixel, -1 where none; the
+    record holds the frame's mask (``mask``) and its ``FRAME_VALUES``
+    (``more``: those a scene adds, e.g. ``daylight``).
+    """
+    mask = owner >= 0
+    return dict(mask=mask, distractor_fraction=float(mask.mean()), distractor_count=len(np.unique(owner[mask])),
+                light_level=light.level, ambient=light.ambient, exposure=light.exposure, glare_strength=glare,
+                glare_xy=glare_xy, **more)
+
+
+def stack_records(records: list[dict]) -> dict[str, np.ndarray]:
+    """A sequence's ``frame_record``s (N of them) as arrays (N, ...), in ``FRAME_VALUES`` order; no masks."""
+    return {k: np.array([r[k] for r in records], dtype) for k, dtype in FRAME_VALUES.items() if k in records[0]}
 
 
 def save_annotations(seq_dir: Path, masks: np.ndarray, **arrays: np.ndarray) -> Path:

@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc import __version__
 from atloc.data.index import DatasetMetadata, Intrinsics
 from atloc.data.synth import writers
-from atloc.data.synth.annotations import save_annotations
+from atloc.data.synth.annotations import frame_record, save_annotations, stack_records
 from atloc.data.synth.distractors import WALK_FRAMES
 from atloc.data.synth.indoor_world import N_SPRITE_PEOPLE, WINDOW, IndoorWorld, People
 from atloc.data.synth.light import FrameLight, add_flare, glare_strength, sensor
@@ -255,9 +254,7 @@ class IndoorJob:
         stem = self.root / rec.spec.name / f"frame-{frame:06d}"
         writers.write_color_png(stem.with_name(stem.name + ".color.png"), rgb)
         writers.write_depth_png(stem.with_name(stem.name + ".depth.png"), depth)
-        mask = owner >= 0
-        return dict(mask=mask, fraction=float(mask.mean()), count=len(np.unique(owner[mask])), level=light.level,
-                    ambient=light.ambient, exposure=light.exposure, daylight=day, glare=g, glare_xy=xy)
+        return frame_record(owner, light, g, xy, daylight=day)
 
 
 def _write_sequence(job: IndoorJob, rec: Recording, results: list[dict]) -> np.ndarray:
@@ -268,15 +265,7 @@ def _write_sequence(job: IndoorJob, rec: Recording, results: list[dict]) -> np.n
     save_annotations(
         seq_dir, np.stack([r["mask"] for r in results]),
         frame_ids=np.arange(len(poses), dtype=np.int64), poses=poses, cam_to_world=poses, K=job.K,
-        distractor_fraction=np.array([r["fraction"] for r in results], np.float32),
-        distractor_count=np.array([r["count"] for r in results], np.int64),
-        light_level=np.array([r["level"] for r in results], np.float32),
-        ambient=np.array([r["ambient"] for r in results], np.float32),
-        exposure=np.array([r["exposure"] for r in results], np.float32),
-        daylight=np.array([r["daylight"] for r in results], np.float32),
-        glare_strength=np.array([r["glare"] for r in results], np.float32),
-        glare_xy=np.array([r["glare_xy"] for r in results], np.float32),
-        markers=job.world.markers, marker_corners=job.world.marker_corners,
+        **stack_records(results), markers=job.world.markers, marker_corners=job.world.marker_corners,
     )
     return poses
 
@@ -291,23 +280,19 @@ def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DE
         job = IndoorJob(tmp, seed, frames, width, height)
         for rec in job.seqs:
             (tmp / rec.spec.name).mkdir()
-        tasks = [(i, k) for i, rec in enumerate(job.seqs) for k in range(rec.spec.frames)]
-        results = writers.run_frames(job, tasks, workers, desc=f"indoor {scene}")
-        for i, rec in enumerate(job.seqs):
-            _write_sequence(job, rec, [r for (s, _), r in zip(tasks, results) if s == i])
         specs = [rec.spec for rec in job.seqs]
+        results = writers.render_sequences(job, [s.frames for s in specs], workers, desc=f"indoor {scene}")
+        for rec, res in zip(job.seqs, results):
+            _write_sequence(job, rec, res)
         writers.write_lines(tmp / "TrainSplit.txt", [f"sequence{s.number}" for s in specs if s.role == "train"])
         writers.write_lines(tmp / "TestSplit.txt", [f"sequence{s.number}" for s in specs if s.role == "test"])
         DatasetMetadata(
             format="7scenes",
             intrinsics=asdict(job.intr),
             aliases={s.alias: s.name for s in specs if s.alias},
-            generator=dict(command=f"atloc synth indoor --out {out} --seed {seed} --frames {frames} "
-                                   f"--width {width} --height {height} --scene {scene}",
-                           seed=seed, frames=frames, width=width, height=height, version=__version__,
-                           scene="indoor", fps=FPS),
+            generator=writers.generator_record("indoor", out, scene, seed, frames, width, height, fps=FPS),
         ).write(tmp)
     target = out / scene
     log.info("wrote %s: %d sequences, %d frames (%dx%d), 7-Scenes format; aliases %s", target, len(specs),
-             len(tasks), width, height, ", ".join(f"{s.alias}={s.name}" for s in specs if s.alias))
+             sum(s.frames for s in specs), width, height, ", ".join(f"{s.alias}={s.name}" for s in specs if s.alias))
     return target

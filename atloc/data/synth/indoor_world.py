@@ -172,9 +172,7 @@ class IndoorWorld:
         m = kind == 2  # people
         if m.any():
             j = j_p[m]
-            hs, ws = self.sprite_alpha.shape[1:]
-            row = np.clip(((1 - ph[m]) * hs).astype(np.int64), 0, hs - 1)
-            col = np.clip((ps[m] * ws).astype(np.int64), 0, ws - 1)
+            row, col = raycast.sprite_texel(ps[m], ph[m], self.sprite_alpha.shape[1:])
             n_m = -(d[m] * inv_d[m, None])
             n_m[:, 2] = 0
             n_m /= np.maximum(np.linalg.norm(n_m, axis=1, keepdims=True), 1e-6)

@@ -188,9 +188,7 @@ def intersect_billboards(o: np.ndarray, d: np.ndarray, base: np.ndarray, width: 
     s = (hx * af).sum(-1) / width.astype(np.float32) + 0.5
     h = np.float32(up) * (np.float32(o[2]) + t * d[:, 2:3] - base[:, 2].astype(np.float32)) / height.astype(np.float32)
     ok = (t > _EPS) & (s >= 0) & (s < 1) & (h >= 0) & (h < 1)
-    hs, ws = alpha.shape[1:]
-    col = np.clip((s * ws).astype(np.int64), 0, ws - 1)
-    row = np.clip(((1 - h) * hs).astype(np.int64), 0, hs - 1)
+    row, col = sprite_texel(s, h, alpha.shape[1:])
     ok &= alpha[sprite[None, :], row, col]
     t = np.where(ok, t, np.inf)
     idx = np.argmin(t, axis=1)
@@ -199,6 +197,16 @@ def intersect_billboards(o: np.ndarray, d: np.ndarray, base: np.ndarray, width: 
     hit = np.isfinite(tmin)
     return (tmin.astype(np.float32), np.where(hit, idx, -1), s[rows, idx].astype(np.float32),
             h[rows, idx].astype(np.float32))
+
+
+def sprite_texel(s: np.ndarray, h: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of the sprite texel at billboard coordinates (``s``, ``h``).
+
+    ``s`` runs left to right and ``h`` bottom to top, in [0, 1], as
+    ``intersect_billboards`` returns them; ``shape`` is a sprite's (rows, columns).
+    """
+    hs, ws = shape
+    return np.clip(((1 - h) * hs).astype(np.int64), 0, hs - 1), np.clip((s * ws).astype(np.int64), 0, ws - 1)
 
 
 def intersect_room(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray):

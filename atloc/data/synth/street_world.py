@@ -262,9 +262,7 @@ class StreetWorld:
         m = kind == 4  # people
         if m.any():
             j = j_p[m]
-            hs, ws = self.sprite_alpha.shape[1:]
-            row = np.clip(((1 - ph[m]) * hs).astype(np.int64), 0, hs - 1)
-            col = np.clip((ps[m] * ws).astype(np.int64), 0, ws - 1)
+            row, col = raycast.sprite_texel(ps[m], ph[m], self.sprite_alpha.shape[1:])
             alb = self.sprite_rgb[dyn.sprite[j], row, col]
             rad[m] = alb * (light.ambient + 0.6 * light.level * max(0.0, float(np.hypot(*sun_l[:2]))))
 

@@ -8,8 +8,10 @@
   ``vo/vo.csv``, Bayer GBRG PNGs.
 - 7-Scenes files: ``frame-NNNNNN.pose.txt`` in the original text layout,
   colour and depth PNGs, split files.
-- ``run_frames``: renders frames in worker processes (fork), in order, so the
-  output does not depend on the number of workers.
+- ``run_frames``, ``render_sequences``: render frames in worker processes
+  (fork), in order, so the output does not depend on the number of workers.
+- ``generator_record``: what ``atloc_dataset.json`` says about the run that
+  wrote a scene.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from atloc import __version__
 from atloc.data.bayer import mosaic_gbrg
 from atloc.data.index import METADATA_FILE
 from atloc.errors import AtLocError
@@ -78,6 +81,18 @@ def staging(out: Path, scene: str, overwrite: bool) -> Iterator[Path]:
         log.info("replaced the existing %s", target)
     else:
         tmp.rename(target)
+
+
+def generator_record(kind: str, out: Path, scene: str, seed: int, frames: int, width: int, height: int,
+                     **more: Any) -> dict[str, Any]:
+    """``DatasetMetadata.generator`` of a scene written by ``atloc synth <kind>``.
+
+    The command that writes it again, its settings, the package version, the
+    kind (as ``scene``) and what the scene adds (``more``).
+    """
+    return dict(command=f"atloc synth {kind} --out {out} --seed {seed} --frames {frames} "
+                        f"--width {width} --height {height} --scene {scene}",
+                seed=seed, frames=frames, width=width, height=height, version=__version__, scene=kind, **more)
 
 
 def write_lines(path: Path, lines: Sequence[str]) -> None:
@@ -190,3 +205,10 @@ def run_frames(job: FrameJob, tasks: list[tuple[int, int]], workers: int | None,
             return list(tqdm(pool.imap(_run_task, tasks, chunksize=4), **bar))
     finally:
         _JOB = None
+
+
+def render_sequences(job: FrameJob, frames: Sequence[int], workers: int | None, desc: str) -> list[list[Any]]:
+    """``run_frames`` over all frames of all sequences (``frames[i]`` of sequence ``i``); the results by sequence."""
+    tasks = [(i, k) for i, n in enumerate(frames) for k in range(n)]
+    results = run_frames(job, tasks, workers, desc)
+    return [[r for (s, _), r in zip(tasks, results) if s == i] for i in range(len(frames))]
