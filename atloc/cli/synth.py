@@ -11,11 +11,11 @@ import argparse
 import importlib
 from pathlib import Path
 
-#: scene kind -> (module, default size and frames, what it writes)
+#: scene kind -> (module, what it writes); each module's DEFAULT_WIDTH/HEIGHT/FRAMES are the flag defaults
 _SCENES = {
-    "street": ("atloc.data.synth.street", (160, 120, 480),
-               "a street loop in the Oxford RobotCar format (2 training traversals, LOOP1/LOOP2, 2 probes)"),
-    "indoor": ("atloc.data.synth.indoor", (160, 120, 400),
+    "street": ("atloc.data.synth.street",
+               "a street loop in the Oxford RobotCar format (4 training traversals, LOOP1/LOOP2, 2 probes)"),
+    "indoor": ("atloc.data.synth.indoor",
                "a furnished room in the 7-Scenes format (2 training and 2 test sequences, 2 probes)"),
 }
 
@@ -32,12 +32,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "synth", help="generate the embedded default scenes (indoor, street)",
         description="Render a scene with known pinhole geometry and poses and write it in a real dataset format.")
     scenes = parser.add_subparsers(dest="synth_scene", metavar="SCENE", required=True)
-    for name, (_, (width, height, frames), what) in _SCENES.items():
+    for name, (module_name, what) in _SCENES.items():
+        module = importlib.import_module(module_name)
+        width, height, frames = module.DEFAULT_WIDTH, module.DEFAULT_HEIGHT, module.DEFAULT_FRAMES
         p = scenes.add_parser(name, help=what, description=f"Generate {what}.")
         p.add_argument("--out", type=Path, required=True, help="dataset root; the scene goes to OUT/SCENE")
         p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes; default 0)")
         p.add_argument("--frames", type=int, default=frames,
-                       help=f"frames per training sequence; test sequences get 2/5 and probes 1/5 (default {frames})")
+                       help=f"frames per training sequence; test/probe sequences get 4/5 and 2/5 (street), 2/5 and 1/5 (indoor) (default {frames})")
         p.add_argument("--width", type=int, default=width, help=f"image width, even (default {width})")
         p.add_argument("--height", type=int, default=height, help=f"image height, even (default {height})")
         p.add_argument("--scene", default=None, help=f"scene folder name (default {name})")

@@ -16,7 +16,7 @@ import pytest
 from scipy import ndimage
 from scipy.spatial.transform import Rotation, Slerp
 
-from atloc.data.bayer import mosaic_gbrg
+from atloc.data.bayer import demosaic_gbrg, mosaic_gbrg
 from atloc.data.index import ANNOTATIONS_FILE, METADATA_FILE, Intrinsics
 from atloc.data.synth import indoor, load_annotations, street
 from atloc.data.synth.annotations import save_annotations
@@ -228,7 +228,7 @@ def test_street_layout_splits_and_metadata(street_scene):
     assert meta["generator"]["seed"] == SEED and meta["generator"]["frames"] == FRAMES
     train = (street_scene / "train_split.txt").read_text().split()
     test = (street_scene / "test_split.txt").read_text().split()
-    assert len(train) == 2 and sorted(test) == sorted([meta["aliases"]["LOOP1"], meta["aliases"]["LOOP2"]])
+    assert len(train) == 4 and sorted(test) == sorted([meta["aliases"]["LOOP1"], meta["aliases"]["LOOP2"]])
     probes = {meta["aliases"]["PROBE_STATIC"], meta["aliases"]["PROBE_LIGHT"]}
     assert not probes & set(train + test)
     names = [p.name for p in street_sequences(street_scene)]
@@ -270,10 +270,12 @@ def test_street_images_are_bayer(street_scene):
         assert all(len(line.split()) == 2 for line in lines)
         files = sorted((seq / "stereo" / "centre").glob("*.png"))
         assert sorted(int(f.stem) for f in files) == list(ts)
-        raw = cv2.imread(str(files[0]), cv2.IMREAD_UNCHANGED)
-        assert raw.ndim == 2 and raw.dtype == np.uint8 and raw.shape == (H, W)
+        raws = [cv2.imread(str(f), cv2.IMREAD_UNCHANGED) for f in files[:: max(1, len(files) // 4)]]
+        assert all(r.ndim == 2 and r.dtype == np.uint8 and r.shape == (H, W) for r in raws)
         # a GBRG mosaic of a colourful scene: the red and blue sites differ from the green ones
-        assert abs(raw[1::2, 0::2].astype(float).mean() - raw[0::2, 0::2].astype(float).mean()) > 0.5
+        # (over a few frames: one frame under a grey sky can be nearly neutral on average)
+        rgb = np.stack([demosaic_gbrg(r) for r in raws]).astype(float)
+        assert (rgb.max(-1) - rgb.min(-1)).mean() > 5  # colour comes back out of the mosaic
 
 
 # ---------------------------------------------------------------- indoor
@@ -465,15 +467,16 @@ def test_output_safety_and_cli(tmp_path, monkeypatch):
 
 
 def test_readers_load_generated_scenes(street_scene, indoor_scene):
-    readers = pytest.importorskip("atloc.data.readers", reason="the dataset readers are not part of this build yet")
+    from atloc.data import readers
     from atloc.geometry import pose_errors
 
+    n_sequences = {("robotcar", "train"): 4, ("robotcar", "test"): 2, ("7scenes", "train"): 2, ("7scenes", "test"): 2}
     for kind, scene in (("robotcar", street_scene), ("7scenes", indoor_scene)):
         meta = metadata(scene)
         for split in ("train", "test"):
             idx = readers.open_index(kind, scene.parent, scene.name, split, None, True)
             assert idx.intrinsics == Intrinsics(**meta["intrinsics"])
-            assert len(idx.sequences) == 2 and idx.dropped == 0
+            assert len(idx.sequences) == n_sequences[kind, split] and idx.dropped == 0
             for s in idx.sequences:
                 ann = load_annotations(scene / s.name)
                 np.testing.assert_array_equal(s.frame_ids, ann["frame_ids"])
