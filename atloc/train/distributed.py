@@ -41,6 +41,21 @@ class DistEnv:
         dist.all_reduce(out)
         return out / self.world_size
 
+    def on_main(self, fn, *args, **kwargs):
+        """Run ``fn`` on rank 0 only; an AtLocError there is raised on every rank (so none waits forever)."""
+        from atloc.errors import AtLocError
+
+        result, error = None, None
+        if self.is_main:
+            try:
+                result = fn(*args, **kwargs)
+            except AtLocError as exc:
+                error = str(exc)
+        error = self.broadcast_object(error)
+        if error is not None:
+            raise AtLocError(error)
+        return result
+
     def broadcast_object(self, obj):
         """Rank 0's ``obj`` on every rank."""
         if not self.enabled:

@@ -95,9 +95,7 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     run = RunDir(cfg.out)
     start_wall = time.perf_counter()
     # every check that can fail on bad input runs before any training
-    if env.is_main:
-        run.ensure_writable()
-        _check_new_run(run, cfg)
+    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg)))
     device = env.device
     precision = resolve_precision(cfg.precision, device)
     torch.manual_seed(cfg.seed)
@@ -106,14 +104,11 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     train_index = open_split(cfg.data, "train")
     val_index = open_split(cfg.data, "test", cfg.data.val_seqs)
     cache = cfg.data.cache_dir
-    # rank 0 builds the image stores; the others open them once built
-    if env.is_main:
-        train_store = ImageStore.for_index(train_index, cfg.data.resize, cache, progress=cfg.progress)
-        val_store = ImageStore.for_index(val_index, cfg.data.resize, cache, progress=cfg.progress)
-    env.barrier()
-    if not env.is_main:
-        train_store = ImageStore.for_index(train_index, cfg.data.resize, cache, progress=False)
-        val_store = ImageStore.for_index(val_index, cfg.data.resize, cache, progress=False)
+    # rank 0 builds the image stores (a corrupt image fails there, and so on every rank); the others open them
+    env.on_main(lambda: [ImageStore.for_index(i, cfg.data.resize, cache, progress=cfg.progress)
+                         for i in (train_index, val_index)])
+    train_store, val_store = (ImageStore.for_index(i, cfg.data.resize, cache, progress=False)
+                              for i in (train_index, val_index))
 
     if cfg.resume:
         stats = RunStats.load(run.stats)

@@ -165,3 +165,6 @@ def test_two_processes_with_gloo(tiny_street, cache_dir, tmp_path):
     assert rows[0]["val"]["frames"] > 0
     ck = torch.load(RunDir(out).last, weights_only=True)
     assert not any(k.startswith("module.") for k in ck["model_state_dict"])
+    # an error found on rank 0 alone (the run exists, no --resume) stops every rank, not only rank 0
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert again.returncode != 0 and "--resume" in again.stderr
