@@ -33,13 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
-        try:
-            module = importlib.import_module(f"atloc.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"atloc.cli.{name}":
-                continue  # a subcommand not yet part of this build
-            raise
-        module.register(subparsers)
+        importlib.import_module(f"atloc.cli.{name}").register(subparsers)
     return parser
 
 
