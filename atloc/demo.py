@@ -23,7 +23,6 @@ second ``atloc demo`` only re-evaluates.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from pathlib import Path
 from atloc.evaluate import evaluate_run, format_table
 from atloc.runs import RunDir
 from atloc.train.config import TrainConfig
+from atloc.fileio import write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -115,10 +115,7 @@ def main(cfg: DemoConfig) -> dict:
         "timings_s": timings,
         "settings": {k: str(v) for k, v in vars(cfg).items()},
     }
-    cfg.out.mkdir(parents=True, exist_ok=True)
-    tmp = cfg.out / "comparison.json.tmp"
-    tmp.write_text(json.dumps(comparison, indent=2) + "\n")
-    tmp.replace(cfg.out / "comparison.json")
+    write_json_atomic(cfg.out / "comparison.json", comparison)
 
     for name, r in results.items():
         print(format_table(r, f"\n{name} on LOOP1/LOOP2 (embedded street)"))

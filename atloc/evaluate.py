@@ -10,7 +10,6 @@ localises at all.
 from __future__ import annotations
 
 import csv
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
+from atloc.fileio import atomic_path, write_json_atomic
 
 
 @torch.no_grad()
@@ -93,9 +93,7 @@ def sequence_metrics(poses: FramePoses, index: DatasetIndex, train_mean_m: np.nd
 
 def write_predictions_csv(path: Path, poses: FramePoses, frame_ids: np.ndarray, id_name: str) -> None:
     """One row per frame: id, true and predicted position and quaternion (w x y z), both errors."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with tmp.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow([id_name, "tx", "ty", "tz", "qw", "qx", "qy", "qz",
                     "tx_pred", "ty_pred", "tz_pred", "qw_pred", "qx_pred", "qy_pred", "qz_pred",
@@ -105,7 +103,6 @@ def write_predictions_csv(path: Path, poses: FramePoses, frame_ids: np.ndarray, 
             w.writerow([int(frame_ids[i]), *np.round(poses.t_true[i], 6), *np.round(poses.q_true[i], 8),
                         *np.round(poses.t_pred[i], 6), *np.round(poses.q_pred[i], 8),
                         round(float(t_err[i]), 6), round(float(r_err[i]), 6)])
-    os.replace(tmp, path)
 
 
 def read_predictions_csv(path: Path) -> dict[str, np.ndarray]:
@@ -142,8 +139,6 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
 
     Returns the metrics dict written to ``<run>/metrics.json``.
     """
-    import json
-
     from atloc.data.image_store import ImageStore
     from atloc.device import default_device, resolve_precision
     from atloc.plots import plot_trajectory
@@ -178,7 +173,5 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         s = metrics["sequences"][seq.name]
         plot_trajectory(run_dir.trajectory_plot(seq.name), part.t_true, part.t_pred, index.kind,
                         f"{cfg.model} on {seq.name}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
-    tmp = run_dir.metrics.with_suffix(".tmp")
-    tmp.write_text(json.dumps(metrics, indent=2) + "\n")
-    tmp.replace(run_dir.metrics)
+    write_json_atomic(run_dir.metrics, metrics)
     return metrics

@@ -1,6 +1,7 @@
 """Plots saved next to the numbers they show (matplotlib, Agg backend, no display needed)."""
 
 from __future__ import annotations
+from atloc.fileio import atomic_path  # noqa: E402
 
 from pathlib import Path
 
@@ -41,9 +42,7 @@ def plot_trajectory(path: Path, t_true: np.ndarray, t_pred: np.ndarray, kind: st
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
-    tmp.replace(path)
-    return path
+    return Path(path)

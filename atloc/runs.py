@@ -33,6 +33,7 @@ from atloc.errors import AtLocError
 from atloc.models import build_model
 from atloc.train.checkpoint import load_checkpoint
 from atloc.train.config import TrainConfig
+from atloc.fileio import write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -99,9 +100,7 @@ class RunStats:
     def save(self, path: Path) -> None:
         d = {"kind": self.kind, "pose": self.pose.to_dict(), "image": self.image.to_dict(),
              "train_mean_m": np.asarray(self.train_mean_m, dtype=float).tolist()}
-        tmp = Path(path).with_suffix(".tmp")
-        tmp.write_text(json.dumps(d, indent=2) + "\n")
-        os.replace(tmp, path)
+        write_json_atomic(path, d)
 
     @classmethod
     def load(cls, path: Path) -> "RunStats":

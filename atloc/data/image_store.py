@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from atloc.data.index import DatasetIndex
 from atloc.errors import DatasetError
+from atloc.fileio import atomic_path, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -135,27 +136,21 @@ def build_store(path: Path, paths: list[Path], short_side: int, loader: ImageLoa
     first = loader(paths[0])
     h, w = resized_shape(*first.shape[:2], short_side)
     native = first.shape[:2]
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(paths), h, w, 3))
+    with atomic_path(path) as tmp:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(paths), h, w, 3))
 
-    def work(i: int) -> None:
-        image = first if i == 0 else loader(paths[i])
-        if image.shape[:2] != native or image.ndim != 3 or image.shape[2] != 3:
-            raise DatasetError(f"image is {image.shape}, the first image of the split is {native + (3,)}", paths[i])
-        out[i] = resize_short_side(image, short_side)
+        def work(i: int, out: np.ndarray = out) -> None:
+            image = first if i == 0 else loader(paths[i])
+            if image.shape[:2] != native or image.ndim != 3 or image.shape[2] != 3:
+                raise DatasetError(f"image is {image.shape}, the first image of the split is {native + (3,)}",
+                                   paths[i])
+            out[i] = resize_short_side(image, short_side)
 
-    try:
         # cv2 decoding and resizing release the GIL, so threads overlap
         with ThreadPoolExecutor(max(1, threads)) as pool:
             list(tqdm(pool.map(work, range(len(paths))), total=len(paths), disable=not progress,
                       desc=f"caching images at {short_side}px", unit="img", leave=False))
         out.flush()
         del out
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    meta_tmp = path.with_suffix(".json.tmp")
-    meta_tmp.write_text(json.dumps({**(meta or {}), "shape": [len(paths), h, w, 3]}, indent=2) + "\n")
-    os.replace(meta_tmp, path.with_suffix(".json"))
+    write_json_atomic(path.with_suffix(".json"), {**(meta or {}), "shape": [len(paths), h, w, 3]})
     log.info("cached %d images (%dx%d) in %s", len(paths), w, h, path)

@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 
 from atloc.errors import DatasetError
+from atloc.fileio import write_json_atomic
 
 DatasetKind = Literal["7scenes", "robotcar"]
 DATASET_KINDS: tuple[str, ...] = ("7scenes", "robotcar")
@@ -133,11 +134,7 @@ class DatasetMetadata:
     generator: dict = field(default_factory=dict)  # how it was made: command, seed, sizes, version
 
     def write(self, scene_dir: Path) -> Path:
-        path = Path(scene_dir) / METADATA_FILE
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(asdict(self), indent=2, sort_keys=True) + "\n")
-        tmp.replace(path)
-        return path
+        return write_json_atomic(Path(scene_dir) / METADATA_FILE, asdict(self), sort_keys=True)
 
     @classmethod
     def read(cls, scene_dir: Path) -> "DatasetMetadata | None":

@@ -15,8 +15,6 @@ keeps all three axes (altitude std 1.4 m against 111 m northing).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ import torch
 
 from atloc.data.index import DatasetIndex
 from atloc.errors import DatasetError
+from atloc.fileio import write_json_atomic
 
 MIN_STD = 1e-6  # metres
 #: An axis whose std is below this fraction of the largest axis' std is treated as flat.
@@ -93,18 +92,7 @@ class PoseStats:
 
     def save(self, path: Path) -> Path:
         """Write JSON atomically (temp file in the same folder, then ``os.replace``)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(self.to_dict(), f, indent=2)
-                f.write("\n")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_json_atomic(path, self.to_dict())
 
     @classmethod
     def load(cls, path: Path) -> "PoseStats":

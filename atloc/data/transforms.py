@@ -10,7 +10,6 @@ the fast layout for convolutions on CPU and GPU.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import torch
 from torch import nn
 
 from atloc.errors import AtLocError
+from atloc.fileio import write_json_atomic
 
 
 # ---------------------------------------------------------------- crops
@@ -155,9 +155,7 @@ class ImageStats:
         return cls(tuple(map(float, d["mean"])), tuple(map(float, d["std"])))
 
     def save(self, path: Path) -> None:
-        tmp = Path(path).with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        os.replace(tmp, path)
+        write_json_atomic(path, self.to_dict())
 
     @classmethod
     def load(cls, path: Path) -> "ImageStats":

@@ -8,7 +8,6 @@ loads without unpickling code. Key names extend the original release's
 
 from __future__ import annotations
 
-import os
 import random
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import torch
 
 from atloc.errors import CheckpointError
 from atloc.models.checkpoint import read_torch_file
+from atloc.fileio import atomic_path
 
 FORMAT = "atloc-run-checkpoint/1"
 
@@ -49,14 +49,8 @@ def set_rng_state(state: dict) -> None:
 
 def save_checkpoint(path: Path, payload: dict) -> None:
     """Write ``payload`` to ``path`` through a temporary file and a rename: never a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         torch.save({"format": FORMAT, **payload}, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def load_checkpoint(path: Path, model_name: str | None = None) -> dict:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from atloc.errors import AtLocError
+from atloc.fileio import write_json_atomic
 
 
 @dataclass
@@ -73,9 +74,7 @@ class TrainConfig:
         return _from_dict(cls, d)
 
     def save(self, path: Path) -> None:
-        tmp = Path(path).with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        tmp.replace(path)
+        write_json_atomic(path, self.to_dict())
 
     @classmethod
     def load(cls, path: Path) -> "TrainConfig":

@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -105,10 +104,11 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     val_index = open_split(cfg.data, "test", cfg.data.val_seqs)
     cache = cfg.data.cache_dir
     # rank 0 builds the image stores (a corrupt image fails there, and so on every rank); the others open them
-    env.on_main(lambda: [ImageStore.for_index(i, cfg.data.resize, cache, progress=cfg.progress)
-                         for i in (train_index, val_index)])
-    train_store, val_store = (ImageStore.for_index(i, cfg.data.resize, cache, progress=False)
-                              for i in (train_index, val_index))
+    stores = env.on_main(lambda: [ImageStore.for_index(i, cfg.data.resize, cache, progress=cfg.progress)
+                                  for i in (train_index, val_index)])
+    if not env.is_main:
+        stores = [ImageStore.for_index(i, cfg.data.resize, cache, progress=False) for i in (train_index, val_index)]
+    train_store, val_store = stores
 
     if cfg.resume:
         stats = RunStats.load(run.stats)

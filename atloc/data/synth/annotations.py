@@ -14,6 +14,7 @@ import numpy as np
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.light import FrameLight
 from atloc.errors import DatasetError
+from atloc.fileio import atomic_path
 
 #: Keys every annotation file holds (more may follow in later versions).
 REQUIRED_KEYS = ("frame_ids", "poses", "cam_to_world", "K", "distractor_fraction", "distractor_mask",
@@ -54,9 +55,8 @@ def save_annotations(seq_dir: Path, masks: np.ndarray, **arrays: np.ndarray) -> 
     n, h, w = masks.shape
     packed = np.packbits(masks.reshape(n, h * w), axis=1)
     path = Path(seq_dir) / ANNOTATIONS_FILE
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, distractor_mask=packed, mask_shape=np.array([h, w], np.int64), **arrays)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, distractor_mask=packed, mask_shape=np.array([h, w], np.int64), **arrays)
     return path
 
 

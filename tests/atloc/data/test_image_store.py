@@ -1,7 +1,6 @@
 """The cached image store: content, keying (never stale), atomic builds, bad images."""
 
 import os
-import time
 from pathlib import Path
 
 import cv2
