@@ -143,12 +143,17 @@ def compute_run_stats(index: DatasetIndex, store: ImageStore) -> RunStats:
     return RunStats(index.kind, pose, ImageStats.from_images(store.images), index.positions.mean(axis=0))
 
 
+def color_jitter(data) -> ColorJitter:
+    """The run's colour jitter (whether it is used depends on ``data.jitter`` and the dataset)."""
+    return ColorJitter(data.jitter_brightness, data.jitter_contrast, data.jitter_saturation, data.jitter_hue)
+
+
 def make_dataset(index: DatasetIndex, store: ImageStore, stats: RunStats, data, train: bool,
                  tuples: bool = False) -> PoseDataset:
     """The PoseDataset of a split with the run's crop, jitter policy and tuples (AtLoc+ training)."""
     jitter = data.jitter if data.jitter is not None else index.kind == "robotcar"
     return PoseDataset(index, store, stats.pose, data.crop_size, train=train,
-                       jitter=ColorJitter() if (train and jitter) else None,
+                       jitter=color_jitter(data) if (train and jitter) else None,
                        tuple_offsets=TUPLE_OFFSETS if tuples else None)
 
 

@@ -63,6 +63,13 @@ class ColorJitter:
     saturation: float = 0.7
     hue: float = 0.5
 
+    def __post_init__(self):
+        for name in ("brightness", "contrast", "saturation"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise AtLocError(f"colour jitter {name} {getattr(self, name)} is outside [0, 1]")
+        if not 0 <= self.hue <= 0.5:
+            raise AtLocError(f"colour jitter hue {self.hue} is outside [0, 0.5]")
+
     def sample(self, generator: torch.Generator | None = None) -> tuple[list[int], float, float, float, float]:
         """(order of the 4 ops, brightness, contrast, saturation, hue factors), like torchvision's get_params."""
         order = torch.randperm(4, generator=generator).tolist()

@@ -28,6 +28,11 @@ class DataConfig:
     crop_size: int = field(default=256, metadata={"help": "side of the square training/test crop"})
     jitter: Optional[bool] = field(default=None, metadata={
         "help": "colour jitter in training (default: on for RobotCar, off for 7-Scenes)"})
+    # the RobotCar recipe of the original release: ColorJitter(0.7, 0.7, 0.7, 0.5)
+    jitter_brightness: float = field(default=0.7, metadata={"help": "colour jitter: brightness factor range 1 +- x"})
+    jitter_contrast: float = field(default=0.7, metadata={"help": "colour jitter: contrast factor range 1 +- x"})
+    jitter_saturation: float = field(default=0.7, metadata={"help": "colour jitter: saturation factor range 1 +- x"})
+    jitter_hue: float = field(default=0.5, metadata={"help": "colour jitter: hue shift range +- x (of a full turn)"})
     workers: int = field(default=1, metadata={"help": "DataLoader worker processes"})
     cache_dir: Optional[Path] = field(default=None, metadata={"help": "image store folder (default ~/.cache/atloc)"})
 

@@ -27,7 +27,7 @@ from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses, predict, summarize_errors
 from atloc.losses import LossTerms, build_criterion
 from atloc.models import build_model
-from atloc.runs import RunDir, RunStats, compute_run_stats, eval_loader, make_dataset, open_split
+from atloc.runs import RunDir, RunStats, color_jitter, compute_run_stats, eval_loader, make_dataset, open_split
 from atloc.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from atloc.train.config import TrainConfig
 from atloc.train.distributed import DistEnv, init_distributed, shutdown
@@ -94,7 +94,7 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     run = RunDir(cfg.out)
     start_wall = time.perf_counter()
     # every check that can fail on bad input runs before any training
-    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg)))
+    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg), color_jitter(cfg.data)))
     device = env.device
     precision = resolve_precision(cfg.precision, device)
     torch.manual_seed(cfg.seed)

@@ -63,6 +63,25 @@ def test_jitter_factor_ranges_and_reproducibility(photo):
     assert not np.array_equal(a, jitter(photo, torch.Generator().manual_seed(8)))
 
 
+def test_jitter_without_hue_keeps_hue_and_respects_its_ranges(photo):
+    jitter = ColorJitter(brightness=0.4, contrast=0.4, saturation=0.3, hue=0.0)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(200):
+        _, b, c, s, h = jitter.sample(g)
+        assert 0.6 <= b <= 1.4 and 0.6 <= c <= 1.4 and 0.7 <= s <= 1.3 and h == 0.0
+    grey = np.full((8, 8, 3), 100, np.uint8)  # no hue to change: only brightness/contrast act on grey
+    out = jitter(grey, torch.Generator().manual_seed(2))
+    assert np.ptp(out.astype(int), axis=-1).max() <= 1
+
+
+@pytest.mark.parametrize("kwargs", [dict(brightness=1.5), dict(contrast=-0.1), dict(saturation=2.0),
+                                    dict(hue=0.6)])
+def test_jitter_out_of_range_is_refused(kwargs):
+    name, value = next(iter(kwargs.items()))
+    with pytest.raises(AtLocError, match=rf"{name} {value} is outside"):
+        ColorJitter(**kwargs)
+
+
 @settings(max_examples=50, deadline=None)
 @given(st.integers(40, 90), st.integers(40, 90), st.integers(8, 40), st.booleans())
 def test_crop_stays_inside(h, w, size, train):
