@@ -10,7 +10,7 @@ def run(args: argparse.Namespace) -> int:
     from atloc.evaluate import evaluate_run, format_table
 
     metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
-                           batch_size=args.batch_size, workers=args.workers)
+                           batch_size=args.batch_size, workers=args.workers, progress=args.progress)
     print(format_table(metrics, f"{metrics['model']} ({args.run}, epoch {metrics['checkpoint_epoch']}, "
                                 f"{metrics['split']} split)"))
     return 0
@@ -25,4 +25,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", default="best", help="best, last or a checkpoint path (default: best)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar")
     p.set_defaults(func=run)
