@@ -37,7 +37,7 @@ def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     assert len(stats["image"]["std"]) == 3
 
     capsys.readouterr()
-    assert main(["eval", str(out), "--seq", "LOOP1", "--workers", "0"]) == 0
+    assert main(["eval", str(out), "--seq", "LOOP1", "--workers", "0", "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "overall" in printed and "median" in printed
     metrics = json.loads(run.metrics.read_text())
@@ -121,6 +121,29 @@ def test_bad_root_fails_before_training(tmp_path, cache_dir, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "error:" in err and "Traceback" not in err
     assert not RunDir(out).last.exists()
+
+
+def test_bad_jitter_value_fails_before_anything_is_written(tiny_street, tmp_path, cache_dir, capsys):
+    out = tmp_path / "run"
+    assert main(tiny_args(tiny_street, out, cache_dir, "--jitter", "--jitter-hue", "0.7")) == 2
+    err = capsys.readouterr().err
+    assert "hue 0.7 is outside [0, 0.5]" in err and err.count("\n") == 1
+    assert not RunDir(out).config.exists() and not RunDir(out).last.exists()
+
+
+def test_jitter_settings_reach_the_training_set_only(tiny_street, cache_dir, tmp_path):
+    from atloc.data.image_store import ImageStore
+    from atloc.data.transforms import ColorJitter
+    from atloc.runs import compute_run_stats, make_dataset, open_split
+
+    cfg = tiny_config(tiny_street, tmp_path / "run", cache_dir, jitter=True, jitter_brightness=0.2, jitter_hue=0.0)
+    index = open_split(cfg.data, "train")
+    store = ImageStore.for_index(index, cfg.data.resize, cache_dir, progress=False)
+    stats = compute_run_stats(index, store)
+    assert make_dataset(index, store, stats, cfg.data, train=True).jitter == ColorJitter(0.2, 0.7, 0.7, 0.0)
+    assert make_dataset(index, store, stats, cfg.data, train=False).jitter is None
+    cfg.data.jitter = False
+    assert make_dataset(index, store, stats, cfg.data, train=True).jitter is None
 
 
 def test_unwritable_run_dir(tiny_street, tmp_path, cache_dir, capsys):
