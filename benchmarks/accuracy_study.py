@@ -4,7 +4,7 @@ Each (model, seed) is trained with the demo's settings but a longer budget
 (``--epochs``), evaluated on the test traversals LOOP1 and LOOP2 (more
 distractors, other light than training), and the medians are summarised as
 mean ± std over seeds. Finished runs are reused, so the study can be
-interrupted and continued. Run by hand, not in CI (about 20 s per epoch per
+interrupted and continued. Run by hand, not in CI (about 10 s per epoch per
 model on 2 cores):
 
     python benchmarks/accuracy_study.py --epochs 40 --seeds 0 1 2 --out runs/study
@@ -13,13 +13,13 @@ model on 2 cores):
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from atloc.demo import TEST_SEQUENCES, DemoConfig, ensure_scenes, train_config
 from atloc.evaluate import evaluate_run
+from atloc.fileio import write_json_atomic
 from atloc.runs import RunDir
 
 MODELS = ("atloc", "atloc-basic")
@@ -63,7 +63,7 @@ def main(out: Path, data: Path, epochs: int, seeds: list[int]) -> dict:
     baseline = rows[0]["overall"]["baseline_median_t_m"]
     print(f"mean-position baseline: median {baseline:.2f} m")
     result = {"epochs": epochs, "seeds": seeds, "runs": rows, "summary": summary, "baseline_median_t_m": baseline}
-    (out / "study.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_json_atomic(out / "study.json", result)
     return result
 
 
