@@ -154,7 +154,7 @@ def make_dataset(index: DatasetIndex, store: ImageStore, stats: RunStats, data, 
     jitter = data.jitter if data.jitter is not None else index.kind == "robotcar"
     return PoseDataset(index, store, stats.pose, data.crop_size, train=train,
                        jitter=color_jitter(data) if (train and jitter) else None,
-                       tuple_offsets=TUPLE_OFFSETS if tuples else None)
+                       tuple_offsets=TUPLE_OFFSETS if tuples else None, random_crop=data.random_crop)
 
 
 def eval_loader(dataset: PoseDataset, batch_size: int, workers: int) -> DataLoader:

@@ -26,6 +26,8 @@ class DataConfig:
         default=None, metadata={"help": "validation sequences or aliases (default: the test split)"})
     resize: int = field(default=256, metadata={"help": "short side of the stored images, pixels"})
     crop_size: int = field(default=256, metadata={"help": "side of the square training/test crop"})
+    random_crop: bool = field(default=True, metadata={
+        "help": "random crops in training (the paper); --no-random-crop: the centre crop, as at test time"})
     jitter: Optional[bool] = field(default=None, metadata={
         "help": "colour jitter in training (default: on for RobotCar, off for 7-Scenes)"})
     # the RobotCar recipe of the original release: ColorJitter(0.7, 0.7, 0.7, 0.5)

@@ -68,6 +68,17 @@ def test_training_and_test_samples(data):
     assert len(crops) > 1
 
 
+def test_no_random_crop_trains_on_the_centre_crop(data):
+    index, store = data
+    stats = PoseStats.from_index(index)
+    centre = PoseDataset(index, store, stats, 20, train=False)[5]["image"]
+    fixed = PoseDataset(index, store, stats, 20, train=True, random_crop=False)
+    for _ in range(5):
+        torch.testing.assert_close(fixed[5]["image"], centre)
+    jittered = PoseDataset(index, store, stats, 20, train=True, jitter=ColorJitter(), random_crop=False)
+    assert not torch.equal(jittered[5]["image"], centre)  # jitter still applies
+
+
 def test_tuple_samples(data):
     index, store = data
     ds = PoseDataset(index, store, PoseStats.from_index(index), 20, train=False, tuple_offsets=(-10, 0, 10))

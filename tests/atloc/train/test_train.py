@@ -144,6 +144,9 @@ def test_jitter_settings_reach_the_training_set_only(tiny_street, cache_dir, tmp
     assert make_dataset(index, store, stats, cfg.data, train=False).jitter is None
     cfg.data.jitter = False
     assert make_dataset(index, store, stats, cfg.data, train=True).jitter is None
+    assert make_dataset(index, store, stats, cfg.data, train=True).random_crop
+    cfg.data.random_crop = False
+    assert not make_dataset(index, store, stats, cfg.data, train=True).random_crop
 
 
 def test_unwritable_run_dir(tiny_street, tmp_path, cache_dir, capsys):
