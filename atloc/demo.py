@@ -10,10 +10,10 @@
 
 The settings are the demo's own, chosen to train two models in under ten
 minutes on 2 CPU cores (the evidence for each is in docs/demo.md): random
-init; images stored at 85x64 and cropped to 64x64 (64 px crops of 96x72
-images gave nearly twice the test error: such a crop sees less of the frame,
-and a random one is shifted further, which looks like a yaw the label does
-not have); brightness/contrast/saturation jitter without hue shifts (the test
+init; images stored at 85x64 and cropped to 64x64 (random 64 px crops of
+96x72 images gave nearly twice the test error: shifted that far, a crop
+looks like a yaw the label does not have; centre crops of 96x72 images did
+as well as these); brightness/contrast/saturation jitter without hue shifts (the test
 laps' light is what the model has to generalise to; the RobotCar recipe's hue
 0.5 kept it from fitting its training laps in the budget); Adam at 5e-4 with
 one epoch of warm-up and cosine decay; no weight decay (with Adam it acts as
