@@ -276,11 +276,17 @@ def position_error(t_hat: Array, t: Array) -> Array:
 
 @_array_api
 def rotation_error_deg(q_hat: Array, q: Array) -> Array:
-    """Angle ``2 arccos |<q_hat, q>|`` in degrees, both normalised first. (..., 4) x2 -> (...)."""
+    """Angle ``2 arccos |<q_hat, q>|`` in degrees, both normalised first. (..., 4) x2 -> (...).
+
+    Computed as ``4 atan2(|a - b|, |a + b|)`` with ``b`` on ``a``'s hemisphere,
+    the same angle without arccos' loss of precision near |<a, b>| = 1 (where
+    arccos turns a rounding error of 1e-16 into 1e-6 degrees).
+    """
     _check_last(q_hat, (4,), "q_hat")
     _check_last(q, (4,), "q")
-    d = (quat_normalize(q_hat) * quat_normalize(q)).sum(-1).abs().clamp(max=1.0)
-    return 2 * torch.rad2deg(torch.arccos(d))
+    a, b = quat_normalize(q_hat), quat_normalize(q)
+    b = torch.where((a * b).sum(-1, keepdim=True) < 0, -b, b)
+    return 4 * torch.rad2deg(torch.atan2((a - b).norm(dim=-1), (a + b).norm(dim=-1)))
 
 
 def pose_errors(T_hat: Array, T: Array) -> tuple[Array, Array]:
