@@ -1,7 +1,6 @@
 """Plots saved next to the numbers they show (matplotlib, Agg backend, no display needed)."""
 
 from __future__ import annotations
-from atloc.fileio import atomic_path  # noqa: E402
 
 from pathlib import Path
 
@@ -10,6 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from atloc.fileio import atomic_path  # noqa: E402
 
 
 def top_view_axes(kind: str, positions: np.ndarray) -> tuple[int, int, str, str]:

@@ -30,10 +30,10 @@ from atloc.data.readers import open_index
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ColorJitter, ImageStats
 from atloc.errors import AtLocError
+from atloc.fileio import write_json_atomic
 from atloc.models import build_model
 from atloc.train.checkpoint import load_checkpoint
 from atloc.train.config import TrainConfig
-from atloc.fileio import write_json_atomic
 
 log = logging.getLogger(__name__)
 

@@ -15,8 +15,8 @@ import numpy as np
 import torch
 
 from atloc.errors import CheckpointError
-from atloc.models.checkpoint import read_torch_file
 from atloc.fileio import atomic_path
+from atloc.models.checkpoint import read_torch_file
 
 FORMAT = "atloc-run-checkpoint/1"
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
+from atloc.errors import AtLocError
+
 
 @dataclass(frozen=True)
 class DistEnv:
@@ -43,8 +45,6 @@ class DistEnv:
 
     def on_main(self, fn, *args, **kwargs):
         """Run ``fn`` on rank 0 only; an AtLocError there is raised on every rank (so none waits forever)."""
-        from atloc.errors import AtLocError
-
         result, error = None, None
         if self.is_main:
             try:

@@ -14,12 +14,12 @@ Poses are camera-to-world with optical axes x right, y down, z forward
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from atloc.data.index import DatasetMetadata, Intrinsics
+from atloc.data.index import Intrinsics
 from atloc.data.synth import writers
 from atloc.data.synth.annotations import frame_record, save_annotations, stack_records
 from atloc.data.synth.distractors import WALK_FRAMES
@@ -284,15 +284,12 @@ def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DE
         results = writers.render_sequences(job, [s.frames for s in specs], workers, desc=f"indoor {scene}")
         for rec, res in zip(job.seqs, results):
             _write_sequence(job, rec, res)
-        writers.write_lines(tmp / "TrainSplit.txt", [f"sequence{s.number}" for s in specs if s.role == "train"])
-        writers.write_lines(tmp / "TestSplit.txt", [f"sequence{s.number}" for s in specs if s.role == "test"])
-        DatasetMetadata(
-            format="7scenes",
-            intrinsics=asdict(job.intr),
-            aliases={s.alias: s.name for s in specs if s.alias},
-            generator=writers.generator_record("indoor", out, scene, seed, frames, width, height, fps=FPS),
-        ).write(tmp)
+        aliases = writers.write_scene_files(
+            tmp, "7scenes", job.intr, specs,
+            {"TrainSplit.txt": [f"sequence{s.number}" for s in specs if s.role == "train"],
+             "TestSplit.txt": [f"sequence{s.number}" for s in specs if s.role == "test"]},
+            writers.generator_record("indoor", out, scene, seed, frames, width, height, fps=FPS))
     target = out / scene
     log.info("wrote %s: %d sequences, %d frames (%dx%d), 7-Scenes format; aliases %s", target, len(specs),
-             sum(s.frames for s in specs), width, height, ", ".join(f"{s.alias}={s.name}" for s in specs if s.alias))
+             sum(s.frames for s in specs), width, height, aliases)
     return target

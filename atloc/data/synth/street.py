@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import datetime as dt
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from atloc.data.index import DatasetMetadata, Intrinsics
+from atloc.data.index import Intrinsics
 from atloc.data.synth import writers
 from atloc.data.synth.annotations import frame_record, save_annotations, stack_records
 from atloc.data.synth.distractors import WALK_FRAMES, paint_colours
@@ -415,16 +415,13 @@ def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DE
         results = writers.render_sequences(job, [s.frames for s in specs], workers, desc=f"street {scene}")
         for tr, res in zip(job.seqs, results):
             _write_sequence(job, tr, res)
-        writers.write_lines(tmp / "train_split.txt", [s.name for s in specs if s.role == "train"])
-        writers.write_lines(tmp / "test_split.txt", [s.name for s in specs if s.role == "test"])
-        DatasetMetadata(
-            format="robotcar",
-            intrinsics=asdict(job.intr),
-            aliases={s.alias: s.name for s in specs if s.alias},
-            generator=writers.generator_record("street", out, scene, seed, frames, width, height,
-                                               utm_origin=UTM_ORIGIN.tolist(), utm_zone=UTM_ZONE),
-        ).write(tmp)
+        aliases = writers.write_scene_files(
+            tmp, "robotcar", job.intr, specs,
+            {"train_split.txt": [s.name for s in specs if s.role == "train"],
+             "test_split.txt": [s.name for s in specs if s.role == "test"]},
+            writers.generator_record("street", out, scene, seed, frames, width, height,
+                                     utm_origin=UTM_ORIGIN.tolist(), utm_zone=UTM_ZONE))
     target = out / scene
     log.info("wrote %s: %d sequences, %d images (%dx%d), RobotCar format; aliases %s", target, len(specs),
-             sum(s.frames for s in specs), width, height, ", ".join(f"{s.alias}={s.name}" for s in specs if s.alias))
+             sum(s.frames for s in specs), width, height, aliases)
     return target

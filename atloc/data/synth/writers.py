@@ -21,6 +21,7 @@ import logging
 import multiprocessing
 import os
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Iterator, Protocol, Sequence
 
@@ -30,7 +31,7 @@ from tqdm import tqdm
 
 from atloc import __version__
 from atloc.data.bayer import mosaic_gbrg
-from atloc.data.index import METADATA_FILE
+from atloc.data.index import METADATA_FILE, DatasetMetadata, Intrinsics
 from atloc.errors import AtLocError
 
 log = logging.getLogger(__name__)
@@ -98,6 +99,20 @@ def generator_record(kind: str, out: Path, scene: str, seed: int, frames: int, w
 def write_lines(path: Path, lines: Sequence[str]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("".join(f"{line}\n" for line in lines))
+
+
+def write_scene_files(scene_dir: Path, fmt: str, intrinsics: Intrinsics, specs: Sequence[Any],
+                      splits: dict[str, list[str]], generator: dict[str, Any]) -> str:
+    """The split files (file name -> sequence names) and ``atloc_dataset.json`` of a generated scene.
+
+    ``specs`` are the sequence specs (``.name``, ``.alias``); the aliases go
+    into the metadata. Returns them as ``ALIAS=name, ...`` for the log line.
+    """
+    for name, lines in splits.items():
+        write_lines(scene_dir / name, lines)
+    aliases = {s.alias: s.name for s in specs if s.alias}
+    DatasetMetadata(format=fmt, intrinsics=asdict(intrinsics), aliases=aliases, generator=generator).write(scene_dir)
+    return ", ".join(f"{alias}={name}" for alias, name in aliases.items())
 
 
 # ---------------------------------------------------------------- RobotCar
