@@ -18,7 +18,7 @@ def run(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "demo", help="the main job: embedded scenes, AtLoc vs atloc-basic trained and evaluated (~10 min on 2 cores)",
+        "demo", help="the main job: embedded scenes, AtLoc vs atloc-basic trained and evaluated (about 8 min on 2 cores)",
         description=demo_module.__doc__.split("\n\n")[0])
     add_dataclass_arguments(p, DemoConfig)
     p.set_defaults(func=run)
