@@ -118,60 +118,66 @@ def format_table(metrics: dict, title: str = "") -> str:
     lines = []
     if title:
         lines.append(title)
-    header = f"{'sequence':24s} {'frames':>6s}  {'mean':>16s}  {'median':>16s}  {'mean-position baseline':>22s}"
+    names = [m.get("label") or name for name, m in metrics["sequences"].items()]
+    width = max([24, *(len(n) for n in names)])
+    header = f"{'sequence':{width}s} {'frames':>6s}  {'mean':>16s}  {'median':>16s}  {'mean-position baseline':>22s}"
     lines += [header, "-" * len(header)]
 
     def row(name, m):
         if not m["frames"]:
-            return f"{name:24s} {0:6d}"
-        return (f"{name:24s} {m['frames']:6d}  {m['mean_t_m']:7.2f} m {m['mean_r_deg']:6.2f}°  "
+            return f"{name:{width}s} {0:6d}"
+        return (f"{name:{width}s} {m['frames']:6d}  {m['mean_t_m']:7.2f} m {m['mean_r_deg']:6.2f}°  "
                 f"{m['median_t_m']:7.2f} m {m['median_r_deg']:6.2f}°  {m['baseline_median_t_m']:20.2f} m")
 
-    for name, m in metrics["sequences"].items():
-        lines.append(row(f"{m['alias']} {name}" if m.get("alias") else name, m))
+    for name, m in zip(names, metrics["sequences"].values()):
+        lines.append(row(name, m))
     lines.append(row("overall", metrics["overall"]))
     return "\n".join(lines)
 
 
-def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "best",
-                 batch_size: int = 32, workers: int = 1, progress: bool = True) -> dict:
+def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "auto",
+                 root: Path | None = None, batch_size: int = 32, workers: int = 1, progress: bool = True) -> dict:
     """``atloc eval``: predict every frame of the split (or sequences), write metrics, CSVs and plots.
 
-    Returns the metrics dict written to ``<run>/metrics.json``.
+    ``checkpoint``: ``auto`` (best.pt when the run validated outside the test
+    split, else last.pt), ``best``, ``last`` or a file; ``root``: the dataset
+    root when the data has moved since training. Returns the metrics dict
+    written to ``<run>/metrics.json``.
     """
-    from atloc.data.image_store import ImageStore
     from atloc.device import default_device, resolve_precision
     from atloc.plots import plot_trajectory
-    from atloc.runs import RunDir, RunStats, eval_loader, load_run_model, make_dataset, open_split
+    from atloc.runs import open_run
+    from atloc.runs.data import eval_loader
 
-    run_dir = RunDir(run)
+    opened = open_run(run, checkpoint, root=root)
+    run_dir, cfg = opened.dir, opened.config
     run_dir.ensure_writable()
-    model, cfg, ck = load_run_model(run_dir.path, checkpoint)
-    stats = RunStats.load(run_dir.stats)
-    index = open_split(cfg.data, split, sequences)
-    store = ImageStore.for_index(index, cfg.data.resize, cfg.data.cache_dir, progress=progress)
-    dataset = make_dataset(index, store, stats, cfg.data, train=False)
+    index = opened.index(split, sequences)
+    dataset = opened.dataset(index, progress=progress)
     device = default_device()
     precision = resolve_precision(cfg.precision, device)
-    model = model.to(device).to(memory_format=torch.channels_last)
-    normalizer = ImageNormalizer(stats.image).to(device)
+    model = opened.model.to(device).to(memory_format=torch.channels_last)
+    normalizer = ImageNormalizer(opened.stats.image).to(device)
     outputs = predict(model, eval_loader(dataset, batch_size, workers), normalizer, precision, device,
-                      progress=progress, desc=f"evaluating {run_dir.path.name}")
-    poses = FramePoses.from_outputs(outputs, index, stats.pose)
-    metrics = sequence_metrics(poses, index, stats.train_mean_m)
-    metrics.update(model=cfg.model, checkpoint_epoch=int(ck["epoch"]) + 1, split=split,
-                   precision=precision, dataset=index.kind, scene=index.scene)
+                      progress=progress, desc=f"evaluating {opened.name}")
+    poses = FramePoses.from_outputs(outputs, index, opened.stats.pose)
+    metrics = sequence_metrics(poses, index, opened.stats.train_mean_m)
+    metrics.update(model=cfg.model, checkpoint=str(opened.checkpoint_path), checkpoint_epoch=opened.epoch + 1,
+                   checkpoint_digest=opened.digest, split=split, precision=precision, dataset=index.kind,
+                   scene=index.scene, data_root=str(opened.data_root))
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)
+        s["label"] = opened.label(name, index)
     seq_of = index.sequence_index
     id_name = "timestamp" if index.kind == "robotcar" else "frame"
     for i, seq in enumerate(index.sequences):
         m = seq_of == i
         part = FramePoses(poses.t_true[m], poses.q_true[m], poses.t_pred[m], poses.q_pred[m])
-        write_predictions_csv(run_dir.predictions / f"{seq.name}.csv", part, seq.frame_ids, id_name)
+        stem = opened.stem(seq.name, index)
+        write_predictions_csv(run_dir.predictions_csv(stem), part, seq.frame_ids, id_name)
         s = metrics["sequences"][seq.name]
-        plot_trajectory(run_dir.trajectory_plot(seq.name), part.t_true, part.t_pred, index.kind,
-                        f"{cfg.model} on {seq.name}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
+        plot_trajectory(run_dir.trajectory_plot(stem), part.t_true, part.t_pred, index.kind,
+                        f"{cfg.model} on {s['label']}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
     write_json_atomic(run_dir.metrics, metrics)
     return metrics

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 from collections.abc import Iterator
@@ -35,3 +36,12 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 def write_json_atomic(path: str | Path, obj, sort_keys: bool = False) -> Path:
     """``obj`` as indented JSON with a final newline."""
     return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=sort_keys) + "\n")
+
+
+def file_digest(path: str | Path, length: int = 16) -> str:
+    """Hex SHA-256 of a file's bytes (first ``length`` digits): the key of results computed from it."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:length]

@@ -1,7 +1,6 @@
 """Accuracy study: atloc vs atloc-basic over several seeds on the embedded street scene.
 
-Each (model, seed) is trained with the demo's settings but a longer budget
-(``--epochs``), evaluated on the test traversals LOOP1 and LOOP2 (more
+Each (model, seed) is trained with the demo's recipe for ``--epochs`` epochs, evaluated on the test traversals LOOP1 and LOOP2 (more
 distractors, other light than training), and the medians are summarised as
 mean ± std over seeds. Finished runs are reused, so the study can be
 interrupted and continued. Run by hand, not in CI (about 10 s per epoch per
@@ -17,12 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo import TEST_SEQUENCES, DemoConfig, ensure_scenes, train_config
+from atloc.demo import MODELS, TEST_SEQUENCES, DemoConfig, ensure_scenes
+from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
 from atloc.fileio import write_json_atomic
 from atloc.runs import RunDir
-
-MODELS = ("atloc", "atloc-basic")
 
 
 def main(out: Path, data: Path, epochs: int, seeds: list[int]) -> dict:
@@ -32,9 +30,8 @@ def main(out: Path, data: Path, epochs: int, seeds: list[int]) -> dict:
     rows = []
     for seed in seeds:
         for model in MODELS:
-            cfg = train_config(DemoConfig(out=out / f"seed{seed}", data=data, seed=seed, epochs=epochs,
-                                          max_minutes=None, progress=False), model)
-            cfg.val_every = epochs  # validate once, at the end
+            cfg = train_config(DemoConfig(out=out / f"seed{seed}", data=data, seed=seed, progress=False), model,
+                               epochs=epochs)
             run = RunDir(cfg.out)
             log_rows = run.read_metrics_log()
             if not (log_rows and log_rows[-1]["epoch"] >= epochs):

@@ -18,10 +18,9 @@ from pathlib import Path
 
 import torch
 
-from atloc.data.image_store import ImageStore
 from atloc.data.transforms import ImageNormalizer
 from atloc.models import build_model
-from atloc.runs import RunDir, RunStats, load_run_model, make_dataset, open_split
+from atloc.runs import open_run
 
 
 def saturation(model: torch.nn.Module, images: torch.Tensor) -> dict[str, float]:
@@ -37,13 +36,11 @@ def saturation(model: torch.nn.Module, images: torch.Tensor) -> dict[str, float]
 
 
 def main(run: Path, seq: str, checkpoint: str = "last", frames: int = 48, seed: int = 0) -> dict[str, dict]:
-    model, cfg, _ = load_run_model(run, checkpoint)
+    opened = open_run(run, checkpoint)
+    model, cfg, stats = opened.model, opened.config, opened.stats
     if cfg.model not in ("atloc", "atloc-plus"):
         raise SystemExit(f"{run}: an {cfg.model} run has no attention block")
-    stats = RunStats.load(RunDir(run).stats)
-    index = open_split(cfg.data, "test", [seq])
-    store = ImageStore.for_index(index, cfg.data.resize, cfg.data.cache_dir, progress=False)
-    dataset = make_dataset(index, store, stats, cfg.data, train=False)
+    dataset = opened.dataset(opened.index("test", [seq]), progress=False)
     step = max(1, len(dataset) // frames)
     images = ImageNormalizer(stats.image)(torch.stack([torch.as_tensor(dataset[i]["image"])
                                                        for i in range(0, len(dataset), step)])).float()

@@ -6,8 +6,8 @@ callable taking the parsed namespace and returning an exit code. The modules
 mirror a ``main()`` in the library one to one, hloc-style, so everything the
 CLI does is callable from Python too.
 
-Errors caused by bad input (``AtLocError``) are printed as one line and exit
-with status 2, without a traceback.
+Errors caused by bad input (``AtLocError``, and flags argparse refuses)
+are printed as one line and exit with status 2, without a traceback.
 """
 
 from __future__ import annotations
@@ -24,8 +24,19 @@ from atloc.errors import AtLocError
 SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo")
 
 
+class UsageError(Exception):
+    """A command line argparse refuses; ``main`` prints it as one line and returns 2."""
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (``atloc train: error: ...``), exit status 2."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="atloc",
         description="AtLoc workbench: attention-guided camera pose regression, training and analysis.",
     )
@@ -39,7 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",

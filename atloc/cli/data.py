@@ -30,10 +30,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="train", choices=SPLITS)
     p.add_argument("--seq", dest="sequences", nargs="+", metavar="NAME",
                    help="sequence folders or aliases (LOOP1, seq-03) to read instead of the split")
+    p.add_argument("--ins-rows", choices=("all", "good"), default=None,
+                   help="RobotCar: ground truth from every INS row (default, the SDK's protocol) or only "
+                        "INS_SOLUTION_GOOD rows")
     p.add_argument("--max-gap", type=float, metavar="S",
-                   help="RobotCar: drop frames in gaps between GOOD rows longer than S seconds (default 5)")
+                   help="RobotCar: drop frames in gaps between the INS rows used longer than S seconds (default 5)")
     p.add_argument("--max-extrapolation", type=float, metavar="S",
-                   help="RobotCar: extrapolate at most S seconds beyond the GOOD rows (default 1)")
+                   help="RobotCar: extrapolate at most S seconds beyond the INS rows used (default 1)")
     p.add_argument("--focal", type=float, help="7-Scenes: focal length in pixels at 640x480 (default 525)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_inspect)
@@ -43,11 +46,13 @@ def _inspect(args: argparse.Namespace) -> int:
     from atloc.data.stats import main
     from atloc.errors import AtLocError
 
-    if args.dataset != "robotcar" and (args.max_gap is not None or args.max_extrapolation is not None):
-        raise AtLocError("--max-gap and --max-extrapolation apply to --dataset robotcar only")
+    if args.dataset != "robotcar" and (args.max_gap is not None or args.max_extrapolation is not None
+                                       or args.ins_rows is not None):
+        raise AtLocError("--ins-rows, --max-gap and --max-extrapolation apply to --dataset robotcar only")
     if args.dataset != "7scenes" and args.focal is not None:
         raise AtLocError("--focal applies to --dataset 7scenes only")
-    given = {"max_gap_s": args.max_gap, "max_extrapolation_s": args.max_extrapolation, "focal": args.focal}
+    given = {"max_gap_s": args.max_gap, "max_extrapolation_s": args.max_extrapolation, "focal": args.focal,
+             "ins_rows": args.ins_rows}
     options: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     summary = main(args.dataset, args.root, args.scene, args.split, args.sequences, **options)
     print(json.dumps(summary) if args.json else format_summary(summary))

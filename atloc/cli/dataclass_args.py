@@ -3,6 +3,8 @@
 Nested dataclass fields are flattened (their names must stay unique), so
 ``TrainConfig.optim.lr`` is ``--lr``. Literal types become choices, bools
 become ``--x/--no-x``, ``Optional[list[str]]`` takes one or more values.
+A field with ``metadata={"cli": False}`` (bookkeeping such as a schema
+version) gets no flag.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, path: tu
     defaults = cls()
     group = parser.add_argument_group(cls.__name__) if path else parser
     for f in dataclasses.fields(cls):
+        if not f.metadata.get("cli", True):
+            continue
         tp = _unwrap_optional(hints[f.name])
         default = getattr(defaults, f.name)
         if dataclasses.is_dataclass(tp):
@@ -77,3 +81,23 @@ def dataclass_from_args(cls: type, args: argparse.Namespace, base: Any = None) -
             if dataclasses.is_dataclass(target) and parts[-1] in {f.name for f in dataclasses.fields(target)}:
                 setattr(target, parts[-1], value)
     return obj
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _bounded_int(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _bounded_int(text, 0)
+
+
+def _bounded_int(text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{value} is below {low}")
+    return value

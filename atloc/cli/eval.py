@@ -5,14 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from atloc.cli.dataclass_args import non_negative_int, positive_int
+
 
 def run(args: argparse.Namespace) -> int:
     from atloc.evaluate import evaluate_run, format_table
 
     metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
-                           batch_size=args.batch_size, workers=args.workers, progress=args.progress)
-    print(format_table(metrics, f"{metrics['model']} ({args.run}, epoch {metrics['checkpoint_epoch']}, "
-                                f"{metrics['split']} split)"))
+                           root=args.root, batch_size=args.batch_size, workers=args.workers,
+                           progress=args.progress)
+    print(format_table(metrics, f"{metrics['model']} ({args.run}, {Path(metrics['checkpoint']).name} of epoch "
+                                f"{metrics['checkpoint_epoch']}, {metrics['split']} split)"))
     return 0
 
 
@@ -22,8 +25,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
     p.add_argument("--seq", nargs="+", default=None, metavar="NAME",
                    help="sequences or aliases (LOOP1, ...) instead of the split")
-    p.add_argument("--checkpoint", default="best", help="best, last or a checkpoint path (default: best)")
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--checkpoint", default="auto",
+                   help="auto (best.pt when the run validated on frames outside the test split, else last.pt), "
+                        "best, last or a checkpoint file (default: auto)")
+    p.add_argument("--root", type=Path, default=None,
+                   help="the dataset root, when the data has moved since training")
+    p.add_argument("--batch-size", type=positive_int, default=32)
+    p.add_argument("--workers", type=non_negative_int, default=1)
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar")
     p.set_defaults(func=run)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
-from atloc.train.config import TrainConfig
+from atloc.runs.config import TrainConfig
 
 
 def run(args: argparse.Namespace) -> int:

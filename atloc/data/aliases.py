@@ -69,3 +69,23 @@ def resolve_sequences(
         name = str(name).strip()
         out.append(table.get(name, folded.get(name.upper(), name)))
     return out
+
+
+def alias_of(folder: str, aliases: Mapping[str, str] | None) -> str | None:
+    """The alias naming sequence folder ``folder`` in an alias table (alias -> folder), or None."""
+    for alias, target in (aliases or {}).items():
+        if target == folder:
+            return alias
+    return None
+
+
+def sequence_label(folder: str, aliases: Mapping[str, str] | None = None) -> str:
+    """``LOOP1 (2014-06-23-15-41-25)`` for a sequence with an alias, else the folder name: for tables and titles."""
+    alias = alias_of(folder, aliases)
+    return f"{alias} ({folder})" if alias and alias != folder else folder
+
+
+def sequence_stem(folder: str, aliases: Mapping[str, str] | None = None) -> str:
+    """``LOOP1_2014-06-23-15-41-25`` for a sequence with an alias, else the folder name: for file names."""
+    alias = alias_of(folder, aliases)
+    return f"{alias}_{folder}" if alias and alias != folder else folder

@@ -47,15 +47,32 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "atloc"
 
 
-def image_loader(kind: str) -> ImageLoader:
-    """The reader's ``load_image`` for a dataset kind: RGB uint8 (H, W, 3)."""
+def image_loader(kind: str, camera_models: Path | None = None) -> ImageLoader:
+    """The reader's image loader for a dataset kind: RGB uint8 (H, W, 3).
+
+    ``camera_models``: RobotCar only, the SDK's ``models/`` folder; the images
+    are then undistorted with its look-up table (``atloc.data.undistort``).
+    """
     if kind == "7scenes":
+        if camera_models is not None:
+            raise DatasetError("camera models (undistortion) apply to RobotCar images only")
         from atloc.data.sevenscenes import load_image
-    elif kind == "robotcar":
-        from atloc.data.robotcar import load_image
-    else:
-        raise DatasetError(f"unknown dataset kind {kind!r}; valid: 7scenes, robotcar")
-    return load_image
+
+        return load_image
+    if kind == "robotcar":
+        from atloc.data.robotcar import RobotCarImageLoader
+        from atloc.data.undistort import CameraModel
+
+        return RobotCarImageLoader(CameraModel.read(camera_models) if camera_models is not None else None)
+    raise DatasetError(f"unknown dataset kind {kind!r}; valid: 7scenes, robotcar")
+
+
+def loader_cache_name(loader: ImageLoader) -> str:
+    """What identifies a loader in the store key: its ``cache_name``, else its qualified name."""
+    name = getattr(loader, "cache_name", None)
+    if name:
+        return name
+    return f"{getattr(loader, '__module__', '')}.{getattr(loader, '__qualname__', repr(loader))}"
 
 
 def resized_shape(height: int, width: int, short_side: int) -> tuple[int, int]:
@@ -112,7 +129,7 @@ class ImageStore:
                   loader: ImageLoader | None = None, threads: int = 2, progress: bool = True) -> "ImageStore":
         """Open the store of ``index`` at ``short_side``, building it first if it is absent or stale."""
         loader = loader or image_loader(index.kind)
-        loader_name = f"{getattr(loader, '__module__', '')}.{getattr(loader, '__qualname__', repr(loader))}"
+        loader_name = loader_cache_name(loader)
         paths = index.image_paths
         if not paths:
             raise DatasetError("no frames to store", index.scene_dir)

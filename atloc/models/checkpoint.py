@@ -9,6 +9,8 @@ Files are read with ``weights_only=True``: a checkpoint is data, not code.
 
 from __future__ import annotations
 
+import pickle
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,10 +46,21 @@ def infer_model_name(state_dict: dict) -> str:
 def read_torch_file(path: Path, what: str = "a torch checkpoint") -> object:
     """``torch.load`` on the CPU with ``weights_only=True``: a checkpoint is data, not code.
 
-    Any failure becomes a CheckpointError ``<path>: cannot read as <what> (<first line of the cause>)``.
+    A file whose pickle refers to code (a class, a function such as
+    ``os.system``) is refused before anything in it runs: CheckpointError
+    ``<path>: not loaded: holds Python objects beyond tensors (<the global>)``;
+    never torch's hint to retry with ``weights_only=False``. Any other
+    failure becomes ``<path>: cannot read as <what> (<first line of the cause>)``.
     """
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        text = str(exc)
+        if "Weights only load failed" in text:
+            found = re.search(r"(?:unsupported|Unsupported) (?:GLOBAL|global:?) ?(?:GLOBAL )?([\w.]+)", text)
+            detail = f" ({found.group(1)})" if found else ""
+            raise CheckpointError(f"{path}: not loaded: holds Python objects beyond tensors{detail}") from None
+        raise CheckpointError(f"{path}: cannot read as {what} ({first_line(exc)})") from None
     except Exception as exc:
         raise CheckpointError(f"{path}: cannot read as {what} ({first_line(exc)})") from None
 

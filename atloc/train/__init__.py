@@ -1,5 +1,5 @@
-"""Training: typed configuration, the loop, run checkpoints, torchrun support.
+"""Training: the loop and torchrun support. ``from atloc.train.loop import train``.
 
-``from atloc.train.loop import train``; this package's init imports nothing
-heavy so ``atloc.runs`` can use the config and checkpoint modules.
+The run's schema (``TrainConfig``, the checkpoint format) lives in
+``atloc.runs``, below both training and evaluation.
 """

@@ -43,6 +43,14 @@ class DistEnv:
         dist.all_reduce(out)
         return out / self.world_size
 
+    def any(self, flag: bool) -> bool:
+        """Whether ``flag`` is true on any process (every process gets the same answer)."""
+        if not self.enabled:
+            return bool(flag)
+        t = torch.tensor([1 if flag else 0], dtype=torch.int32)
+        dist.all_reduce(t, op=dist.ReduceOp.MAX)
+        return bool(t.item())
+
     def on_main(self, fn, *args, **kwargs):
         """Run ``fn`` on rank 0 only; an AtLocError there is raised on every rank (so none waits forever)."""
         result, error = None, None

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -20,16 +21,17 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 from tqdm import tqdm
 
-from atloc.data.image_store import ImageStore
 from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast, resolve_precision
 from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses, predict, summarize_errors
 from atloc.losses import LossTerms, build_criterion
 from atloc.models import build_model
-from atloc.runs import RunDir, RunStats, color_jitter, compute_run_stats, eval_loader, make_dataset, open_split
-from atloc.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from atloc.train.config import TrainConfig
+from atloc.runs.checkpoint import inference_payload, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from atloc.runs.config import TrainConfig
+from atloc.runs.data import (compute_run_stats, eval_loader, image_store, make_dataset, resolve_dataset,
+                             training_and_validation, validation_source)
+from atloc.runs.layout import RunDir, RunStats
 from atloc.train.distributed import DistEnv, init_distributed, shutdown
 
 log = logging.getLogger(__name__)
@@ -90,25 +92,46 @@ def train(cfg: TrainConfig) -> dict:
         shutdown(env)
 
 
+def _resolved(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with its dataset, root, cache folder and run folder made concrete and absolute.
+
+    config.json then names the data wherever the run is opened from (the
+    embedded scene is generated here if absent).
+    """
+    kind, root, scene = resolve_dataset(cfg.data)
+    cfg.data.dataset, cfg.data.root, cfg.data.scene = kind, root, scene
+    if cfg.data.cache_dir is not None:
+        cfg.data.cache_dir = Path(cfg.data.cache_dir).absolute()
+    if cfg.data.camera_models is not None:
+        cfg.data.camera_models = Path(cfg.data.camera_models).absolute()
+    cfg.out = Path(cfg.out).absolute()
+    return cfg
+
+
 def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     run = RunDir(cfg.out)
     start_wall = time.perf_counter()
-    # every check that can fail on bad input runs before any training
-    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg), color_jitter(cfg.data)))
+    # every check that can fail on bad input runs before anything is written
+    cfg.validate()
+    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg)))
+    cfg = env.broadcast_object(env.on_main(_resolved, cfg))
     device = env.device
     precision = resolve_precision(cfg.precision, device)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
 
-    train_index = open_split(cfg.data, "train")
-    val_index = open_split(cfg.data, "test", cfg.data.val_seqs)
-    cache = cfg.data.cache_dir
+    train_index, val_index = training_and_validation(cfg)
+    per_rank_batch = max(1, cfg.optim.batch_size // env.world_size)
+    if len(train_index) < per_rank_batch * env.world_size:
+        raise AtLocError(f"{len(train_index)} training frames are fewer than one batch of "
+                         f"{per_rank_batch * env.world_size} (--batch-size {cfg.optim.batch_size}): no step would "
+                         f"train; lower --batch-size")
+    indexes = [train_index] + ([val_index] if val_index is not None else [])
     # rank 0 builds the image stores (a corrupt image fails there, and so on every rank); the others open them
-    stores = env.on_main(lambda: [ImageStore.for_index(i, cfg.data.resize, cache, progress=cfg.progress)
-                                  for i in (train_index, val_index)])
+    stores = env.on_main(lambda: [image_store(i, cfg.data, progress=cfg.progress) for i in indexes])
     if not env.is_main:
-        stores = [ImageStore.for_index(i, cfg.data.resize, cache, progress=False) for i in (train_index, val_index)]
-    train_store, val_store = stores
+        stores = [image_store(i, cfg.data, progress=False) for i in indexes]
+    train_store, val_store = stores[0], (stores[1] if val_index is not None else None)
 
     if cfg.resume:
         stats = RunStats.load(run.stats)
@@ -120,15 +143,15 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
 
     tuples = cfg.model == "atloc-plus"
     train_set = make_dataset(train_index, train_store, stats, cfg.data, train=True, tuples=tuples)
-    val_set = make_dataset(val_index, val_store, stats, cfg.data, train=False)
-    per_rank_batch = max(1, cfg.optim.batch_size // env.world_size)
+    val_set = make_dataset(val_index, val_store, stats, cfg.data, train=False) if val_index is not None else None
     steps_per_epoch = max(1, len(train_set) // (per_rank_batch * env.world_size))
 
     pretrained = {"auto": "auto", "on": True, "off": False}[cfg.pretrained]
     model = build_model(cfg.model, pretrained=pretrained, dropout=cfg.dropout).to(device)
     model = model.to(memory_format=torch.channels_last)
     criterion = build_criterion(cfg.model, beta=cfg.beta, gamma=cfg.gamma,
-                                **({"relative": cfg.relative} if tuples else {})).to(device)
+                                **({"relative": cfg.relative, "t_std": stats.pose.t_std} if tuples else {}))
+    criterion = criterion.to(device)
     normalizer = ImageNormalizer(stats.image).to(device)
     # the original decayed the loss weights too (DESIGN §6); they get their own group without decay
     optimizer = torch.optim.Adam([
@@ -142,7 +165,7 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
 
     start_epoch, best = 0, math.inf
     if cfg.resume:
-        ck = load_checkpoint(run.last, cfg.model)
+        ck = load_checkpoint(run.last, cfg.model, for_resume=True)
         model.load_state_dict(ck["model_state_dict"])
         criterion.load_state_dict(ck["criterion_state_dict"])
         optimizer.load_state_dict(ck["optim_state_dict"])
@@ -157,8 +180,9 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     sampler = DistributedSampler(train_set, env.world_size, env.rank, shuffle=True, seed=cfg.seed, drop_last=True) \
         if env.enabled else None
     if env.is_main:
-        log.info("training %s on %d frames (%d val) with %s, %d process(es), %s", cfg.model, len(train_set),
-                 len(val_set), precision, env.world_size, device)
+        log.info("training %s on %d frames (validation: %s, %d frames) with %s, %d process(es), %s", cfg.model,
+                 len(train_set), validation_source(cfg), len(val_set) if val_set is not None else 0, precision,
+                 env.world_size, device)
 
     row: dict = {}
     for epoch in range(start_epoch, cfg.optim.epochs):
@@ -182,7 +206,8 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
                 x = x.contiguous(memory_format=torch.channels_last)
             y = batch["target"].to(device)
             terms = wrapped(x, y)
-            if not torch.isfinite(terms.total.detach()):
+            # every rank stops on a non-finite loss on any rank, or the others would wait in all-reduce for ever
+            if env.any(not bool(torch.isfinite(terms.total.detach()))):
                 kept = f"{run.last} (epoch {epoch})" if run.last.is_file() else "no checkpoint yet"
                 raise TrainingError(f"non-finite loss at epoch {epoch + 1}, batch {b + 1}; last good checkpoint: "
                                     f"{kept}")
@@ -203,12 +228,14 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
         if tuples:
             row.update(t_rel=means[3].item(), q_rel=means[4].item())
         row.update(_loss_weights(criterion))
-        row.update(lr=optimizer.param_groups[0]["lr"], images_per_s=images * env.world_size / epoch_s,
-                   epoch_s=epoch_s)
+        row.update(lr=optimizer.param_groups[0]["lr"], images=images * env.world_size,
+                   images_per_s=images * env.world_size / epoch_s, epoch_s=epoch_s, precision=precision)
 
         last_epoch = epoch + 1 == cfg.optim.epochs
-        out_of_time = cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes
-        validate = (epoch + 1) % cfg.val_every == 0 or last_epoch or out_of_time
+        # rank 0's clock decides for every rank: ranks that disagreed would wait for each other for ever
+        out_of_time = env.broadcast_object(
+            cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes)
+        validate = val_set is not None and ((epoch + 1) % cfg.val_every == 0 or last_epoch or out_of_time)
         if out_of_time and not last_epoch:
             row["stopped"] = "max_minutes"
         if env.is_main:
@@ -216,18 +243,20 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
                 outputs = predict(model, eval_loader(val_set, per_rank_batch, cfg.data.workers), normalizer,
                                   precision, device)
                 poses = FramePoses.from_outputs(outputs, val_index, stats.pose)
-                row["val"] = summarize_errors(poses.t_error_m, poses.r_error_deg)
+                row["val"] = {**summarize_errors(poses.t_error_m, poses.r_error_deg),
+                              "source": validation_source(cfg)}
             row["wall_s"] = time.perf_counter() - start_wall
             improved = validate and row["val"]["median_t_m"] < best
             if improved:
                 best = row["val"]["median_t_m"]
-            payload = {"epoch": epoch, "model_name": cfg.model, "model_state_dict": model.state_dict(),
-                       "criterion_state_dict": criterion.state_dict(), "optim_state_dict": optimizer.state_dict(),
-                       "scheduler_state_dict": scheduler.state_dict(), "best_median_t_m": best,
-                       "rng": rng_state(), "config": cfg.to_dict()}
+            payload = {"kind": "resume", "epoch": epoch, "model_name": cfg.model,
+                       "model_state_dict": model.state_dict(), "criterion_state_dict": criterion.state_dict(),
+                       "optim_state_dict": optimizer.state_dict(), "scheduler_state_dict": scheduler.state_dict(),
+                       "best_median_t_m": best, "rng": rng_state(), "config": cfg.to_dict(),
+                       "stats": stats.to_dict()}
             save_checkpoint(run.last, payload)
             if improved:
-                save_checkpoint(run.best, payload)
+                save_checkpoint(run.best, inference_payload(payload))
             run.append_metrics(row)
             log.info(_summary_line(row, cfg.optim.epochs))
         env.barrier()

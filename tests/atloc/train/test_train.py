@@ -12,10 +12,10 @@ import torch
 from atloc.cli import main
 from atloc.evaluate import read_predictions_csv
 from atloc.runs import RunDir
-from atloc.train.config import TrainConfig
+from atloc.runs.config import TrainConfig
 from atloc.train.loop import TrainStep, TrainingError, train
 
-from .conftest import tiny_args, tiny_config
+from tests.conftest import tiny_args, tiny_config
 
 
 def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
@@ -45,11 +45,13 @@ def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     assert seq["alias"] == "LOOP1"
     for key in ("frames", "median_t_m", "mean_t_m", "median_r_deg", "mean_r_deg", "baseline_median_t_m"):
         assert seq[key] is not None and metrics["overall"][key] is not None
-    csv = read_predictions_csv(run.predictions / f"{seq_name}.csv")
+    # tables, titles and file names carry the alias beside the folder name
+    assert seq["label"] == f"LOOP1 ({seq_name})" and f"LOOP1 ({seq_name})" in printed
+    csv = read_predictions_csv(run.predictions_csv(f"LOOP1_{seq_name}"))
     assert len(csv["timestamp"]) == seq["frames"]
     assert np.median(csv["t_error_m"]) == pytest.approx(seq["median_t_m"], rel=1e-5)
     assert np.all(np.diff(csv["timestamp"]) > 0)
-    assert run.trajectory_plot(seq_name).stat().st_size > 10_000
+    assert run.trajectory_plot(f"LOOP1_{seq_name}").stat().st_size > 10_000
 
 
 def test_checkpoints_load_with_weights_only(tiny_street, cache_dir, tmp_path):
@@ -134,7 +136,7 @@ def test_bad_jitter_value_fails_before_anything_is_written(tiny_street, tmp_path
 def test_jitter_settings_reach_the_training_set_only(tiny_street, cache_dir, tmp_path):
     from atloc.data.image_store import ImageStore
     from atloc.data.transforms import ColorJitter
-    from atloc.runs import compute_run_stats, make_dataset, open_split
+    from atloc.runs.data import compute_run_stats, make_dataset, open_split
 
     cfg = tiny_config(tiny_street, tmp_path / "run", cache_dir, jitter=True, jitter_brightness=0.2, jitter_hue=0.0)
     index = open_split(cfg.data, "train")

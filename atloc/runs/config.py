@@ -1,19 +1,30 @@
-"""Typed, nested training configuration; the ``atloc train`` flags are generated from it.
+"""Typed, nested training configuration: ``config.json`` of a run; the ``atloc train`` flags come from it.
 
 Defaults are the paper's hyperparameters for real datasets (DESIGN §5): Adam,
 lr 5e-5, weight decay 5e-4, batch 64, dropout 0.5, no schedule, 256x256 crops.
 The demo sets its own values (``atloc.demo``).
+
+``validate()`` checks every value before anything is written, so a bad flag
+is one line naming it. ``schema`` says which version of this file a run
+wrote: runs from before schema 2 validated on the test split and recorded
+the data root as typed (possibly relative).
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Literal, Optional
 
 from atloc.errors import AtLocError
 from atloc.fileio import write_json_atomic
+
+#: The config.json schema written now (see the module docstring).
+SCHEMA = 2
+#: The smallest image side ResNet34 accepts (five stride-2 stages).
+MIN_IMAGE_SIDE = 32
 
 
 @dataclass
@@ -22,8 +33,17 @@ class DataConfig:
         default=None, metadata={"help": "dataset format; none: the embedded street scene (generated if absent)"})
     root: Optional[Path] = field(default=None, metadata={"help": "dataset root folder"})
     scene: Optional[str] = field(default=None, metadata={"help": "scene folder under the root (loop, chess, ...)"})
-    val_seqs: Optional[list[str]] = field(
-        default=None, metadata={"help": "validation sequences or aliases (default: the test split)"})
+    val_seqs: Optional[list[str]] = field(default=None, metadata={
+        "help": "validate on these sequences or aliases (not test sequences; training sequences named here are "
+                "left out of training) instead of a held-out part of the training frames"})
+    val_fraction: float = field(default=0.1, metadata={
+        "help": "without --val-seqs: share of each training sequence held out for validation, in blocks of "
+                "20 frames spread along it; 0: no validation (no best.pt)"})
+    ins_rows: Literal["all", "good"] = field(default="all", metadata={
+        "help": "RobotCar ground truth from every INS row (the SDK's interpolate_ins_poses) or only "
+                "INS_SOLUTION_GOOD rows, frames in gaps over 5 s dropped"})
+    camera_models: Optional[Path] = field(default=None, metadata={
+        "help": "RobotCar: the dataset SDK's models/ folder; images are undistorted with its look-up table"})
     resize: int = field(default=256, metadata={"help": "short side of the stored images, pixels"})
     crop_size: int = field(default=256, metadata={"help": "side of the square training/test crop"})
     random_crop: bool = field(default=True, metadata={
@@ -52,6 +72,7 @@ class OptimConfig:
 
 @dataclass
 class TrainConfig:
+    schema: int = field(default=SCHEMA, metadata={"cli": False})
     out: Path = field(default=Path("runs/atloc"), metadata={"help": "run directory"})
     model: Literal["atloc", "atloc-basic", "atloc-lstm", "atloc-plus"] = field(
         default="atloc", metadata={"help": "network"})
@@ -76,6 +97,36 @@ class TrainConfig:
     def to_dict(self) -> dict:
         return _jsonable(asdict(self))
 
+    def validate(self) -> "TrainConfig":
+        """Raise AtLocError naming the first flag whose value cannot train; returns self."""
+        o, d = self.optim, self.data
+        _check("--epochs", o.epochs, isinstance(o.epochs, int) and o.epochs >= 1, "at least 1")
+        _check("--batch-size", o.batch_size, isinstance(o.batch_size, int) and o.batch_size >= 1, "at least 1")
+        _check("--lr", o.lr, _finite(o.lr) and o.lr > 0, "a positive number")
+        _check("--weight-decay", o.weight_decay, _finite(o.weight_decay) and o.weight_decay >= 0, "0 or more")
+        _check("--warmup-epochs", o.warmup_epochs, _finite(o.warmup_epochs) and 0 <= o.warmup_epochs <= o.epochs,
+               f"between 0 and --epochs ({o.epochs})")
+        _check("--dropout", self.dropout, _finite(self.dropout) and 0 <= self.dropout < 1, "in [0, 1)")
+        _check("--beta", self.beta, _finite(self.beta), "a finite number")
+        _check("--gamma", self.gamma, _finite(self.gamma), "a finite number")
+        _check("--val-every", self.val_every, isinstance(self.val_every, int) and self.val_every >= 1, "at least 1")
+        if self.max_minutes is not None:
+            _check("--max-minutes", self.max_minutes, _finite(self.max_minutes) and self.max_minutes > 0,
+                   "a positive number")
+        _check("--resize", d.resize, isinstance(d.resize, int) and d.resize >= MIN_IMAGE_SIDE,
+               f"at least {MIN_IMAGE_SIDE} pixels")
+        _check("--crop-size", d.crop_size, isinstance(d.crop_size, int) and MIN_IMAGE_SIDE <= d.crop_size <= d.resize,
+               f"between {MIN_IMAGE_SIDE} and --resize ({d.resize}), the short side of the stored images")
+        _check("--workers", d.workers, isinstance(d.workers, int) and d.workers >= 0, "0 or more")
+        _check("--val-fraction", d.val_fraction, _finite(d.val_fraction) and 0 <= d.val_fraction <= 0.5,
+               "in [0, 0.5]")
+        if d.camera_models is not None and d.dataset not in (None, "robotcar"):
+            raise AtLocError("--camera-models applies to --dataset robotcar only")
+        from atloc.data.transforms import ColorJitter
+
+        ColorJitter(d.jitter_brightness, d.jitter_contrast, d.jitter_saturation, d.jitter_hue)  # range checks
+        return self
+
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         return _from_dict(cls, d)
@@ -91,6 +142,15 @@ class TrainConfig:
             raise AtLocError(f"{path}: no such run configuration (is this a run directory?)") from None
         except (ValueError, TypeError, KeyError) as exc:
             raise AtLocError(f"{path}: not a valid run configuration ({exc})") from None
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check(flag: str, value, ok: bool, want: str) -> None:
+    if not ok:
+        raise AtLocError(f"{flag} {value}: must be {want}")
 
 
 def _jsonable(value):
@@ -110,6 +170,8 @@ def _from_dict(cls, d: dict):
         raise KeyError(f"unknown keys {sorted(unknown)}")
     kwargs = {}
     defaults = cls()
+    if "schema" in known and "schema" not in d:
+        kwargs["schema"] = 1  # written before the schema field existed
     for name, value in d.items():
         default = getattr(defaults, name)
         if is_dataclass(default):

@@ -1,0 +1,110 @@
+"""The files of a run directory, and the normalisation statistics a run was trained with.
+
+A run directory holds everything about one trained model (DESIGN §5)::
+
+    config.json            the TrainConfig it was trained with (atloc.runs.config)
+    stats.json             translation and image normalisation, training mean position
+    checkpoints/last.pt    after every epoch, everything resuming needs
+    checkpoints/best.pt    by validation median position error, what inference needs
+    metrics.jsonl          one line per epoch
+    metrics.json           from ``atloc eval``: per sequence and overall
+    predictions/<seq>.csv  from ``atloc eval``: per frame
+    trajectory_<seq>.png   from ``atloc eval``
+
+File names of a sequence with an alias carry both (``LOOP1_2014-06-23-15-41-25``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from atloc.data.stats import PoseStats
+from atloc.data.transforms import ImageStats
+from atloc.errors import AtLocError
+from atloc.fileio import write_json_atomic
+
+
+class RunDir:
+    """Paths inside a run directory."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    config = property(lambda self: self.path / "config.json")
+    stats = property(lambda self: self.path / "stats.json")
+    checkpoints = property(lambda self: self.path / "checkpoints")
+    last = property(lambda self: self.path / "checkpoints" / "last.pt")
+    best = property(lambda self: self.path / "checkpoints" / "best.pt")
+    metrics_log = property(lambda self: self.path / "metrics.jsonl")
+    metrics = property(lambda self: self.path / "metrics.json")
+    predictions = property(lambda self: self.path / "predictions")
+
+    def trajectory_plot(self, stem: str) -> Path:
+        """``stem``: the sequence's file stem (``atloc.data.aliases.sequence_stem``)."""
+        return self.path / f"trajectory_{stem}.png"
+
+    def predictions_csv(self, stem: str) -> Path:
+        return self.predictions / f"{stem}.csv"
+
+    def checkpoint(self, which: str) -> Path:
+        """``best``, ``last`` or a path."""
+        if which in ("best", "last"):
+            return getattr(self, which)
+        return Path(which)
+
+    def ensure_writable(self) -> None:
+        """Create the folder, or fail with one line before any work starts."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            probe = self.path / f".write-test-{os.getpid()}"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise AtLocError(f"{self.path}: run directory is not writable ({exc.strerror})") from None
+
+    def read_metrics_log(self) -> list[dict]:
+        if not self.metrics_log.is_file():
+            return []
+        return [json.loads(line) for line in self.metrics_log.read_text().splitlines() if line.strip()]
+
+    def append_metrics(self, row: dict) -> None:
+        with self.metrics_log.open("a") as fh:
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+@dataclass
+class RunStats:
+    """Normalisation a run was trained with; reused unchanged at test time."""
+
+    kind: str
+    pose: PoseStats
+    image: ImageStats
+    train_mean_m: np.ndarray  # (3,) mean training position, metres: the "always predict the mean" baseline
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "pose": self.pose.to_dict(), "image": self.image.to_dict(),
+                "train_mean_m": np.asarray(self.train_mean_m, dtype=float).tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunStats":
+        return cls(d["kind"], PoseStats.from_dict(d["pose"]), ImageStats.from_dict(d["image"]),
+                   np.asarray(d["train_mean_m"], dtype=np.float64))
+
+    def save(self, path: Path) -> None:
+        write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: Path) -> "RunStats":
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except FileNotFoundError:
+            raise AtLocError(f"{path}: no normalisation statistics (is this a run directory?)") from None
+        except (ValueError, KeyError, TypeError, AtLocError) as exc:
+            raise AtLocError(f"{path}: not a valid statistics file ({exc})") from None

@@ -1,0 +1,156 @@
+"""``open_run``: the one way to open a trained run, from wherever the caller stands.
+
+Everything that reads runs (``atloc eval``, the explain layer, the viewers,
+the app) goes through it: the config, the normalisation statistics, the
+model from a chosen checkpoint (with its content hash, the key of anything
+computed from it), and the run's dataset with its sequences and aliases.
+
+Paths: a run records its data root as an absolute path. When the data has
+moved, opening says where it looked (the recorded path, and the absolute
+path that was tried for a relative one) and ``root=`` (``--root``) points
+it at the new place; nothing is generated or rewritten.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from torch import nn
+
+from atloc.data.aliases import sequence_label, sequence_stem
+from atloc.data.image_store import ImageStore
+from atloc.data.index import DatasetIndex
+from atloc.data.datasets import PoseDataset
+from atloc.errors import AtLocError, CheckpointError
+from atloc.fileio import file_digest
+from atloc.models import build_model
+from atloc.runs.checkpoint import load_checkpoint
+from atloc.runs.config import TrainConfig
+from atloc.runs.data import image_store, make_dataset, open_split, resolve_dataset, validation_source
+from atloc.runs.layout import RunDir, RunStats
+
+#: ``checkpoint="auto"``: best.pt when the run validated on frames outside the test split, else last.pt.
+CHECKPOINT_CHOICES = ("auto", "best", "last")
+
+
+@dataclass
+class Run:
+    """An opened run: its files, config, statistics, the model of one checkpoint, its data."""
+
+    dir: RunDir
+    config: TrainConfig
+    stats: RunStats
+    model: nn.Module | None  # eval mode, on the CPU; None when opened without the model
+    checkpoint_path: Path
+    epoch: int  # 0-based epoch of the checkpoint
+    data_root: Path
+    _digest: str | None = field(default=None, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.dir.path.name
+
+    @property
+    def model_name(self) -> str:
+        return self.config.model
+
+    @property
+    def digest(self) -> str:
+        """Content hash of the checkpoint file: caches keyed by it never serve a retrained run."""
+        if self._digest is None:
+            self._digest = file_digest(self.checkpoint_path)
+        return self._digest
+
+    @property
+    def kind(self) -> str:
+        return self.config.data.dataset or "robotcar"
+
+    def index(self, split: str = "test", sequences: list[str] | None = None,
+              require_images: bool = True) -> DatasetIndex:
+        """Frames of a split, or of named sequences (folders or aliases), of the run's dataset."""
+        return open_split(self.config.data, split, sequences, require_images)
+
+    def images(self, index: DatasetIndex, progress: bool = True) -> ImageStore:
+        """The resized images of an index, from the image cache (built on first use)."""
+        return image_store(index, self.config.data, progress)
+
+    def dataset(self, index: DatasetIndex, store: ImageStore | None = None, progress: bool = True) -> PoseDataset:
+        """Test-time samples (centre crops, no jitter) of an index."""
+        return make_dataset(index, store or self.images(index, progress), self.stats, self.config.data, train=False)
+
+    def label(self, sequence: str, index: DatasetIndex) -> str:
+        """``LOOP1 (2014-06-23-15-41-25)``: a sequence for tables and titles."""
+        return sequence_label(sequence, index.aliases)
+
+    def stem(self, sequence: str, index: DatasetIndex) -> str:
+        """``LOOP1_2014-06-23-15-41-25``: a sequence for file names."""
+        return sequence_stem(sequence, index.aliases)
+
+
+def choose_checkpoint(run_dir: RunDir, cfg: TrainConfig, which: str) -> Path:
+    """The checkpoint file ``which`` (auto, best, last or a path) names, checked to exist."""
+    if which == "auto":
+        trusted = validation_source(cfg) in ("holdout", "sequences")
+        path = run_dir.best if trusted and run_dir.best.is_file() else run_dir.last
+    else:
+        path = run_dir.checkpoint(which)
+    if not path.is_file():
+        there = ", ".join(p.name for p in (run_dir.last, run_dir.best) if p.is_file()) or "none"
+        raise CheckpointError(f"{path}: no such checkpoint (checkpoints in {run_dir.checkpoints}: {there})")
+    return path
+
+
+def locate_data(cfg: TrainConfig, config_path: Path, root: Path | None = None) -> TrainConfig:
+    """The config with its data root resolved to a folder that exists (``root`` overrides the recorded one)."""
+    kind, recorded, scene = resolve_dataset(cfg.data, generate=False)
+    if root is not None:
+        root = Path(root).absolute()
+        if not root.is_dir():
+            raise AtLocError(f"--root {root}: not a directory")
+        found = root
+    else:
+        typed = Path(cfg.data.root) if cfg.data.root is not None else None
+        if not recorded.is_dir():
+            shown = f"{typed}" if typed is not None and not typed.is_absolute() else f"{recorded}"
+            tried = f" (tried {recorded})" if shown != str(recorded) else ""
+            raise AtLocError(f"data root {shown} recorded in {config_path}{tried} is not a directory: "
+                             f"the data has moved; give its new place with --root")
+        found = recorded
+    data = replace(cfg.data, dataset=kind, root=found, scene=scene)
+    return replace(cfg, data=data)
+
+
+def open_run(path: Path, checkpoint: str = "auto", root: Path | None = None, load_model: bool = True) -> Run:
+    """Open the run in ``path`` (see the module docstring).
+
+    Args:
+        path: the run directory.
+        checkpoint: ``auto`` (best.pt if the run validated outside the test split, else last.pt),
+            ``best``, ``last`` or a checkpoint file.
+        root: the dataset root to use instead of the recorded one (the data has moved).
+        load_model: build the model and load the checkpoint's weights (False: config, stats and data only).
+
+    Raises AtLocError (one line, naming the file or value) for a folder that
+    is not a run, a missing or foreign checkpoint, or data that has moved.
+    """
+    run_dir = RunDir(Path(path))
+    if not run_dir.path.is_dir():
+        raise AtLocError(f"{run_dir.path}: no such run directory")
+    cfg = TrainConfig.load(run_dir.config)
+    stats = RunStats.load(run_dir.stats)
+    cfg = locate_data(cfg, run_dir.config, root)
+    ck_path = choose_checkpoint(run_dir, cfg, checkpoint)
+    model = None
+    ck = load_checkpoint(ck_path, cfg.model)
+    epoch = int(ck["epoch"])
+    if load_model:
+        model = build_model(cfg.model, pretrained=False, dropout=cfg.dropout)
+        try:
+            model.load_state_dict(ck["model_state_dict"])
+        except RuntimeError as exc:
+            raise CheckpointError(f"{ck_path}: weights do not fit {cfg.model!r} "
+                                  f"({' '.join(str(exc).split())[:200]})") from None
+        model.eval()
+    return Run(run_dir, cfg, stats, model, ck_path, epoch, cfg.data.root)
+
