@@ -13,27 +13,35 @@ scenes ``loop`` and ``full``. Generated datasets (``atloc synth street``) are
 written in the same format and load through this very reader; their
 ``atloc_dataset.json`` declares intrinsics and aliases (LOOP1, ...).
 
-Ground truth. Image ``i`` gets the INS pose interpolated at its own
-timestamp (no one-frame lag, DESIGN §6). Only rows with
-``ins_status == INS_SOLUTION_GOOD`` are used. Position
-``(northing, easting, altitude)`` is interpolated linearly, rotation
-``R = Rz(yaw) Ry(pitch) Rx(roll)`` by slerp. The pose is body-to-world: the
-INS pose is the camera pose, as in the papers.
+Ground truth (DESIGN §4). Image ``i`` gets the INS pose interpolated at its
+own timestamp (no one-frame lag, DESIGN §6). Position ``(northing, easting,
+altitude)`` is interpolated linearly, rotation ``R = Rz(yaw) Ry(pitch)
+Rx(roll)`` by slerp. The pose is body-to-world: the INS pose is the camera
+pose, as in the papers. Which rows (``ins_rows``):
 
-Coverage policy (what happens to images the GOOD rows do not bracket):
+- ``"all"`` (default, the official protocol): **every** row of ``ins.csv``,
+  whatever its ``ins_status``, as the dataset SDK's ``interpolate_ins_poses``
+  (which the original release calls) does. The papers' LOOP and FULL test
+  sets are over all images. A row used must hold finite numbers.
+- ``"good"``: only ``INS_SOLUTION_GOOD`` rows; images in the stretches
+  between them are interpolated across short gaps and dropped in long ones.
 
-- **Gaps.** An image inside a gap between consecutive GOOD rows longer than
-  ``max_gap_s`` (default 5 s) is dropped. Shorter gaps are interpolated
-  across, as the papers do. On the real LOOP training sequences the GOOD
-  rows are up to 4.0 s apart (stretches flagged ``INS_BAD_GPS_AGREEMENT``)
-  and interpolating across them stays within 0.73 m of the INS's own
-  flagged solution, so the default keeps every frame there.
+Coverage policy (what happens to images the rows used do not bracket):
+
+- **Gaps.** An image inside a gap between consecutive rows used longer than
+  ``max_gap_s`` (default 5 s) is dropped; shorter gaps are interpolated
+  across. With every row the log is 50 Hz, so only a hole in the log itself
+  drops frames. With GOOD rows only, the real LOOP training sequences have
+  GOOD rows up to 4.0 s apart (stretches flagged ``INS_BAD_GPS_AGREEMENT``)
+  and keep every frame; the real LOOP1 test log has a 7.0 s stretch that
+  drops about a hundred images.
 - **Ends.** An image up to ``max_extrapolation_s`` (default 1 s) before the
-  first or after the last GOOD row is extrapolated with that row's velocity
+  first or after the last row used is extrapolated with that row's velocity
   (``velocity_north``, ``velocity_east``, ``-velocity_down``), holding its
   rotation; farther out it is dropped. (One real LOOP sequence starts 12 ms
-  before its INS log; others end up to about a second after it.)
-- An image exactly at a GOOD row's timestamp gets that row's pose.
+  before its INS log; others end up to about a second after it. The SDK
+  divides by zero there.)
+- An image exactly at a row's timestamp gets that row's pose.
 
 Dropped frames are counted in ``Sequence.dropped`` and reported by one
 warning per sequence. Nothing wraps around or shifts by an index.
@@ -56,12 +64,15 @@ from atloc.data.aliases import PAPER_SPLITS, merged_aliases, resolve_sequences
 from atloc.data.bayer import demosaic_gbrg
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
+from atloc.data.undistort import CameraModel
 from atloc.errors import DatasetError, first_line
 from atloc.geometry import euler_zyx_to_matrix, make_pose
 
 log = logging.getLogger(__name__)
 
 INS_GOOD = "INS_SOLUTION_GOOD"
+#: Which INS rows give the ground truth: every row (the SDK's protocol) or only GOOD ones.
+INS_ROWS: tuple[str, ...] = ("all", "good")
 #: Columns of ins.csv the reader uses; the others of the published header are ignored.
 INS_COLUMNS: tuple[str, ...] = (
     "timestamp", "ins_status", "northing", "easting", "altitude",
@@ -78,7 +89,7 @@ MAX_EXTRAPOLATION_S = 1.0
 
 @dataclass
 class InsLog:
-    """The GOOD rows of one ins.csv.
+    """The rows of one ins.csv that give the ground truth (every row, or only GOOD ones).
 
     Attributes:
         path: the file.
@@ -88,6 +99,7 @@ class InsLog:
         rotations: (N, 3, 3) float64 body-to-world, ``Rz(yaw) Ry(pitch) Rx(roll)``.
         lines: (N,) int64 line number of each row in the file (for messages).
         rows: total data rows in the file, GOOD or not.
+        not_good: how many of the rows kept are not INS_SOLUTION_GOOD.
     """
 
     path: Path
@@ -97,6 +109,7 @@ class InsLog:
     rotations: np.ndarray
     lines: np.ndarray
     rows: int
+    not_good: int = 0
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -131,13 +144,15 @@ def read_timestamps(path: Path) -> np.ndarray:
     return t
 
 
-def read_ins(path: Path) -> InsLog:
-    """Parse and validate ``gps/ins.csv``; keep the GOOD rows.
+def read_ins(path: Path, rows: str = "all") -> InsLog:
+    """Parse and validate ``gps/ins.csv``; keep every row (``rows="all"``) or the GOOD ones (``"good"``).
 
     Parsed with pandas in one pass after a cheap per-line field count (so a
     malformed line is reported with its number rather than silently padded).
     """
     path = Path(path)
+    if rows not in INS_ROWS:
+        raise DatasetError(f"ins rows must be one of {INS_ROWS}, got {rows!r}")
     if not path.is_file():
         raise DatasetError("INS file not found", path)
     raw = path.read_bytes()
@@ -180,24 +195,27 @@ def read_ins(path: Path) -> InsLog:
     if bad.size:
         i = int(bad[0]) + 1
         raise DatasetError(f"timestamps not strictly increasing ({t_all[i]} after {t_all[i - 1]})", path, i + 2)
-    good = (df["ins_status"].astype(str).str.strip() == INS_GOOD).to_numpy()
-    if not good.any():
+    is_good = (df["ins_status"].astype(str).str.strip() == INS_GOOD).to_numpy()
+    if rows == "good" and not is_good.any():
         raise DatasetError(f"no {INS_GOOD} row among {len(df)} rows", path)
-    values = np.array(df.loc[good, list(_INS_NUMERIC[1:])].to_numpy(dtype=np.float64))  # own, writable copy
-    line_no = np.flatnonzero(good).astype(np.int64) + 2
+    used = is_good if rows == "good" else np.ones(len(df), dtype=bool)
+    values = np.array(df.loc[used, list(_INS_NUMERIC[1:])].to_numpy(dtype=np.float64))  # own, writable copy
+    line_no = np.flatnonzero(used).astype(np.int64) + 2
     finite = np.isfinite(values).all(axis=1)
     if not finite.all():
-        raise DatasetError("NaN or inf in a GOOD row", path, int(line_no[np.argmin(finite)]))
+        what = "a GOOD row" if rows == "good" else "a row (every row is used; --ins-rows good uses GOOD rows only)"
+        raise DatasetError(f"NaN or inf in {what}", path, int(line_no[np.argmin(finite)]))
     north, east, alt, vn, ve, vd, roll, pitch, yaw = np.ascontiguousarray(values.T)
     return InsLog(
         path=path,
-        timestamps=t_all[good],
+        timestamps=t_all[used],
         positions=np.stack([north, east, alt], axis=1),
         # altitude is up while the INS velocity is north-east-down
         velocities=np.stack([vn, ve, -vd], axis=1),
         rotations=euler_zyx_to_matrix(roll, pitch, yaw),
         lines=line_no,
         rows=len(df),
+        not_good=int((used & ~is_good).sum()),
     )
 
 
@@ -222,7 +240,7 @@ def interpolate_ins(
     """INS poses at ``timestamps`` under the coverage policy (module docstring).
 
     Args:
-        ins: GOOD rows of an INS log.
+        ins: the rows of an INS log that give the ground truth.
         timestamps: (M,) int64 microseconds.
 
     Returns:
@@ -232,11 +250,11 @@ def interpolate_ins(
     t = np.asarray(timestamps, dtype=np.int64)
     tg = ins.timestamps
     n = len(tg)
-    # Work in seconds from the first GOOD row: differences of int64 are exact
+    # Work in seconds from the first row: differences of int64 are exact
     # and small, so float64 loses nothing.
     x = (t - tg[0]) / 1e6
     xg = (tg - tg[0]) / 1e6
-    k = np.searchsorted(tg, t, side="right") - 1  # last GOOD row at or before t; -1 before the log
+    k = np.searchsorted(tg, t, side="right") - 1  # last row at or before t; -1 before the log
     exact = (k >= 0) & (tg[np.clip(k, 0, n - 1)] == t)
     before = k < 0
     after = (k == n - 1) & ~exact
@@ -272,23 +290,25 @@ def read_sequence(
     require_images: bool = True,
     max_gap_s: float = MAX_GAP_S,
     max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
+    ins_rows: str = "all",
 ) -> Sequence:
     """One sequence folder: image timestamps with their interpolated INS poses."""
     if not seq_dir.is_dir():
         raise DatasetError("sequence folder not found", seq_dir)
     stamps = read_timestamps(seq_dir / "stereo.timestamps")
-    ins = read_ins(seq_dir / "gps" / "ins.csv")
+    ins = read_ins(seq_dir / "gps" / "ins.csv", ins_rows)
     poses, keep = interpolate_ins(ins, stamps, max_gap_s, max_extrapolation_s)
     dropped = int((~keep).sum())
     if dropped == len(stamps):
         raise DatasetError(
-            f"no image timestamp lies within the INS coverage ({ins.timestamps[0]}..{ins.timestamps[-1]})",
+            f"no image timestamp lies within the INS coverage ({ins.timestamps[0]}..{ins.timestamps[-1]}, "
+            f"{ins_rows} rows)",
             seq_dir / "stereo.timestamps",
         )
     if dropped:
         log.warning(
-            "%s: %d of %d frames dropped (outside the INS coverage: gap > %g s or more than %g s beyond the GOOD rows)",
-            seq_dir.name, dropped, len(stamps), max_gap_s, max_extrapolation_s,
+            "%s: %d of %d frames dropped (outside the INS coverage of %s rows: gap > %g s or more than %g s "
+            "beyond the rows)", seq_dir.name, dropped, len(stamps), ins_rows, max_gap_s, max_extrapolation_s,
         )
     ids = stamps[keep]
     centre = seq_dir / "stereo" / "centre"
@@ -309,6 +329,7 @@ def read_robotcar(
     require_images: bool = True,
     max_gap_s: float = MAX_GAP_S,
     max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
+    ins_rows: str = "all",
 ) -> DatasetIndex:
     """Index of one split (or of the named ``sequences``) of a RobotCar scene.
 
@@ -319,6 +340,7 @@ def read_robotcar(
         sequences: folder names or aliases (LOOP1, ...) to read instead of the split.
         require_images: check that every kept frame's PNG exists.
         max_gap_s, max_extrapolation_s: the coverage policy (module docstring).
+        ins_rows: ``"all"`` (every INS row, the SDK's protocol) or ``"good"`` (INS_SOLUTION_GOOD rows only).
 
     Returns:
         A ``DatasetIndex`` whose frame ids are the image timestamps (int64 us).
@@ -330,7 +352,7 @@ def read_robotcar(
     wanted = wanted_sequences(sequences, scene_dir / SPLIT_FILES[split], read_split, paper,
                               f"{scene!r} has no paper split")
     folders = resolve_sequences([w[0] for w in wanted], declared)
-    seqs = [read_sequence(d, require_images, max_gap_s, max_extrapolation_s)
+    seqs = [read_sequence(d, require_images, max_gap_s, max_extrapolation_s, ins_rows)
             for d in sequence_dirs(scene_dir, wanted, folders,
                                    named_missing="split names sequence {shown}, which does not exist in {scene_dir}",
                                    missing="sequence {shown} not found")]
@@ -360,3 +382,28 @@ def load_image(path: Path) -> np.ndarray:
     if rgb.dtype == np.uint16:
         rgb = np.round(rgb / 257.0).astype(np.uint8)
     return rgb
+
+
+class RobotCarImageLoader:
+    """``load_image``, then undistortion with the SDK's camera model when one is given.
+
+    ``cache_name`` names what the pixels depend on, for the image store's key:
+    the loader, and the look-up table's content hash when undistorting.
+    """
+
+    def __init__(self, camera: CameraModel | None = None):
+        self.camera = camera
+
+    @property
+    def cache_name(self) -> str:
+        base = f"{load_image.__module__}.{load_image.__qualname__}"
+        return base if self.camera is None else f"{base}+undistort:{self.camera.name}:{self.camera.digest}"
+
+    def __call__(self, path: Path) -> np.ndarray:
+        rgb = load_image(path)
+        if self.camera is None:
+            return rgb
+        try:
+            return self.camera.undistort(rgb)
+        except DatasetError as exc:
+            raise DatasetError(f"{exc} (image {path})") from None

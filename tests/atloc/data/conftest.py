@@ -3,8 +3,8 @@
 The RobotCar writer follows a known analytic trajectory (a circle in the
 northing/easting plane at UTM-sized coordinates, heading along the motion,
 small roll/pitch, altitude wobble), with INS rows at 50 Hz, images at 16 Hz
-and a few non-GOOD rows whose positions are deliberately 50 m off, so a
-reader that used them would be caught.
+and a few non-GOOD rows whose positions are deliberately ``BAD_OFFSET_M`` off, so
+which rows a reader's policy used shows in its poses.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ INS_HEADER = (
     "velocity_north,velocity_east,velocity_down,roll,pitch,yaw"
 ).split(",")
 N0, E0 = 5_736_300.0, 620_250.0  # Oxford-sized UTM coordinates
+#: How far (each axis, metres) the non-GOOD rows lie off the true path: a policy's choice of rows shows.
+BAD_OFFSET_M = 2.0
 T0 = 1_403_772_868_980_061  # a real-looking microsecond timestamp
 
 
@@ -121,13 +123,13 @@ def make_ins(
 ) -> pd.DataFrame:
     """INS rows at ``times_s`` (seconds after T0) with all 15 published columns.
 
-    ``bad`` (bool per row) marks rows INS_BAD_GPS_AGREEMENT, 50 m off the truth.
+    ``bad`` (bool per row) marks rows INS_BAD_GPS_AGREEMENT, ``BAD_OFFSET_M`` off the truth.
     """
     s = np.asarray(times_s, dtype=np.float64)
     p, v = circle.position(s), circle.velocity(s)
     roll, pitch, yaw = circle.rpy(s)
     bad = np.zeros(len(s), bool) if bad is None else bad
-    p = p + bad[:, None] * 50.0
+    p = p + bad[:, None] * BAD_OFFSET_M
     return pd.DataFrame({
         "timestamp": T0 + np.round(s * 1e6).astype(np.int64),
         "ins_status": np.where(bad, "INS_BAD_GPS_AGREEMENT", "INS_SOLUTION_GOOD"),
@@ -251,4 +253,5 @@ def helpers():
         write_robotcar_sequence=write_robotcar_sequence, default_ins=default_ins,
         write_robotcar_scene=write_robotcar_scene, write_metadata=write_metadata,
         raises=raises_dataset_error, T0=T0, INS_HEADER=INS_HEADER, REAL_LOOP_TRAIN=REAL_LOOP_TRAIN,
+        BAD_OFFSET_M=BAD_OFFSET_M,
     )

@@ -119,5 +119,8 @@ def test_inspect_real_loop_train(real_robotcar_root, helpers):
     assert s["frames"] == 6204 and s["dropped"] == 0
     assert 50 < s["t_std"][0] < 500 and 50 < s["t_std"][1] < 500 and s["t_std"][2] < 10
     assert 300 < s["extent_m"] < 700
-    strict = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0)
+    strict = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0, ins_rows="good")
     assert [q["dropped"] for q in strict["sequences"]] == [248, 100]
+    # every row (the default) has no gap of a second: the limit drops nothing
+    every = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0)
+    assert [q["dropped"] for q in every["sequences"]] == [0, 0]

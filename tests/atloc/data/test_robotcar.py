@@ -26,9 +26,14 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- synthetic scene
 
 
+def _interp_rows(df: pd.DataFrame, stamps: np.ndarray) -> np.ndarray:
+    """Positions at ``stamps`` by np.interp over the given rows: an independent reference."""
+    return np.stack([np.interp(stamps, df.timestamp, df[c]) for c in ("northing", "easting", "altitude")], 1)
+
+
 def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar, helpers):
     root, stamps = robotcar
-    idx = read_robotcar(root, "loop", "train")
+    idx = read_robotcar(root, "loop", "train", ins_rows="good")
     assert [s.name for s in idx.sequences] == [SEQ_A, SEQ_B]
     assert idx.intrinsics == DEFAULT_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
     circle = helpers.Circle()
@@ -37,10 +42,24 @@ def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar, helpe
         assert s.frame_ids.dtype == np.int64
         assert s.image_paths[3] == root / "loop" / s.name / "stereo" / "centre" / f"{stamps[s.name][3]}.png"
         secs = (s.frame_ids - helpers.T0) / 1e6
-        # non-GOOD rows are 50 m off: the error would show if they were used
+        # non-GOOD rows are BAD_OFFSET_M off: the error would show if they were used
         assert np.abs(s.poses[:, :3, 3] - circle.position(secs)).max() < 0.01
         assert _angle_deg(s.poses[:, :3, :3], circle.rotation(secs)).max() < 0.05
         np.testing.assert_array_equal(s.poses[:, 3], np.tile([0, 0, 0, 1.0], (len(s), 1)))
+
+
+def test_default_uses_every_ins_row_as_the_sdk_does(robotcar, helpers):
+    root, stamps = robotcar
+    idx = read_robotcar(root, "loop", "train")
+    circle = helpers.Circle()
+    for s in idx.sequences:
+        np.testing.assert_array_equal(s.frame_ids, stamps[s.name])
+        rows = pd.read_csv(root / "loop" / s.name / "gps" / "ins.csv")
+        np.testing.assert_allclose(s.poses[:, :3, 3], _interp_rows(rows, s.frame_ids), atol=1e-6)
+        # frames next to a non-GOOD row are pulled towards its offset position, so not on the true path
+        secs = (s.frame_ids - helpers.T0) / 1e6
+        off = np.abs(s.poses[:, :3, 3] - circle.position(secs)).max()
+        assert 0.3 * helpers.BAD_OFFSET_M < off <= helpers.BAD_OFFSET_M + 0.01
 
 
 def test_yaw_convention_is_rz_ry_rx():
@@ -134,19 +153,31 @@ def test_ends_are_extrapolated_within_tolerance_else_dropped(tmp_path, helpers, 
     assert len(seq) == 6 and seq.dropped == 0
 
 
-def test_frames_in_a_long_gap_between_good_rows_are_dropped(tmp_path, helpers):
+def test_a_bad_stretch_is_followed_by_default_and_dropped_with_good_rows_only(tmp_path, helpers):
     circle = helpers.Circle()
     times = np.arange(0.0, 12.0 + 1e-9, 0.02)
-    bad = (times > 3.0) & (times < 9.0)  # GOOD rows 6 s apart
+    bad = (times > 3.0) & (times < 9.0)  # a 6 s stretch of INS_BAD_GPS_AGREEMENT rows: GOOD rows 6 s apart
     helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.arange(0.01, 12.0, 0.0625), helpers.make_ins(circle, times, bad),
                                     images=False)
     stamps = read_timestamps(tmp_path / "s" / "a" / "stereo.timestamps")
     in_gap = ((stamps - helpers.T0) / 1e6 > 3.0) & ((stamps - helpers.T0) / 1e6 < 9.0)
+    rows = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv")
+    # every row (the default): no frame dropped, the poses follow the BAD rows
     seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
+    assert seq.dropped == 0 and len(seq) == len(stamps)
+    np.testing.assert_allclose(seq.poses[:, :3, 3], _interp_rows(rows, stamps), atol=1e-6)
+    offset = seq.poses[in_gap, :3, 3] - circle.position((stamps[in_gap] - helpers.T0) / 1e6)
+    np.testing.assert_allclose(offset[5:-5], helpers.BAD_OFFSET_M, atol=0.01)
+    # GOOD rows only: the frames in the stretch are dropped (the gap is over 5 s)
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ins_rows="good").sequences[0]
     assert seq.dropped == in_gap.sum() > 0 and len(seq) + seq.dropped == len(stamps)
     np.testing.assert_array_equal(seq.frame_ids, stamps[~in_gap])
-    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, max_gap_s=7.0).sequences[0]
+    # ... and interpolated across the GOOD rows (not the BAD ones) with a wider gap limit
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ins_rows="good",
+                        max_gap_s=7.0).sequences[0]
     assert seq.dropped == 0 and len(seq) == len(stamps)
+    good = rows[rows.ins_status == "INS_SOLUTION_GOOD"]
+    np.testing.assert_allclose(seq.poses[:, :3, 3], _interp_rows(good, stamps), atol=1e-6)
 
 
 def test_no_frame_in_coverage_is_an_error(tmp_path, helpers):
@@ -232,7 +263,8 @@ def test_ins_without_good_rows(robotcar, helpers):
     df = pd.read_csv(path)
     df["ins_status"] = "INS_BAD_GPS_AGREEMENT"
     df.to_csv(path, index=False)
-    assert "INS_SOLUTION_GOOD" in helpers.raises(path, read_robotcar, root, "loop")
+    assert "INS_SOLUTION_GOOD" in helpers.raises(path, read_robotcar, root, "loop", ins_rows="good")
+    assert len(read_robotcar(root, "loop")) > 0  # every row is used by default, whatever its status
 
 
 @pytest.mark.parametrize(
@@ -254,14 +286,16 @@ def test_malformed_ins_rows(robotcar, helpers, edit, line, why):
     assert why in helpers.raises(path, read_robotcar, root, "loop", line=line)
 
 
-def test_nan_in_a_non_good_row_is_tolerated(robotcar):
+def test_nan_in_a_non_good_row(robotcar, helpers):
     root, _ = robotcar
     path = _ins_path(root)
     df = pd.read_csv(path)
     bad = df.index[df.ins_status != "INS_SOLUTION_GOOD"][0]
     df.loc[bad, "yaw"] = np.nan
     df.to_csv(path, index=False)
-    read_robotcar(root, "loop")
+    read_robotcar(root, "loop", ins_rows="good")  # a row the policy skips may hold anything
+    msg = helpers.raises(path, read_robotcar, root, "loop", line=int(bad) + 2)
+    assert "NaN" in msg and "--ins-rows good" in msg
 
 
 @pytest.mark.parametrize(
@@ -360,26 +394,37 @@ def test_real_trajectory_is_continuous(real_index, real_robotcar_root):
         assert turn.max() < 5.0  # degrees per frame; a yaw wrap or mis-index would be far larger
 
 
-def test_real_interpolation_reproduces_ins_rows(real_robotcar_root):
-    ins = read_ins(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
+@pytest.mark.parametrize("rows, count, not_good", [("all", 10219, 802), ("good", 9417, 0)])
+def test_real_interpolation_reproduces_ins_rows(real_robotcar_root, rows, count, not_good):
+    ins = read_ins(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv", rows)
     df = pd.read_csv(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
-    good = df[df.ins_status == "INS_SOLUTION_GOOD"]
-    assert len(ins) == len(good) == 9417 and ins.rows == 10219
-    poses, keep = interpolate_ins(ins, good.timestamp.to_numpy())
+    used = df if rows == "all" else df[df.ins_status == "INS_SOLUTION_GOOD"]
+    assert len(ins) == len(used) == count and ins.rows == 10219 and ins.not_good == not_good
+    poses, keep = interpolate_ins(ins, used.timestamp.to_numpy())
     assert keep.all()
-    np.testing.assert_allclose(poses[:, :3, 3], good[["northing", "easting", "altitude"]].to_numpy(), atol=1e-6)
-    R = euler_zyx_to_matrix(*(good[c].to_numpy(copy=True) for c in ("roll", "pitch", "yaw")))
+    np.testing.assert_allclose(poses[:, :3, 3], used[["northing", "easting", "altitude"]].to_numpy(), atol=1e-6)
+    R = euler_zyx_to_matrix(*(used[c].to_numpy(copy=True) for c in ("roll", "pitch", "yaw")))
     np.testing.assert_allclose(poses[:, :3, :3], R, atol=1e-9)
+
+
+def test_real_bad_stretches_stay_near_the_line_between_good_rows(real_robotcar_root):
+    """The two policies differ little on the real training logs: the BAD rows lie within a metre of the GOOD line."""
+    for name in (SEQ_A, SEQ_B):
+        every = read_robotcar(real_robotcar_root, "loop", sequences=[name], require_images=False).sequences[0]
+        good = read_robotcar(real_robotcar_root, "loop", sequences=[name], require_images=False,
+                             ins_rows="good").sequences[0]
+        np.testing.assert_array_equal(every.frame_ids, good.frame_ids)
+        gap = np.linalg.norm(every.poses[:, :3, 3] - good.poses[:, :3, 3], axis=1)
+        assert 0.05 < gap.max() < 1.0, gap.max()
 
 
 def test_real_images_have_the_pose_of_their_own_timestamp(real_index, real_robotcar_root):
     """No one-frame lag: frame i matches an independent interpolation at line i of stereo.timestamps."""
     for s in real_index.sequences:
         stamps = read_timestamps(real_robotcar_root / "loop" / s.name / "stereo.timestamps")
-        df = pd.read_csv(real_robotcar_root / "loop" / s.name / "gps" / "ins.csv")
-        g = df[df.ins_status == "INS_SOLUTION_GOOD"]
+        g = pd.read_csv(real_robotcar_root / "loop" / s.name / "gps" / "ins.csv")  # every row, as the SDK
         inside = (stamps >= g.timestamp.iloc[0]) & (stamps <= g.timestamp.iloc[-1])
-        own = np.stack([np.interp(stamps, g.timestamp, g[c]) for c in ("northing", "easting", "altitude")], 1)
+        own = _interp_rows(g, stamps)
         err = np.linalg.norm(s.poses[:, :3, 3] - own, axis=1)[inside]
         assert err.max() < 1e-6
         lagged = np.linalg.norm(s.poses[1:, :3, 3] - own[:-1], axis=1)[inside[1:]]
