@@ -62,24 +62,34 @@ class AtLocCriterion(nn.Module):
         return LossTerms(*weighted_pose_loss(pred, target, self.beta, self.gamma))
 
 
-def relative_vectors(poses: torch.Tensor, mode: RelativeMode = "difference") -> torch.Tensor:
+def relative_vectors(poses: torch.Tensor, mode: RelativeMode = "difference",
+                     t_std: torch.Tensor | None = None) -> torch.Tensor:
     """Relative poses between consecutive tuple members. (B, T, 6) -> (B, T-1, 6).
 
     ``difference`` (the paper's code): the plain difference of consecutive
     6-vectors, ``p[:, i+1] - p[:, i]``.
     ``pose``: the true relative pose of frame i+1 in the frame of i:
-    rotation ``log(q_i^-1 q_{i+1})`` and translation ``R_i^T (t_{i+1} - t_i)``,
-    in the (normalised) translation units of the input.
+    rotation ``log(q_i^-1 q_{i+1})`` and translation ``R_i^T (t_{i+1} - t_i)``.
+    The input translation is normalised per axis (``(t - mean) / t_std``), so
+    it is first scaled back to metres with ``t_std`` (3,) (rotating
+    per-axis-scaled vectors would mix the axes wrongly: RobotCar's std is
+    111 / 98.5 / 1.4 m); the rotated translation is then divided by the mean
+    of ``t_std``, one scale for every axis, to keep the term's size near that
+    of the normalised targets. Without ``t_std`` the input is taken as metres.
     """
     if mode == "difference":
         return poses[:, 1:] - poses[:, :-1]
     if mode != "pose":
         raise ValueError(f"relative mode must be 'difference' or 'pose', got {mode!r}")
     t, q = poses[..., :3], qexp(poses[..., 3:])
+    if t_std is not None:
+        t = t * t_std
     q_a, q_b = q[:, :-1], q[:, 1:]
     q_rel = quat_multiply(quat_conjugate(q_a), q_b)
     R_a = quat_to_matrix(q_a)
     t_rel = (R_a.transpose(-1, -2) @ (t[:, 1:] - t[:, :-1]).unsqueeze(-1)).squeeze(-1)
+    if t_std is not None:
+        t_rel = t_rel / t_std.mean()
     return torch.cat([t_rel, qlog(q_rel)], dim=-1)
 
 
@@ -91,11 +101,14 @@ class AtLocPlusCriterion(nn.Module):
     """
 
     def __init__(self, beta: float = 0.0, gamma: float = -3.0, beta_rel: float = 0.0, gamma_rel: float = -3.0,
-                 learn_weights: bool = True, relative: RelativeMode = "difference"):
+                 learn_weights: bool = True, relative: RelativeMode = "difference", t_std=None):
         super().__init__()
         if relative not in ("difference", "pose"):
             raise ValueError(f"relative mode must be 'difference' or 'pose', got {relative!r}")
         self.relative = relative
+        # the translation normalisation, for relative="pose" (a buffer: not learned, not in the state dict)
+        std = torch.ones(3) if t_std is None else torch.as_tensor(t_std, dtype=torch.float32).reshape(3)
+        self.register_buffer("t_std", std, persistent=False)
         self.beta = nn.Parameter(torch.tensor(float(beta)), requires_grad=learn_weights)
         self.gamma = nn.Parameter(torch.tensor(float(gamma)), requires_grad=learn_weights)
         self.beta_rel = nn.Parameter(torch.tensor(float(beta_rel)), requires_grad=learn_weights)
@@ -108,7 +121,7 @@ class AtLocPlusCriterion(nn.Module):
         pred, target = pred.float(), target.float()
         abs_total, t_abs, q_abs = weighted_pose_loss(pred, target, self.beta, self.gamma)
         rel_total, t_rel, q_rel = weighted_pose_loss(
-            relative_vectors(pred, self.relative), relative_vectors(target, self.relative),
+            relative_vectors(pred, self.relative, self.t_std), relative_vectors(target, self.relative, self.t_std),
             self.beta_rel, self.gamma_rel)
         return LossTerms(abs_total + rel_total, t_abs, q_abs, t_rel, q_rel)
 

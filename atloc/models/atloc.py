@@ -69,8 +69,9 @@ class AtLoc(nn.Module):
         self.dropout = nn.Dropout(dropout)
         self.fc_xyz = nn.Linear(out_dim, 3)
         self.fc_wpqr = nn.Linear(out_dim, 3)
-        # as the original: with ImageNet weights only the new encoder layer is re-initialised
-        init_modules = [self.feature_extractor.fc] if self.pretrained else self.modules()
+        # as the original (network/atloc.py): with ImageNet weights the new encoder layer and the two heads are
+        # re-initialised (the attention keeps PyTorch's default init); from random init every layer is
+        init_modules = [self.feature_extractor.fc, self.fc_xyz, self.fc_wpqr] if self.pretrained else self.modules()
         for m in init_modules:
             if isinstance(m, (nn.Conv2d, nn.Linear)):
                 nn.init.kaiming_normal_(m.weight)
@@ -91,9 +92,16 @@ class AtLoc(nn.Module):
         return Features(encoder, attended, attention)
 
     def pose_from_features(self, attended: torch.Tensor) -> torch.Tensor:
-        """(B, D) -> (B, 6): dropout (training only) and the two heads."""
+        """(B, D) -> (B, 6) float32: dropout (training only) and the two heads.
+
+        The heads run in fp32 under any autocast: in bf16 a normalised position
+        would be rounded in steps of 2^-7 (about 0.9 m at RobotCar LOOP's
+        111 m std), rotation in steps of about 0.4°.
+        """
         h = self.dropout(attended)
-        return torch.cat([self.fc_xyz(h), self.fc_wpqr(h)], dim=1)
+        with torch.autocast(device_type=h.device.type, enabled=False):
+            h = h.float()
+            return torch.cat([self.fc_xyz(h), self.fc_wpqr(h)], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) -> (B, 6)."""

@@ -76,6 +76,27 @@ def test_relative_pose_mode_is_the_true_relative_pose():
     torch.testing.assert_close(relative_vectors(same, "pose"), torch.zeros(1, 2, 6, dtype=same.dtype))
 
 
+def test_relative_pose_of_normalised_translations_is_rotated_in_metres():
+    """A car driving 10 m north then turning: with per-axis std (100, 10, 1) the relative translation must be
+    de-normalised before rotating, then scaled by one factor for every axis (the mean std, 37)."""
+    std = torch.tensor([100.0, 10.0, 1.0], dtype=torch.float64)
+    t_m = torch.tensor([[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]], dtype=torch.float64)
+    yaw90 = torch.tensor(g.qlog(np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])))  # frame a faces east
+    w = torch.stack([yaw90, yaw90]).unsqueeze(0)
+    p = torch.cat([t_m / std, w], dim=-1)  # what the network sees: normalised per axis
+    rel = relative_vectors(p, "pose", std)[0, 0]
+    # 10 m north seen from a camera facing east (x forward = east, y = north... rotated by -90 deg about z)
+    expected_m = torch.tensor([0.0, -10.0, 0.0], dtype=torch.float64)
+    torch.testing.assert_close(rel[:3], expected_m / std.mean())
+    torch.testing.assert_close(rel[3:], torch.zeros(3, dtype=torch.float64), atol=1e-12, rtol=0)
+    # rotating the per-axis-normalised vector instead gives another direction and length
+    wrong = relative_vectors(p, "pose")[0, 0, :3]
+    assert (wrong - expected_m / std.mean()).abs().max() > 0.1
+    # the criterion passes its normalisation through
+    crit = AtLocPlusCriterion(relative="pose", t_std=std.numpy())
+    assert crit.t_std.tolist() == [100.0, 10.0, 1.0] and "t_std" not in crit.state_dict()
+
+
 def test_build_criterion_and_original_weights():
     assert isinstance(build_criterion("atloc"), AtLocCriterion)
     plus = build_criterion("atloc-plus")

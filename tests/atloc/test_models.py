@@ -87,7 +87,8 @@ def test_atloc_plus_maps_tuples_and_single_frames():
         single = model(x[:, 1])
         f = model.forward_features(x)
     assert out.shape == (2, 3, 6)
-    torch.testing.assert_close(single, out[:, 1], rtol=1e-4, atol=1e-5)
+    # batches of 2 and 6 frames take different convolution kernels: equal up to float32 reordering
+    torch.testing.assert_close(single, out[:, 1], rtol=1e-3, atol=1e-4 * out.abs().max().item())
     assert f.encoder.shape == (2, 3, 2048) and f.attention.shape == (2, 3, 256, 256)
 
 
@@ -173,6 +174,45 @@ def test_pretrained_loads_from_the_hub_cache(tmp_path):
         assert model.feature_extractor.fc.weight.shape == (2048, 512)
 
 
+def _kaiming_like(linear: torch.nn.Linear) -> bool:
+    """Whether a Linear looks kaiming-normal initialised (std sqrt(2 / fan_in), zero bias), not PyTorch's default
+    (uniform +-1/sqrt(fan_in): std 1/sqrt(3 fan_in), 2.4x smaller, and a non-zero bias)."""
+    std = linear.weight.std().item()
+    return abs(std / (2 / linear.in_features) ** 0.5 - 1) < 0.05 and bool((linear.bias == 0).all())
+
+
+def test_imagenet_init_reinitialises_the_new_layer_and_both_heads_as_the_original(tmp_path):
+    from torchvision.models import resnet34
+    path = backbone.imagenet_weights_path()
+    path.parent.mkdir(parents=True)
+    torch.save(resnet34(weights=None).state_dict(), path)
+    torch.manual_seed(0)
+    model = build_model("atloc", pretrained=True)
+    for layer in (model.feature_extractor.fc, model.fc_xyz, model.fc_wpqr):
+        assert _kaiming_like(layer), layer
+    # the attention keeps PyTorch's default init with ImageNet weights (and so does not start saturated)
+    assert not _kaiming_like(model.att.theta) and not _kaiming_like(model.att.W)
+    # from random init every layer is kaiming-initialised, the attention's included
+    random_init = build_model("atloc", pretrained=False)
+    assert _kaiming_like(random_init.att.theta) and _kaiming_like(random_init.fc_xyz)
+
+
+@pytest.mark.parametrize("name", ["atloc", "atloc-basic", "atloc-lstm"])
+def test_pose_heads_run_in_fp32_under_bf16(name):
+    """bf16 heads would round a normalised position in steps of 2^-7 (0.9 m at RobotCar's 111 m std)."""
+    torch.manual_seed(0)
+    model = build_model(name, pretrained=False).eval()
+    attended = model.forward_features(torch.randn(8, 3, 64, 64)).attended.detach()
+    with torch.no_grad():
+        ref = model.pose_from_features(attended)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = model.pose_from_features(attended)
+    assert low.dtype == torch.float32
+    # far below the bf16 quantisation step of the outputs (2^-8 relative, at least 1e-3 here)
+    step = 2.0 ** -8 * ref.abs().max().item()
+    assert (low - ref).abs().max().item() < 1e-3 * step
+
+
 def test_corrupt_weights_file_names_it():
     path = backbone.imagenet_weights_path()
     path.parent.mkdir(parents=True)
@@ -249,7 +289,7 @@ def test_bf16_autocast_matches_fp32_within_tolerance(name):
         ref, f = model(x), model.forward_features(x)
         with torch.autocast("cpu", dtype=torch.bfloat16):
             low, fl = model(x), model.forward_features(x)
-    assert low.dtype == torch.bfloat16
+    assert low.dtype == torch.float32  # the heads run in fp32 (test_pose_heads_run_in_fp32_under_bf16)
 
     def rel(a, b):
         return (a.float() - b).norm(dim=-1) / b.norm(dim=-1)
