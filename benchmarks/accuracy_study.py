@@ -1,12 +1,15 @@
-"""Accuracy study: atloc vs atloc-basic over several seeds on the embedded street scene.
+"""Accuracy study: the demo's recipe at several training budgets, models and seeds, on the embedded street.
 
-Each (model, seed) is trained with the demo's recipe for ``--epochs`` epochs, evaluated on the test traversals LOOP1 and LOOP2 (more
-distractors, other light than training), and the medians are summarised as
-mean ± std over seeds. Finished runs are reused, so the study can be
-interrupted and continued. Run by hand, not in CI (about 10 s per epoch per
-model on 2 cores):
+Each (model, epochs, seed) is trained with the demo's recipe
+(``atloc.demo.recipe``) into ``<out>/<model>-e<epochs>-s<seed>``, evaluated
+on the test traversals LOOP1 and LOOP2 from ``last.pt``, and reported as
+its median position error over the mean-position baseline's: the curve
+behind the demo's plan (``docs/demo.md``). Finished runs are reused, so the
+study can be interrupted and continued. Writes ``study.json`` and
+``study.png`` (ratio against images trained per model) into ``--out``. Run
+by hand, not in CI:
 
-    python benchmarks/accuracy_study.py --epochs 40 --seeds 0 1 2 --out runs/study
+    python benchmarks/accuracy_study.py --epochs 3 5 7 10 --seeds 0 1 --out runs/study
 """
 
 from __future__ import annotations
@@ -16,59 +19,97 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo import MODELS, TEST_SEQUENCES, DemoConfig, ensure_scenes
+from atloc.demo import MODELS, TARGET_RATIO, TEST_SEQUENCES, DemoConfig, ensure_scenes
 from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
-from atloc.fileio import write_json_atomic
+from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import RunDir
 
 
-def main(out: Path, data: Path, epochs: int, seeds: list[int]) -> dict:
+def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: list[str],
+         precision: str = "auto") -> dict:
+    from atloc.device import cpu_model
     from atloc.train.loop import train
 
     ensure_scenes(DemoConfig(data=data, indoor=False))
     rows = []
-    for seed in seeds:
-        for model in MODELS:
-            cfg = train_config(DemoConfig(out=out / f"seed{seed}", data=data, seed=seed, progress=False), model,
-                               epochs=epochs)
-            run = RunDir(cfg.out)
-            log_rows = run.read_metrics_log()
-            if not (log_rows and log_rows[-1]["epoch"] >= epochs):
-                cfg.resume = run.last.is_file()
-                train(cfg)
-            metrics = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", progress=False)
-            rows.append({"model": model, "seed": seed, "overall": metrics["overall"],
-                         "sequences": {s["alias"] or name: s for name, s in metrics["sequences"].items()}})
-            o = metrics["overall"]
-            print(f"{model:12s} seed {seed}: median {o['median_t_m']:.2f} m {o['median_r_deg']:.2f}°  "
-                  f"mean {o['mean_t_m']:.2f} m {o['mean_r_deg']:.2f}°", flush=True)
+    for e in epochs:
+        for seed in seeds:
+            for model in models:
+                demo = DemoConfig(out=out, data=data, seed=seed, precision=precision, progress=False)
+                cfg = train_config(demo, model, epochs=e)
+                cfg.out = out / f"{model}-e{e}-s{seed}"
+                run = RunDir(cfg.out)
+                log_rows = run.read_metrics_log()
+                if not (log_rows and log_rows[-1]["epoch"] >= e):
+                    cfg.resume = run.last.is_file()
+                    train(cfg)
+                    log_rows = run.read_metrics_log()
+                metrics = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
+                                       progress=False)
+                o = metrics["overall"]
+                row = {"model": model, "epochs": e, "seed": seed, "images": sum(r["images"] for r in log_rows),
+                       "train_s": sum(r["epoch_s"] for r in log_rows), "precision": log_rows[-1]["precision"],
+                       "ratio": o["median_t_m"] / o["baseline_median_t_m"], "overall": o,
+                       "sequences": {s["alias"] or name: s for name, s in metrics["sequences"].items()}}
+                rows.append(row)
+                print(f"{model:12s} {e:3d} epochs ({row['images']} images) seed {seed}: median {o['median_t_m']:.2f} m "
+                      f"{o['median_r_deg']:.1f}°, mean {o['mean_t_m']:.2f} m; /baseline {row['ratio']:.3f}",
+                      flush=True)
 
+    print(f"\nLOOP1+LOOP2 of the embedded street, {cpu_model()}; median position error / mean-position baseline "
+          f"(mean ± std over seeds {seeds})")
     summary = {}
-    print(f"\n{epochs} epochs, seeds {seeds}, LOOP1+LOOP2 of the embedded street (mean ± std over seeds)")
-    print(f"{'model':12s} {'median t (m)':>16s} {'median r (°)':>16s} {'mean t (m)':>16s} {'mean r (°)':>16s}")
-    for model in MODELS:
-        mine = [r["overall"] for r in rows if r["model"] == model]
-        cell = {}
-        for key in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg"):
-            v = np.array([m[key] for m in mine])
-            cell[key] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
-                         "values": v.tolist()}
-        summary[model] = cell
-        print(f"{model:12s} " + " ".join(f"{cell[k]['mean']:8.2f} ± {cell[k]['std']:5.2f}"
-                                         for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg")))
+    for model in models:
+        for e in epochs:
+            r = [x for x in rows if x["model"] == model and x["epochs"] == e]
+            ratios = np.array([x["ratio"] for x in r])
+            cell = {"images": r[0]["images"], "ratio_mean": float(ratios.mean()),
+                    "ratio_std": float(ratios.std(ddof=1)) if len(ratios) > 1 else 0.0, "ratios": ratios.tolist(),
+                    "median_t_m": [x["overall"]["median_t_m"] for x in r]}
+            summary[f"{model}/{e}"] = cell
+            print(f"{model:12s} {e:3d} epochs {cell['images']:6d} images: {cell['ratio_mean']:.3f} ± "
+                  f"{cell['ratio_std']:.3f}  ({', '.join(f'{v:.3f}' for v in ratios)})")
     baseline = rows[0]["overall"]["baseline_median_t_m"]
-    print(f"mean-position baseline: median {baseline:.2f} m")
-    result = {"epochs": epochs, "seeds": seeds, "runs": rows, "summary": summary, "baseline_median_t_m": baseline}
+    print(f"mean-position baseline: median {baseline:.2f} m; target ratio <= {TARGET_RATIO}")
+    result = {"epochs": epochs, "seeds": seeds, "models": models, "cpu": cpu_model(), "runs": rows,
+              "summary": summary, "baseline_median_t_m": baseline}
     write_json_atomic(out / "study.json", result)
+    _plot(out / "study.png", summary, models, epochs)
     return result
+
+
+def _plot(path: Path, summary: dict, models: list[str], epochs: list[int]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    for model in models:
+        cells = [summary[f"{model}/{e}"] for e in epochs]
+        x = [c["images"] for c in cells]
+        ax.errorbar(x, [c["ratio_mean"] for c in cells], yerr=[c["ratio_std"] for c in cells], marker="o",
+                    capsize=3, label=model)
+    ax.axhline(TARGET_RATIO, color="k", ls="--", lw=1, label=f"target {TARGET_RATIO}")
+    ax.set_xlabel("images trained per model")
+    ax.set_ylabel("median position error / mean-position baseline")
+    ax.set_title("demo recipe, LOOP1+LOOP2 of the embedded street")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/study"))
     parser.add_argument("--data", type=Path, default=Path("data/embedded"))
-    parser.add_argument("--epochs", type=int, default=40)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--epochs", type=int, nargs="+", default=[3, 5, 7, 10])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"])
     args = parser.parse_args()
-    main(args.out, args.data, args.epochs, args.seeds)
+    main(args.out, args.data, args.epochs, args.seeds, args.models, args.precision)

@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from atloc.data.index import DatasetIndex
-from atloc.errors import DatasetError
+from atloc.errors import DatasetError, first_line
 from atloc.fileio import atomic_path, write_json_atomic
 
 log = logging.getLogger(__name__)
@@ -136,13 +136,20 @@ class ImageStore:
         key = store_key(paths, short_side, loader_name)
         cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         path = cache_dir / f"{index.kind}-{index.scene}-{index.split}-{short_side}-{key}.npy"
-        if not path.is_file():
-            build_store(path, paths, short_side, loader, threads=threads, progress=progress,
-                        meta={"kind": index.kind, "root": str(index.root), "scene": index.scene,
-                              "split": index.split, "short_side": short_side, "frames": len(paths),
-                              "loader": loader_name, "version": STORE_VERSION})
-        else:
-            log.debug("image store hit: %s", path)
+        if path.is_file():
+            try:
+                store = cls(path)
+                if len(store) == len(paths) and store.images.ndim == 4:
+                    log.debug("image store hit: %s", path)
+                    return store
+                problem = f"holds {len(store)} images, the index has {len(paths)}"
+            except (ValueError, OSError, EOFError) as exc:  # truncated, overwritten, not a .npy
+                problem = f"unreadable ({first_line(exc)})"
+            log.warning("image store %s is damaged (%s): rebuilding it", path, problem)
+        build_store(path, paths, short_side, loader, threads=threads, progress=progress,
+                    meta={"kind": index.kind, "root": str(index.root), "scene": index.scene,
+                          "split": index.split, "short_side": short_side, "frames": len(paths),
+                          "loader": loader_name, "version": STORE_VERSION})
         return cls(path)
 
 

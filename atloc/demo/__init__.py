@@ -2,28 +2,17 @@
 
 1. generate the embedded street (RobotCar format) and indoor (7-Scenes
    format) scenes, unless they are already there;
-2. train ``atloc`` and ``atloc-basic`` on the street's training traversals
-   with the demo's settings (below), each into ``<out>/<model>``;
-3. evaluate both on the test traversals LOOP1 and LOOP2;
-4. print the comparison with the mean-position baseline and write it to
-   ``<out>/comparison.json``.
+2. measure this machine's training throughput with a few timed steps and
+   plan the epochs of both models from it (``atloc.demo.plan``: the
+   schedule is fitted in advance and never cut part-way; a machine too slow
+   for ten minutes is told so before training starts);
+3. train ``atloc`` and ``atloc-basic`` on the street's training traversals
+   with the demo's recipe (``atloc.demo.recipe``), each into ``<out>/<model>``;
+4. evaluate both on the test traversals LOOP1 and LOOP2;
+5. print the comparison with the mean-position baseline and write it, with
+   the plan, the CPU and what was trained, to ``<out>/comparison.json``.
 
-The settings are the demo's own, chosen to train two models in under ten
-minutes on 2 CPU cores (the evidence for each is in docs/demo.md): random
-init; images stored at 85x64 and cropped to 64x64 (random 64 px crops of
-96x72 images gave nearly twice the test error: shifted that far, a crop
-looks like a yaw the label does not have; centre crops of 96x72 images did
-as well as these); brightness/contrast/saturation jitter without hue shifts (the test
-laps' light is what the model has to generalise to; the RobotCar recipe's hue
-0.5 kept it from fitting its training laps in the budget); Adam at 5e-4 with
-one epoch of warm-up and cosine decay; no weight decay (with Adam it acts as
-L2 and, at this learning rate, shrank the weights faster than the few epochs
-could train them); both loss weights start at 0 (the paper's gamma = -3
-weights rotation 20x and leaves translation unlearnt in a short run; both
-are still learned); images loaded in the training process (a loader worker
-competes with the model for the two cores). ``atloc train`` keeps the
-paper's defaults for real datasets. Runs already complete are reused, so a
-second ``atloc demo`` only re-evaluates.
+Runs already trained are reused, so a second ``atloc demo`` only re-evaluates.
 """
 
 from __future__ import annotations
@@ -32,15 +21,20 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, Optional
 
+from atloc.demo.plan import BUDGET_MINUTES, DemoPlan, plan_demo
+from atloc.demo.recipe import RECIPE, train_config
+from atloc.errors import AtLocError
 from atloc.evaluate import evaluate_run, format_table
-from atloc.runs import RunDir
-from atloc.train.config import TrainConfig
 from atloc.fileio import write_json_atomic
+from atloc.runs.config import TrainConfig
+from atloc.runs.layout import RunDir
 
 log = logging.getLogger(__name__)
 
 TEST_SEQUENCES = ["LOOP1", "LOOP2"]
+MODELS = ("atloc", "atloc-basic")
 #: The demo passes when AtLoc's median test position error is at most this fraction of the baseline's.
 TARGET_RATIO = 0.4
 
@@ -50,25 +44,30 @@ class DemoConfig:
     out: Path = field(default=Path("runs/demo"), metadata={"help": "folder of the two runs and the comparison"})
     data: Path = field(default=Path("data/embedded"), metadata={"help": "where the embedded scenes are generated"})
     seed: int = field(default=0, metadata={"help": "seed of the scenes and the training"})
-    epochs: int = field(default=22, metadata={"help": "training epochs per model"})
-    lr: float = field(default=5e-4, metadata={"help": "peak learning rate (cosine decay)"})
-    batch_size: int = field(default=32, metadata={"help": "training batch"})
-    crop_size: int = field(default=64, metadata={"help": "training/test crop of the stored images"})
-    resize: int = field(default=64, metadata={"help": "short side of the stored images"})
-    max_minutes: float = field(default=4.3, metadata={"help": "time cap per model, minutes"})
+    precision: Literal["auto", "bf16", "fp32"] = field(
+        default="auto", metadata={"help": "auto: bf16 where this CPU/GPU runs it fast"})
+    max_minutes: Optional[float] = field(default=None, metadata={
+        "help": f"cap the whole demo (default: plan for {BUDGET_MINUTES:g} minutes, and take longer on a machine "
+                f"too slow to reach the target in that time)"})
+    max_images: Optional[int] = field(default=None, metadata={"help": "train each model on at most this many images"})
+    epochs: Optional[int] = field(default=None, metadata={"help": "train this many epochs instead of planning"})
+    lr: float = field(default=RECIPE.lr, metadata={"help": "peak learning rate (cosine decay)"})
+    batch_size: int = field(default=RECIPE.batch_size, metadata={"help": "training batch"})
+    crop_size: int = field(default=RECIPE.crop_size, metadata={"help": "training/test crop of the stored images"})
+    resize: int = field(default=RECIPE.resize, metadata={"help": "short side of the stored images"})
     indoor: bool = field(default=True, metadata={"help": "also generate the indoor scene"})
     progress: bool = field(default=True, metadata={"help": "progress bars"})
 
-
-def train_config(cfg: DemoConfig, model: str) -> TrainConfig:
-    t = TrainConfig(out=cfg.out / model, model=model, pretrained="off", seed=cfg.seed, val_every=5,
-                    max_minutes=cfg.max_minutes, progress=cfg.progress, gamma=0.0)
-    t.data.dataset, t.data.root, t.data.scene = "robotcar", cfg.data, "street"
-    t.data.resize, t.data.crop_size, t.data.workers, t.data.jitter = cfg.resize, cfg.crop_size, 0, True
-    t.data.jitter_brightness, t.data.jitter_contrast, t.data.jitter_saturation, t.data.jitter_hue = 0.4, 0.4, 0.3, 0.0
-    t.optim.epochs, t.optim.batch_size, t.optim.lr = cfg.epochs, cfg.batch_size, cfg.lr
-    t.optim.schedule, t.optim.warmup_epochs, t.optim.weight_decay = "cosine", 1.0, 0.0
-    return t
+    def validate(self) -> "DemoConfig":
+        """Raise AtLocError naming the first bad value, before anything is generated or trained."""
+        for flag, value, ok in (("--max-minutes", self.max_minutes, self.max_minutes is None or self.max_minutes > 0),
+                                ("--max-images", self.max_images, self.max_images is None or self.max_images >= 1),
+                                ("--epochs", self.epochs, self.epochs is None or self.epochs >= 1)):
+            if not ok:
+                raise AtLocError(f"{flag} {value}: must be positive")
+        for model in MODELS:  # the recipe's own checks, as atloc train would make them
+            train_config(self, model, epochs=1).validate()
+        return self
 
 
 def ensure_scenes(cfg: DemoConfig) -> None:
@@ -81,33 +80,68 @@ def ensure_scenes(cfg: DemoConfig) -> None:
             log.info("generated the %s scene in %.0f s", name, time.perf_counter() - t0)
 
 
-def _complete(run: RunDir, epochs: int) -> bool:
+def _trained(run: RunDir) -> TrainConfig | None:
+    """The config of a run whose training finished (its last epoch is logged), else None."""
+    if not (run.config.is_file() and run.last.is_file()):
+        return None
+    cfg = TrainConfig.load(run.config)
     rows = run.read_metrics_log()
-    return run.last.is_file() and bool(rows) and (rows[-1]["epoch"] >= epochs or "stopped" in rows[-1])
+    return cfg if rows and (rows[-1]["epoch"] >= cfg.optim.epochs or "stopped" in rows[-1]) else None
+
+
+def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
+    """Measure this machine's throughput with the recipe's model and batch, and plan the epochs from it."""
+    from atloc.device import cpu_model, default_device, resolve_precision
+    from atloc.runs.data import open_split
+    from atloc.train.throughput import measure_train_throughput
+
+    t0 = time.perf_counter()
+    probe = train_config(cfg, "atloc", epochs=1)
+    device = default_device()
+    precision = resolve_precision(cfg.precision, device)
+    frames = len(open_split(probe.data, "train", require_images=False))
+    test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
+    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
+    per_epoch = frames // cfg.batch_size * cfg.batch_size  # whole batches (drop_last)
+    return plan_demo(ips, per_epoch, elapsed_s + time.perf_counter() - t0, test_frames, cpu_model(), precision,
+                     epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes)
 
 
 def main(cfg: DemoConfig) -> dict:
     """Run the demo; returns the comparison written to ``<out>/comparison.json``."""
+    from atloc.device import cpu_model, cpu_speed_flags
     from atloc.train.loop import train
 
+    cfg.validate()
     start = time.perf_counter()
     timings: dict[str, float] = {}
     ensure_scenes(cfg)
     timings["scenes_s"] = time.perf_counter() - start
-    results = {}
-    for model in ("atloc", "atloc-basic"):
-        tcfg = train_config(cfg, model)
-        run = RunDir(tcfg.out)
+    runs = {model: RunDir(cfg.out / model) for model in MODELS}
+    plan = None
+    if not all(_trained(r) for r in runs.values()):
+        plan = make_plan(cfg, timings["scenes_s"])
+        print(plan.summary(), flush=True)
+        timings["plan_s"] = time.perf_counter() - start - timings["scenes_s"]
+    results, trained = {}, {}
+    for model, run in runs.items():
         t0 = time.perf_counter()
-        if _complete(run, tcfg.optim.epochs):
+        done = _trained(run)
+        if done is not None:
             log.info("%s: already trained in %s, re-evaluating", model, run.path)
         else:
-            tcfg.resume = run.last.is_file()
+            if run.last.is_file():  # interrupted: continue with the run's own config
+                tcfg = TrainConfig.load(run.config)
+                tcfg.resume, tcfg.progress = True, cfg.progress
+            else:
+                tcfg = train_config(cfg, model, epochs=plan.epochs, precision=plan.precision)
             train(tcfg)
         timings[f"{model}_train_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        results[model] = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", progress=cfg.progress)
+        results[model] = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
+                                      progress=cfg.progress)
         timings[f"{model}_eval_s"] = time.perf_counter() - t0
+        trained[model] = _what_trained(run)
     timings["total_s"] = time.perf_counter() - start
 
     atloc_m, basic_m = results["atloc"]["overall"], results["atloc-basic"]["overall"]
@@ -118,6 +152,10 @@ def main(cfg: DemoConfig) -> dict:
         "atloc_over_baseline": ratio,
         "target_ratio": TARGET_RATIO,
         "localises": ratio <= TARGET_RATIO,
+        "cpu": cpu_model(),
+        "cpu_flags": cpu_speed_flags(),
+        "plan": plan.to_dict() if plan is not None else None,
+        "trained": trained,
         "timings_s": timings,
         "settings": {k: str(v) for k, v in vars(cfg).items()},
     }
@@ -125,10 +163,24 @@ def main(cfg: DemoConfig) -> dict:
 
     for name, r in results.items():
         print(format_table(r, f"\n{name} on LOOP1/LOOP2 (embedded street)"))
+    met = "met" if ratio <= TARGET_RATIO else "NOT met"
     print(f"\nAtLoc median position error {atloc_m['median_t_m']:.2f} m vs {basic_m['median_t_m']:.2f} m without "
           f"attention; always predicting the training mean gives {atloc_m['baseline_median_t_m']:.2f} m "
-          f"(AtLoc/baseline = {ratio:.2f}, target <= {TARGET_RATIO}: {'met' if ratio <= TARGET_RATIO else 'NOT met'})")
-    print(f"demo took {timings['total_s'] / 60:.1f} min; runs in {cfg.out}/atloc and {cfg.out}/atloc-basic")
-    print(f"look at: {cfg.out}/atloc/trajectory_*.png, {cfg.out}/comparison.json; "
-          f"re-evaluate with: atloc eval {cfg.out}/atloc --seq LOOP1 LOOP2")
+          f"(AtLoc/baseline = {ratio:.2f}, target <= {TARGET_RATIO}: {met})")
+    t = trained["atloc"]
+    print(f"each model trained {t['images']} images ({t['epochs']} epoch{'s' if t['epochs'] != 1 else ''}, "
+          f"{t['precision']}, "
+          f"{t['images_per_s']:.0f} images/s) on {cpu_model()}; the demo took {timings['total_s'] / 60:.1f} min")
+    print(f"runs in {cfg.out}/atloc and {cfg.out}/atloc-basic; look at {cfg.out}/atloc/trajectory_*.png and "
+          f"{cfg.out}/comparison.json; re-evaluate with: atloc eval {cfg.out}/atloc --seq LOOP1 LOOP2")
     return comparison
+
+
+def _what_trained(run: RunDir) -> dict:
+    """Epochs, images, precision and mean images/s of a finished run, from its metrics log."""
+    rows = run.read_metrics_log()
+    known = all("images" in r for r in rows)  # runs of older versions did not log it
+    return {"epochs": len(rows), "images": sum(r["images"] for r in rows) if known else None,
+            "precision": rows[-1].get("precision") if rows else None,
+            "images_per_s": sum(r["images_per_s"] for r in rows) / max(1, len(rows)),
+            "train_s": sum(r["epoch_s"] for r in rows)}

@@ -8,8 +8,8 @@ loads without unpickling code. Key names extend the original release's
 Two kinds (``kind``):
 
 - ``resume`` (``last.pt``): everything training needs to continue exactly:
-  weights, loss weights, optimiser and scheduler state, RNG states, the best
-  score so far. About 3x the weights (Adam keeps two moments per weight).
+  weights, loss weights, optimiser and scheduler state, the best score so
+  far (the random generators are reseeded every epoch, so none is kept). About 3x the weights (Adam keeps two moments per weight).
 - ``inference`` (``best.pt``): what prediction needs: weights, loss weights,
   the run's config and normalisation statistics. About the size of the
   weights.
@@ -17,10 +17,8 @@ Two kinds (``kind``):
 
 from __future__ import annotations
 
-import random
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from atloc.errors import CheckpointError
@@ -31,32 +29,6 @@ FORMAT = "atloc-run-checkpoint/1"
 #: What an inference checkpoint keeps of a resume checkpoint.
 INFERENCE_KEYS = ("epoch", "model_name", "model_state_dict", "criterion_state_dict", "best_median_t_m", "config",
                   "stats")
-
-
-def rng_state() -> dict:
-    """Every RNG the training touches, as weights_only-loadable values."""
-    np_state = np.random.get_state()
-    state = {
-        "torch": torch.get_rng_state(),
-        "python": list(random.getstate()[1]) + [random.getstate()[2] or 0],
-        "python_version": random.getstate()[0],
-        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
-                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
-    }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    py = state["python"]
-    random.setstate((state["python_version"], tuple(py[:-1]), py[-1] if py[-1] else None))
-    n = state["numpy"]
-    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
-                         n["cached_gaussian"]))
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:

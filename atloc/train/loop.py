@@ -2,9 +2,10 @@
 
 Reproducibility: everything random in an epoch (shuffling, crops, jitter,
 dropout) is drawn from generators seeded by ``(seed, epoch, rank)`` at the
-start of the epoch, and checkpoints also carry the global RNG states. A run
-resumed from ``last.pt`` therefore continues exactly as the uninterrupted
-run would (``tests/atloc/train/test_train.py`` checks it).
+start of the epoch, and checkpoints are written at epoch ends. A run resumed
+from ``last.pt`` therefore continues exactly as the uninterrupted run would,
+with no RNG state to carry (``tests/atloc/train/test_train.py`` kills a run
+and checks it).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses, predict, summarize_errors
 from atloc.losses import LossTerms, build_criterion
 from atloc.models import build_model
-from atloc.runs.checkpoint import inference_payload, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from atloc.runs.checkpoint import inference_payload, load_checkpoint, save_checkpoint
 from atloc.runs.config import TrainConfig
 from atloc.runs.data import (compute_run_stats, eval_loader, image_store, make_dataset, resolve_dataset,
                              training_and_validation, validation_source)
@@ -60,15 +61,15 @@ def epoch_seed(seed: int, epoch: int, rank: int = 0) -> int:
 
 
 def lr_factor(schedule: str, step: int, total_steps: int, warmup_steps: int) -> float:
-    """Multiplier of the base learning rate at ``step`` (0-based)."""
-    if schedule == "none":
-        return 1.0
+    """Multiplier of the base learning rate at ``step`` (0-based): linear warm-up, then constant or cosine to 0."""
+    if schedule not in ("none", "cosine"):
+        raise ValueError(f"unknown schedule {schedule!r}")
     if warmup_steps and step < warmup_steps:
         return (step + 1) / warmup_steps
-    if schedule == "cosine":
-        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
-        return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
-    raise ValueError(f"unknown schedule {schedule!r}")
+    if schedule == "none":
+        return 1.0
+    progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
+    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
 
 
 def _loss_weights(criterion: nn.Module) -> dict[str, float]:
@@ -171,7 +172,6 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
         optimizer.load_state_dict(ck["optim_state_dict"])
         scheduler.load_state_dict(ck["scheduler_state_dict"])
         start_epoch, best = ck["epoch"] + 1, ck["best_median_t_m"]
-        set_rng_state(ck["rng"])
         if env.is_main:
             log.info("resuming %s from epoch %d", run.path, start_epoch)
 
@@ -252,7 +252,7 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
             payload = {"kind": "resume", "epoch": epoch, "model_name": cfg.model,
                        "model_state_dict": model.state_dict(), "criterion_state_dict": criterion.state_dict(),
                        "optim_state_dict": optimizer.state_dict(), "scheduler_state_dict": scheduler.state_dict(),
-                       "best_median_t_m": best, "rng": rng_state(), "config": cfg.to_dict(),
+                       "best_median_t_m": best, "config": cfg.to_dict(),
                        "stats": stats.to_dict()}
             save_checkpoint(run.last, payload)
             if improved:

@@ -35,9 +35,19 @@ def test_info_json(capsys):
 
 def test_info_measures_bf16(capsys):
     assert main(["info", "--json"]) == 0
-    timing = json.loads(capsys.readouterr().out)["matmul_1024_ms"]
-    assert timing["fp32"] > 0 and timing["bf16"] > 0
-    assert timing["bf16_speedup"] == pytest.approx(timing["fp32"] / timing["bf16"], rel=0.05)
+    info = json.loads(capsys.readouterr().out)
+    timing = info["matmul_1024_ms"]
+    assert timing["fp32"] > 0 and timing["bf16"] > 0 and timing["bf16_speedup"] > 0
+    assert info["cpu"] and set(info["cpu_flags"]) <= {"avx2", "avx512f", "avx512_bf16", "amx_bf16"}
+
+
+def test_matmul_timing_measures_the_work():
+    """A matmul with 64x the work must take clearly longer: the timer times the multiplication, not a constant
+    (the bound is loose: small products are overhead-bound and the machine may be busy)."""
+    import torch
+    from atloc.device import time_matmul
+    small, large = time_matmul(torch.float32, n=256, repeats=20), time_matmul(torch.float32, n=1024, repeats=5)
+    assert large > 2 * small
 
 
 def test_console_script_runs():

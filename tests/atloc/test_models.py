@@ -157,8 +157,8 @@ def test_pretrained_false_never_looks(monkeypatch):
     monkeypatch.setattr(torch.hub, "get_dir", fail)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        build_model("atloc", pretrained=False)
-
+        model = build_model("atloc", pretrained=False)
+    assert model.pretrained is False
 
 def test_pretrained_loads_from_the_hub_cache(tmp_path):
     from torchvision.models import resnet34
@@ -237,9 +237,39 @@ def test_original_checkpoint_loads(tmp_path, name):
     original.eval(), ck.model.eval()
     with torch.no_grad():
         torch.testing.assert_close(ck.model(x), original(x))
-    # and directly with load_state_dict, as the issue promises
-    fresh = build_model(name, pretrained=False)
-    fresh.load_state_dict(original.state_dict())
+
+
+def original_release_state_dict(head: str) -> dict[str, torch.Tensor]:
+    """A state dict with the original release's key names and shapes, written from its network/atloc.py
+    (torchvision's ResNet34 as ``feature_extractor`` with ``fc = Linear(512, 2048)``; ``att.g/theta/phi =
+    Linear(2048, 256)``, ``att.W = Linear(256, 2048)``; heads from 2048, or from 1024 after the LSTM), not from
+    our model code."""
+    from torchvision.models import resnet34
+    g = torch.Generator().manual_seed(0)
+    state = {f"feature_extractor.{k}": v for k, v in resnet34(weights=None).state_dict().items()
+             if not k.startswith("fc.")}
+    shapes = {"feature_extractor.fc.weight": (2048, 512), "feature_extractor.fc.bias": (2048,)}
+    if head == "attention":
+        for part in ("g", "theta", "phi"):
+            shapes.update({f"att.{part}.weight": (256, 2048), f"att.{part}.bias": (256,)})
+        shapes.update({"att.W.weight": (2048, 256), "att.W.bias": (2048,)})
+    width = 2048 if head != "lstm" else 1024
+    shapes.update({"fc_xyz.weight": (3, width), "fc_xyz.bias": (3,), "fc_wpqr.weight": (3, width),
+                   "fc_wpqr.bias": (3,)})
+    state.update({k: torch.randn(s, generator=g) * 0.01 for k, s in shapes.items()})
+    return state
+
+
+@pytest.mark.parametrize("name, head", [("atloc", "attention"), ("atloc-basic", "none")])
+def test_an_original_release_state_dict_loads_strictly(name, head):
+    state = original_release_state_dict(head)
+    model = build_model(name, pretrained=False)
+    model.load_state_dict(state, strict=True)
+    torch.testing.assert_close(model.att.W.weight if head == "attention" else model.fc_xyz.weight,
+                               state["att.W.weight"] if head == "attention" else state["fc_xyz.weight"])
+    plus = build_model("atloc-plus", pretrained=False)
+    if head == "attention":  # AtLoc+ wraps the same network under atlocplus.*
+        plus.load_state_dict({f"atlocplus.{k}": v for k, v in state.items()}, strict=True)
 
 
 def test_original_checkpoint_errors(tmp_path):

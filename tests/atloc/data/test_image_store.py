@@ -84,6 +84,37 @@ def test_a_changed_image_is_never_served_stale(tmp_path):
         == (20, 27)
 
 
+def test_an_image_rewritten_with_the_same_size_gets_a_new_key(tmp_path):
+    """Only the modification time tells a same-sized rewrite: the key must include it."""
+    index = make_index(tmp_path)
+    a = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    target = index.image_paths[3]
+    data = target.read_bytes()
+    target.write_bytes(data)  # same bytes, same size
+    st = os.stat(target)
+    os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    assert ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False).path != a.path
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong-count"])
+def test_a_damaged_store_file_is_rebuilt(tmp_path, caplog, damage):
+    index = make_index(tmp_path)
+    a = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    reference = np.array(a.images)
+    del a
+    path = next((tmp_path / "c").glob("*.npy"))
+    if damage == "truncate":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    elif damage == "garbage":
+        path.write_bytes(b"not a numpy file")
+    else:
+        np.save(path, reference[:-1])
+    with caplog.at_level("WARNING", logger="atloc.data.image_store"):
+        b = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    np.testing.assert_array_equal(np.array(b.images), reference)
+    assert any("rebuilding" in r.getMessage() and str(path) in r.getMessage() for r in caplog.records)
+
+
 def test_key_depends_on_paths_and_order(tmp_path):
     index = make_index(tmp_path)
     paths = index.image_paths

@@ -234,7 +234,9 @@ def test_missing_image_when_required(robotcar):
     root, stamps = robotcar
     img = root / "loop" / SEQ_B / "stereo" / "centre" / f"{stamps[SEQ_B][5]}.png"
     img.unlink()
-    read_robotcar(root, "loop", require_images=False)
+    idx = read_robotcar(root, "loop", require_images=False)  # an index needs the pose files only
+    assert [len(s) for s in idx.sequences] == [len(stamps[SEQ_A]), len(stamps[SEQ_B])]
+    assert img in idx.sequences[1].image_paths
     with pytest.raises(DatasetError, match=str(img)):
         read_robotcar(root, "loop")
 
@@ -287,13 +289,14 @@ def test_malformed_ins_rows(robotcar, helpers, edit, line, why):
 
 
 def test_nan_in_a_non_good_row(robotcar, helpers):
-    root, _ = robotcar
+    root, stamps = robotcar
     path = _ins_path(root)
     df = pd.read_csv(path)
     bad = df.index[df.ins_status != "INS_SOLUTION_GOOD"][0]
     df.loc[bad, "yaw"] = np.nan
     df.to_csv(path, index=False)
-    read_robotcar(root, "loop", ins_rows="good")  # a row the policy skips may hold anything
+    idx = read_robotcar(root, "loop", ins_rows="good")  # a row the policy skips may hold anything
+    assert np.isfinite(idx.poses).all() and len(idx) == sum(len(v) for v in stamps.values())
     msg = helpers.raises(path, read_robotcar, root, "loop", line=int(bad) + 2)
     assert "NaN" in msg and "--ins-rows good" in msg
 

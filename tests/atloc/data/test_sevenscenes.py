@@ -109,7 +109,9 @@ def test_rotation_within_tolerance_is_accepted(sevenscenes, helpers):
     T = poses["seq-02"][2].copy()
     T[:3, 0] *= 1 + 2e-4  # |R^T R - I| ~ 4e-4 < 1e-3
     helpers.write_pose_txt(root / "chess" / "seq-02" / "frame-000002.pose.txt", T)
-    read_sevenscenes(root, "chess")
+    idx = read_sevenscenes(root, "chess")
+    seq = next(s for s in idx.sequences if s.name == "seq-02")
+    np.testing.assert_allclose(seq.poses[2], T, atol=1e-9)  # accepted as written, not re-orthonormalised
 
 
 @pytest.mark.parametrize(

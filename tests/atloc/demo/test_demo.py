@@ -1,30 +1,47 @@
-"""atloc demo on a tiny pre-generated street: both models trained, evaluated on LOOP1/LOOP2, compared."""
+"""atloc demo on a tiny pre-generated street: planned, both models trained, evaluated on LOOP1/LOOP2, compared."""
 
 import json
 
+import pytest
+
 from atloc.cli import main
-from atloc.runs import RunDir
+from atloc.runs import RunDir, TrainConfig
+
+pytestmark = pytest.mark.slow
 
 
 def test_demo_pipeline(tiny_street, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("ATLOC_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "demo"
-    args = ["demo", "--out", str(out), "--data", str(tiny_street), "--epochs", "1", "--batch-size", "8",
-            "--resize", "48", "--crop-size", "32", "--no-indoor", "--no-progress"]
+    # the tiny street has 4 x 16 training frames: --max-images 64 plans one epoch of 8 batches
+    args = ["demo", "--out", str(out), "--data", str(tiny_street), "--max-images", "64", "--batch-size", "8",
+            "--resize", "48", "--crop-size", "32", "--no-indoor", "--no-progress", "--precision", "fp32"]
     assert main(args) == 0
     printed = capsys.readouterr().out
     comparison = json.loads((out / "comparison.json").read_text())
     assert set(comparison["models"]) == {"atloc", "atloc-basic"}
+    plan = comparison["plan"]
+    assert plan["epochs"] == 1 and plan["images_per_model"] == 64 and plan["precision"] == "fp32"
+    assert plan["images_per_s"] > 0 and plan["cpu"] == comparison["cpu"] and comparison["cpu"]
+    assert any("--max-images 64" in n for n in plan["notes"])
+    assert printed.startswith("plan: ") and "training images/s measured" in printed
     for model in ("atloc", "atloc-basic"):
         m = comparison["models"][model]
         assert m["frames"] > 0 and m["baseline_median_t_m"] > 0
         aliases = {s["alias"] for s in comparison["sequences"][model].values()}
         assert aliases == {"LOOP1", "LOOP2"}
-        assert RunDir(out / model).last.is_file()
+        assert comparison["trained"][model]["epochs"] == 1 and comparison["trained"][model]["images"] == 64
+        assert comparison["trained"][model]["precision"] == "fp32"
+        run = RunDir(out / model)
+        assert run.last.is_file() and not run.best.exists()  # the demo holds out no frames
+        cfg = TrainConfig.load(run.config)
+        assert cfg.optim.epochs == 1 and cfg.max_minutes is None  # the schedule is planned, never cut
     ratio = comparison["models"]["atloc"]["median_t_m"] / comparison["models"]["atloc"]["baseline_median_t_m"]
     assert comparison["atloc_over_baseline"] == ratio
-    assert "AtLoc/baseline" in printed and "demo took" in printed
-    # a second demo reuses the trained runs
+    assert "AtLoc/baseline" in printed and "each model trained 64 images (1 epoch, fp32" in printed
+    # a second demo reuses the trained runs and does not plan again
     before = RunDir(out / "atloc").last.stat().st_mtime_ns
     assert main(args) == 0
     assert RunDir(out / "atloc").last.stat().st_mtime_ns == before
+    assert json.loads((out / "comparison.json").read_text())["plan"] is None
+    assert not capsys.readouterr().out.startswith("plan: ")

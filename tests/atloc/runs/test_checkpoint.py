@@ -15,9 +15,9 @@ def test_best_is_an_inference_checkpoint_last_can_resume(trained_run):
     rd = RunDir(trained_run)
     best, last = torch.load(rd.best, weights_only=True), torch.load(rd.last, weights_only=True)
     assert best["kind"] == "inference" and last["kind"] == "resume"
-    assert not {"optim_state_dict", "scheduler_state_dict", "rng"} & set(best)
+    assert not {"optim_state_dict", "scheduler_state_dict"} & set(best)
     assert {"model_state_dict", "criterion_state_dict", "config", "stats", "epoch", "model_name"} <= set(best)
-    assert {"optim_state_dict", "scheduler_state_dict", "rng", "stats"} <= set(last)
+    assert {"optim_state_dict", "scheduler_state_dict", "stats"} <= set(last)
     # Adam keeps two moments per weight: the resume checkpoint is about three times the inference one
     ratio = rd.last.stat().st_size / rd.best.stat().st_size
     assert 2.8 < ratio < 3.2, ratio

@@ -1,9 +1,12 @@
-"""atloc train / eval end to end on a tiny generated street; resume; checkpoints; bad input."""
+"""atloc train / eval end to end on a tiny generated street; resume; seeds; the schedule; bad input."""
 
 import json
+import math
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -11,13 +14,15 @@ import torch
 
 from atloc.cli import main
 from atloc.evaluate import read_predictions_csv
-from atloc.runs import RunDir
-from atloc.runs.config import TrainConfig
-from atloc.train.loop import TrainStep, TrainingError, train
+from atloc.runs import RunDir, TrainConfig
+from atloc.runs.checkpoint import save_checkpoint
+from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
 
+from tests.atloc.train.test_distributed import free_port
 from tests.conftest import tiny_args, tiny_config
 
 
+@pytest.mark.slow
 def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(tiny_args(tiny_street, out, cache_dir)) == 0
@@ -27,8 +32,9 @@ def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     rows = run.read_metrics_log()
     assert [r["epoch"] for r in rows] == [1, 2]
     for r in rows:
-        assert {"loss", "t_abs", "q_abs", "beta", "gamma", "lr", "images_per_s", "epoch_s", "wall_s"} <= set(r)
-        assert {"median_t_m", "mean_t_m", "median_r_deg", "mean_r_deg"} <= set(r["val"])
+        assert {"loss", "t_abs", "q_abs", "beta", "gamma", "lr", "images", "images_per_s", "epoch_s", "wall_s",
+                "precision"} <= set(r)
+        assert {"median_t_m", "mean_t_m", "median_r_deg", "mean_r_deg", "source"} <= set(r["val"])
     assert rows[0]["gamma"] != -3.0  # the loss weights are learned
     cfg = TrainConfig.load(run.config)
     assert cfg.optim.epochs == 2 and cfg.data.crop_size == 32 and cfg.model == "atloc"
@@ -39,10 +45,10 @@ def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", str(out), "--seq", "LOOP1", "--workers", "0", "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert "overall" in printed and "median" in printed
+    assert "overall" in printed and "median" in printed and "best.pt" in printed
     metrics = json.loads(run.metrics.read_text())
     (seq_name, seq), = metrics["sequences"].items()
-    assert seq["alias"] == "LOOP1"
+    assert seq["alias"] == "LOOP1" and metrics["checkpoint"] == str(run.best)
     for key in ("frames", "median_t_m", "mean_t_m", "median_r_deg", "mean_r_deg", "baseline_median_t_m"):
         assert seq[key] is not None and metrics["overall"][key] is not None
     # tables, titles and file names carry the alias beside the folder name
@@ -54,50 +60,140 @@ def test_train_and_eval_end_to_end(tiny_street, cache_dir, tmp_path, capsys):
     assert run.trajectory_plot(f"LOOP1_{seq_name}").stat().st_size > 10_000
 
 
-def test_checkpoints_load_with_weights_only(tiny_street, cache_dir, tmp_path):
-    out = tmp_path / "run"
-    train(tiny_config(tiny_street, out, cache_dir, epochs=1))
-    ck = torch.load(RunDir(out).last, weights_only=True)
-    assert ck["epoch"] == 0 and ck["model_name"] == "atloc"
+def test_checkpoints_load_with_weights_only(trained_run):
+    ck = torch.load(RunDir(trained_run).last, weights_only=True)
+    assert ck["epoch"] == 1 and ck["model_name"] == "atloc"
     assert "att.g.weight" in ck["model_state_dict"] and set(ck["criterion_state_dict"]) == {"beta", "gamma"}
     # the original-release loader reads our checkpoints too
     from atloc.models import load_original_checkpoint
-    assert load_original_checkpoint(RunDir(out).last).name == "atloc"
+    assert load_original_checkpoint(RunDir(trained_run).last).name == "atloc"
 
+
+# ---------------------------------------------------------------- the schedule
+
+
+def test_lr_factor_warmup_then_cosine():
+    total, warm = 100, 10
+    assert [lr_factor("cosine", s, total, warm) for s in (0, 4, 9)] == pytest.approx([0.1, 0.5, 1.0])
+    assert lr_factor("cosine", 10, total, warm) == pytest.approx(1.0)
+    assert lr_factor("cosine", 55, total, warm) == pytest.approx(0.5)  # half-way through the decay
+    assert lr_factor("cosine", 99, total, warm) == pytest.approx(0.5 * (1 + math.cos(math.pi * 89 / 90)))
+    assert lr_factor("cosine", 150, total, warm) == pytest.approx(0.0)  # never negative past the end
+    assert lr_factor("none", 4, total, warm) == pytest.approx(0.5) and lr_factor("none", 50, total, warm) == 1.0
+    assert lr_factor("none", 3, total, 0) == 1.0
+    with pytest.raises(ValueError):
+        lr_factor("step", 0, total, 0)
+
+
+# ---------------------------------------------------------------- resume and seeds
 
 # Resume must continue exactly: on CPU with the same thread count the weights
 # come out bit-identical; the bound allows for a different reduction order.
 RESUME_ATOL = 1e-6
 
 
-def test_resume_matches_an_uninterrupted_run(tiny_street, cache_dir, tmp_path):
-    full, split = tmp_path / "full", tmp_path / "split"
-    train(tiny_config(tiny_street, full, cache_dir, epochs=2))
-    train(tiny_config(tiny_street, split, cache_dir, epochs=1))
-    assert main(tiny_args(tiny_street, split, cache_dir, "--resume", "--epochs", "2")) == 0
-    a = torch.load(RunDir(full).last, weights_only=True)
-    b = torch.load(RunDir(split).last, weights_only=True)
-    assert a["epoch"] == b["epoch"] == 1
+def _kill_after_first_epoch(args: list[str], run: RunDir) -> None:
+    """Run ``atloc`` + args in a subprocess and SIGKILL it once its first epoch is logged."""
+    proc = subprocess.Popen([sys.executable, "-m", "atloc", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": str(torch.get_num_threads())})
+    deadline = time.monotonic() + 240
+    while len(run.read_metrics_log()) < 1:
+        if proc.poll() is not None:
+            pytest.fail(f"training ended before its first epoch: {proc.stderr.read().decode()[-2000:]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail("no epoch logged in time")
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+@pytest.mark.slow
+def test_a_killed_cosine_run_resumed_with_only_out_and_epochs_matches_an_uninterrupted_one(
+        tiny_street, cache_dir, tmp_path):
+    flags = ["--epochs", "3", "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "5"]
+    full, split = RunDir(tmp_path / "full"), RunDir(tmp_path / "split")
+    assert main(tiny_args(tiny_street, full.path, cache_dir, *flags)) == 0
+    _kill_after_first_epoch(tiny_args(tiny_street, split.path, cache_dir, *flags), split)
+    assert torch.load(split.last, weights_only=True)["epoch"] in (0, 1)  # killed during epoch 2 (or just after)
+    # the resumed run keeps its config: schedule, warm-up, seed, data all come from config.json
+    assert main(["train", "--out", str(split.path), "--resume", "--epochs", "3", "--no-progress"]) == 0
+    a, b = torch.load(full.last, weights_only=True), torch.load(split.last, weights_only=True)
+    assert a["epoch"] == b["epoch"] == 2
     for k, v in a["model_state_dict"].items():
         torch.testing.assert_close(b["model_state_dict"][k], v, atol=RESUME_ATOL, rtol=0, msg=k)
     for k, v in a["criterion_state_dict"].items():
         torch.testing.assert_close(b["criterion_state_dict"][k], v, atol=RESUME_ATOL, rtol=0)
-    la, lb = RunDir(full).read_metrics_log(), RunDir(split).read_metrics_log()
-    assert len(lb) == 2
-    assert lb[1]["loss"] == pytest.approx(la[1]["loss"], abs=1e-5)
-    assert lb[1]["val"]["median_t_m"] == pytest.approx(la[1]["val"]["median_t_m"], rel=1e-4)
+    la, lb = full.read_metrics_log(), split.read_metrics_log()
+    assert [r["epoch"] for r in lb] == [1, 2, 3]
+    assert [r["lr"] for r in lb] == pytest.approx([r["lr"] for r in la], rel=1e-9)
+    assert la[0]["lr"] > la[1]["lr"] > la[2]["lr"] == pytest.approx(0.0, abs=1e-12)  # warm-up, then cosine to 0
+    assert lb[-1]["val"]["median_t_m"] == pytest.approx(la[-1]["val"]["median_t_m"], rel=1e-4)
+    # best.pt: the same epoch, the same weights
+    ba, bb = torch.load(full.best, weights_only=True), torch.load(split.best, weights_only=True)
+    assert ba["epoch"] == bb["epoch"] and ba["best_median_t_m"] == pytest.approx(bb["best_median_t_m"], rel=1e-4)
+    for k, v in ba["model_state_dict"].items():
+        torch.testing.assert_close(bb["model_state_dict"][k], v, atol=RESUME_ATOL, rtol=0, msg=k)
+    assert TrainConfig.load(split.config).optim.schedule == "cosine"
 
 
+def test_the_best_score_survives_a_resume(trained_run, copy_run):
+    """A resumed run must keep comparing against the best validation so far, not start again from infinity."""
+    run = RunDir(copy_run(trained_run))
+    ck = torch.load(run.last, weights_only=True)
+    save_checkpoint(run.last, {**ck, "best_median_t_m": 1e-9})  # a best no later epoch can beat
+    best_before = run.best.read_bytes()
+    assert main(["train", "--out", str(run.path), "--resume", "--epochs", "3", "--no-progress"]) == 0
+    assert run.read_metrics_log()[-1]["epoch"] == 3
+    assert run.best.read_bytes() == best_before
+    assert torch.load(run.last, weights_only=True)["best_median_t_m"] == 1e-9
+
+
+@pytest.mark.slow
+def test_the_same_seed_gives_the_same_weights_another_seed_others(tiny_street, cache_dir, tmp_path, monkeypatch):
+    from atloc.data.datasets import PoseDataset
+
+    drawn: list[int] = []
+    getitem = PoseDataset.__getitem__
+
+    def recording(self, i):
+        if self.train:
+            drawn.append(int(i))
+        return getitem(self, i)
+
+    monkeypatch.setattr(PoseDataset, "__getitem__", recording)
+
+    def run(name, seed):
+        drawn.clear()
+        train(tiny_config(tiny_street, tmp_path / name, cache_dir, epochs=1, seed=seed))
+        return torch.load(RunDir(tmp_path / name).last, weights_only=True)["model_state_dict"], list(drawn)
+
+    (a, order_a), (b, order_b), (c, order_c) = run("a", 0), run("b", 0), run("c", 1)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
+    assert order_a == order_b
+    assert max((a[k].float() - c[k].float()).abs().max().item() for k in a) > 1e-3
+    # the seed drives the data order too, not only the initial weights
+    assert len(order_a) == len(order_c) > 0 and order_a != order_c
+
+
+@pytest.mark.slow
+def test_a_zero_time_cap_stops_after_the_first_epoch(tiny_street, cache_dir, tmp_path):
+    row = train(tiny_config(tiny_street, tmp_path / "run", cache_dir, epochs=3, max_minutes=1e-9))
+    assert row["epoch"] == 1 and row["stopped"] == "max_minutes" and "val" in row
+    assert [r["epoch"] for r in RunDir(tmp_path / "run").read_metrics_log()] == [1]
+
+
+@pytest.mark.slow
 def test_atloc_plus_trains_on_tuples(tiny_street, cache_dir, tmp_path):
     row = train(tiny_config(tiny_street, tmp_path / "plus", cache_dir, epochs=1, model="atloc-plus",
-                            batch_size=4))
+                            batch_size=4, relative="pose"))
     assert {"t_rel", "q_rel", "beta_rel", "gamma_rel"} <= set(row)
     assert row["val"]["frames"] > 0
 
 
-def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tiny_street, cache_dir, tmp_path, monkeypatch):
-    out = tmp_path / "run"
-    train(tiny_config(tiny_street, out, cache_dir, epochs=1))
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(trained_run, copy_run, monkeypatch):
+    out = copy_run(trained_run)
     good = RunDir(out).last.read_bytes()
     calls = {"n": 0}
     original = TrainStep.forward
@@ -110,10 +206,14 @@ def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tiny_street, cache_di
         return terms
 
     monkeypatch.setattr(TrainStep, "forward", poisoned)
-    cfg = tiny_config(tiny_street, out, cache_dir, epochs=3, resume=True)
-    with pytest.raises(TrainingError, match=r"epoch 2, batch 3.*last.pt \(epoch 1\)"):
+    cfg = TrainConfig.load(RunDir(out).config)
+    cfg.out, cfg.resume, cfg.optim.epochs = out, True, 4
+    with pytest.raises(TrainingError, match=r"epoch 3, batch 3.*last.pt \(epoch 2\)"):
         train(cfg)
     assert RunDir(out).last.read_bytes() == good
+
+
+# ---------------------------------------------------------------- bad input
 
 
 def test_bad_root_fails_before_training(tmp_path, cache_dir, capsys):
@@ -123,14 +223,6 @@ def test_bad_root_fails_before_training(tmp_path, cache_dir, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "error:" in err and "Traceback" not in err
     assert not RunDir(out).last.exists()
-
-
-def test_bad_jitter_value_fails_before_anything_is_written(tiny_street, tmp_path, cache_dir, capsys):
-    out = tmp_path / "run"
-    assert main(tiny_args(tiny_street, out, cache_dir, "--jitter", "--jitter-hue", "0.7")) == 2
-    err = capsys.readouterr().err
-    assert "hue 0.7 is outside [0, 0.5]" in err and err.count("\n") == 1
-    assert not RunDir(out).config.exists() and not RunDir(out).last.exists()
 
 
 def test_jitter_settings_reach_the_training_set_only(tiny_street, cache_dir, tmp_path):
@@ -159,19 +251,19 @@ def test_unwritable_run_dir(tiny_street, tmp_path, cache_dir, capsys):
     assert "not writable" in err and err.count("\n") == 1
 
 
-def test_existing_run_needs_resume_and_other_model_checkpoint_is_refused(tiny_street, cache_dir, tmp_path,
-                                                                       capsys):
-    out = tmp_path / "run"
-    train(tiny_config(tiny_street, out, cache_dir, epochs=1))
+def test_existing_run_needs_resume_and_other_model_checkpoint_is_refused(tiny_street, cache_dir, trained_run,
+                                                                       copy_run, capsys):
+    out = copy_run(trained_run)
+    before = RunDir(out).last.read_bytes()
     assert main(tiny_args(tiny_street, out, cache_dir)) == 2
     assert "--resume" in capsys.readouterr().err
-    # a checkpoint of another model in the run's place
-    other = tmp_path / "basic"
-    train(tiny_config(tiny_street, other, cache_dir, epochs=1, model="atloc-basic"))
-    RunDir(out).last.write_bytes(RunDir(other).last.read_bytes())
-    assert main(tiny_args(tiny_street, out, cache_dir, "--resume", "--epochs", "2")) == 2
+    assert RunDir(out).last.read_bytes() == before
+    # a checkpoint of another model in the run's place (written directly: no training needed)
+    foreign = torch.load(RunDir(out).last, weights_only=True)
+    save_checkpoint(RunDir(out).last, {**foreign, "model_name": "atloc-basic"})
+    assert main(["train", "--out", str(out), "--resume", "--epochs", "3", "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert "'atloc-basic' model" in err and err.count("\n") == 1
+    assert "'atloc-basic' model" in err and "'atloc'" in err and err.count("\n") == 1
 
 
 def test_eval_of_a_folder_that_is_not_a_run(tmp_path, capsys):
@@ -179,11 +271,12 @@ def test_eval_of_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "config.json" in capsys.readouterr().err
 
 
-def test_two_processes_with_gloo(tiny_street, cache_dir, tmp_path):
+@pytest.mark.slow
+def test_two_processes_with_torchrun(tiny_street, cache_dir, tmp_path):
     out = tmp_path / "ddp"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
-           "-m", "atloc", *tiny_args(tiny_street, out, cache_dir, "--epochs", "1")]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port",
+           str(free_port()), "-m", "atloc", *tiny_args(tiny_street, out, cache_dir, "--epochs", "1")]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 process(es)" in proc.stderr

@@ -1,0 +1,104 @@
+"""Mutation check: break the code in a scratch copy and see the tests that guard it fail.
+
+Each entry of ``MUTATIONS`` replaces one piece of code (which must occur
+exactly once, so a stale entry says so) in a copy of the repository under
+``--scratch`` and runs the named tests against the copy (``PYTHONPATH`` makes
+its ``atloc`` win over the installed one, in test subprocesses too). A
+mutation the tests do not catch is a missing test.
+
+    python scripts/mutation_check.py                 # all of them (about half an hour on 2 cores)
+    python scripts/mutation_check.py eval-rotation-self resume-no-best
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1]
+MUTATIONS = {
+    # name: (file, old, new, tests)
+    "eval-no-denormalise": ("atloc/evaluate.py", "stats.denormalize(outputs[:, :3].astype(np.float64))", "outputs[:, :3].astype(np.float64)", "tests/atloc/test_evaluate.py"),
+    "eval-rotation-self": ("atloc/evaluate.py", "return rotation_error_deg(self.q_pred, self.q_true)", "return rotation_error_deg(self.q_pred, self.q_pred)", "tests/atloc/test_evaluate.py"),
+    "eval-baseline-test-mean": ("atloc/evaluate.py", "np.broadcast_to(train_mean_m, poses.t_true.shape)", "np.broadcast_to(poses.t_true.mean(axis=0), poses.t_true.shape)", "tests/atloc/test_evaluate.py"),
+    "resume-no-scheduler": ("atloc/train/loop.py", '        scheduler.load_state_dict(ck["scheduler_state_dict"])\n', "", "tests/atloc/train/test_train.py -k killed"),
+    "resume-no-best": ("atloc/train/loop.py", 'start_epoch, best = ck["epoch"] + 1, ck["best_median_t_m"]', 'start_epoch = ck["epoch"] + 1', "tests/atloc/train/test_train.py -k survives"),
+    "resume-forgets-config": ("atloc/cli/train.py", "        base = TrainConfig.load(RunDir(out).config)\n", "        base = None\n", "tests/atloc/train/test_train.py -k killed"),
+    "seed-ignored": ("atloc/train/loop.py", "        seed = epoch_seed(cfg.seed, epoch, env.rank)", "        seed = epoch_seed(0, epoch, env.rank)", "tests/atloc/train/test_train.py -k seed"),
+    "ddp-no-wrapper": ("atloc/train/loop.py", "wrapped = DistributedDataParallel(step_module) if env.enabled else step_module", "wrapped = step_module", "tests/atloc/train/test_distributed.py -k identical"),
+    "ddp-no-sampler": ("atloc/train/loop.py", "sampler = DistributedSampler(train_set, env.world_size, env.rank, shuffle=True, seed=cfg.seed, drop_last=True) \\\n        if env.enabled else None", "sampler = None", "tests/atloc/train/test_distributed.py -k identical"),
+    "ddp-clock-per-rank": ("atloc/train/loop.py", "        out_of_time = env.broadcast_object(\n            cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes)", "        out_of_time = (\n            cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes)", "tests/atloc/train/test_distributed.py -k decides"),
+    "ddp-nan-per-rank": ("atloc/train/loop.py", "if env.any(not bool(torch.isfinite(terms.total.detach()))):", "if not bool(torch.isfinite(terms.total.detach())):", "tests/atloc/train/test_distributed.py -k non_finite"),
+    "no-time-cap": ("atloc/train/loop.py", "cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes)", "False)", "tests/atloc/train/test_train.py -k zero_time_cap"),
+    "cosine-off": ("atloc/train/loop.py", "    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))", "    return 1.0", "tests/atloc/train/test_train.py -k lr_factor"),
+    "store-key-no-mtime": ("atloc/data/image_store.py", 'h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}\\n".encode())', 'h.update(f"{os.path.abspath(p)}|{st.st_size}\\n".encode())', "tests/atloc/data/test_image_store.py"),
+    "heads-bf16": ("atloc/models/atloc.py", "with torch.autocast(device_type=h.device.type, enabled=False):", "with contextlib.nullcontext():", "tests/atloc/test_models.py -k fp32"),
+    "relative-pose-normalised": ("atloc/losses.py", "        t = t * t_std\n", "        pass\n", "tests/atloc/test_losses.py"),
+    "imagenet-heads-kept": ("atloc/models/atloc.py", "[self.feature_extractor.fc, self.fc_xyz, self.fc_wpqr] if self.pretrained", "[self.feature_extractor.fc] if self.pretrained", "tests/atloc/test_models.py -k imagenet"),
+    "val-on-test": ("atloc/runs/data.py", '    return "holdout" if cfg.data.val_fraction > 0 else "none"', '    return "test" if cfg.data.val_fraction > 0 else "none"', "tests/atloc/runs/test_data.py"),
+    "relative-root": ("atloc/train/loop.py", "    cfg.data.dataset, cfg.data.root, cfg.data.scene = kind, root, scene\n", "    cfg.data.dataset, cfg.data.scene = kind, scene\n", "tests/atloc/runs/test_open.py -k another"),
+    "best-is-full": ("atloc/train/loop.py", "save_checkpoint(run.best, inference_payload(payload))", "save_checkpoint(run.best, payload)", "tests/atloc/runs/test_checkpoint.py"),
+    "ins-default-good": ("atloc/data/robotcar.py", '    ins_rows: str = "all",\n) -> DatasetIndex:', '    ins_rows: str = "good",\n) -> DatasetIndex:', "tests/atloc/data/test_robotcar.py"),
+    "undistort-xy-swapped": ("atloc/data/undistort.py", "return (lut[0].reshape(height, width).astype(np.float32), lut[1].reshape(height, width).astype(np.float32))", "return (lut[1].reshape(height, width).astype(np.float32), lut[0].reshape(height, width).astype(np.float32))", "tests/atloc/data/test_undistort.py"),
+    "validate-skipped": ("atloc/train/loop.py", "    cfg.validate()\n", "", "tests/atloc/test_bad_command_lines.py -k train"),
+    "demo-gamma-paper": ("atloc/demo/recipe.py", "    gamma: float = 0.0\n", "    gamma: float = -3.0\n", "tests/atloc/demo/test_recipe.py"),
+    "demo-jitter-robotcar": ("atloc/demo/recipe.py", "= (0.4, 0.4, 0.3, 0.1)", "= (0.7, 0.7, 0.7, 0.5)", "tests/atloc/demo/test_recipe.py"),
+    "demo-no-schedule": ("atloc/demo/recipe.py", 't.optim.schedule, t.optim.warmup_epochs = "cosine",', 't.optim.schedule, t.optim.warmup_epochs = "none",', "tests/atloc/demo/test_recipe.py"),
+    "demo-weight-decay": ("atloc/demo/recipe.py", "    weight_decay: float = 0.0  #", "    weight_decay: float = 5e-4  #", "tests/atloc/demo/test_recipe.py"),
+    "demo-seed-ignored": ("atloc/demo/recipe.py", 'pretrained="off", seed=cfg.seed,', 'pretrained="off", seed=0,', "tests/atloc/demo/test_recipe.py"),
+    "plan-cuts-slow": ("atloc/demo/plan.py", "                epochs = needed\n", "", "tests/atloc/demo/test_plan.py"),
+}
+
+def _ignore(folder: str, names: list[str]) -> list[str]:
+    """What not to copy: git, caches, and the generated data/ and runs/ at the top."""
+    top = Path(folder) == SRC
+    return [n for n in names if n in (".git", "__pycache__", ".pytest_cache", ".hypothesis") or n.endswith(".egg-info")
+            or (top and n in ("data", "runs", "cache"))]
+
+
+def check(name: str, scratch: Path) -> bool:
+    """Apply mutation ``name`` to a copy under ``scratch``, run its tests; True when they fail (caught)."""
+    file, old, new, tests = MUTATIONS[name]
+    dst = scratch / name
+    if dst.exists():
+        shutil.rmtree(dst)
+    shutil.copytree(SRC, dst, ignore=_ignore)
+    try:
+        p = dst / file
+        s = p.read_text()
+        if s.count(old) != 1:
+            raise SystemExit(f"{name}: the code to mutate occurs {s.count(old)} times in {file} (stale entry)")
+        s = s.replace(old, new)
+        if "contextlib.nullcontext" in new and "import contextlib" not in s:
+            s = s.replace("\nfrom __future__ import annotations\n", "\nfrom __future__ import annotations\n\nimport contextlib\n", 1)
+        p.write_text(s)
+        env = {**os.environ, "PYTHONPATH": str(dst)}
+        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests.split()],
+                           cwd=dst, env=env, capture_output=True, text=True, timeout=1500)
+        lines = [line for line in r.stdout.splitlines() if line.strip()]
+        last = lines[-1] if lines else r.stderr[-200:]
+        caught = r.returncode != 0
+        print(f"{name:28s} {'caught' if caught else 'MISSED'}  ({tests}: {last})", flush=True)
+        return caught
+    finally:
+        shutil.rmtree(dst, ignore_errors=True)
+
+
+def main(names: list[str], scratch: Path) -> int:
+    scratch.mkdir(parents=True, exist_ok=True)
+    missed = [n for n in names if not check(n, scratch)]
+    print(f"{len(names) - len(missed)} of {len(names)} mutations caught" + (f"; missed: {missed}" if missed else ""))
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", choices=[[], *MUTATIONS], metavar="NAME",
+                        help=f"mutations to try (default: all): {', '.join(MUTATIONS)}")
+    parser.add_argument("--scratch", type=Path, default=Path("/tmp/atloc-mutations"))
+    args = parser.parse_args()
+    sys.exit(main(args.names or list(MUTATIONS), args.scratch))

@@ -1,0 +1,58 @@
+"""The demo's plan from measured throughput: fitted in advance, never cut, honest about slow machines."""
+
+import math
+
+import pytest
+
+from atloc.demo.plan import BUDGET_MINUTES, IMAGES_MOST, IMAGES_NEEDED, plan_demo
+
+FRAMES = 960  # the default street's four training laps, whole batches of 32
+NEEDED_EPOCHS = math.ceil(IMAGES_NEEDED / FRAMES)
+
+
+def plan(ips, **kw):
+    return plan_demo(ips, FRAMES, elapsed_s=30.0, eval_frames=384, cpu="test CPU", precision="fp32", **kw)
+
+
+def test_a_fast_machine_trains_what_fits_in_the_budget():
+    p = plan(110.0)
+    assert p.reaches_target and not p.notes
+    assert NEEDED_EPOCHS <= p.epochs <= IMAGES_MOST // FRAMES
+    assert p.total_s <= 60 * BUDGET_MINUTES
+    # one more epoch would not have fitted (or the plan is at the most that helps)
+    more = plan_demo(110.0, FRAMES, 30.0, 384, "x", "fp32", epochs=p.epochs + 1)
+    assert more.total_s > 60 * BUDGET_MINUTES or p.epochs == IMAGES_MOST // FRAMES
+    assert p.images_per_model == p.epochs * FRAMES
+    assert p.train_s_per_model == pytest.approx(p.images_per_model / 110.0)
+
+
+def test_a_very_fast_machine_stops_at_the_most_that_helps():
+    assert plan(5000.0).epochs == IMAGES_MOST // FRAMES
+
+
+def test_a_slow_machine_runs_the_plan_that_reaches_the_target_and_says_so():
+    p = plan(20.0)
+    assert p.epochs == NEEDED_EPOCHS and p.reaches_target
+    assert p.total_s > 60 * BUDGET_MINUTES
+    assert len(p.notes) == 1 and "more than 10" in p.notes[0] and "--max-minutes" in p.notes[0]
+    assert f"{p.total_s / 60:.1f} min" in p.notes[0] and "20 images/s" in p.notes[0]
+    assert p.summary().startswith("plan: test CPU, fp32, 20 training images/s measured")
+
+
+def test_max_minutes_fits_the_cap_and_warns():
+    p = plan(20.0, max_minutes=6)
+    assert p.epochs < NEEDED_EPOCHS and not p.reaches_target and p.total_s <= 6 * 60
+    assert "may be missed" in p.notes[0]
+
+
+def test_max_images_caps_each_model():
+    p = plan(110.0, max_images=7000)
+    assert p.images_per_model == (7000 // FRAMES) * FRAMES <= 7000
+    p = plan(110.0, max_images=3000)
+    assert p.epochs == 3 and not p.reaches_target and "--max-images 3000" in p.notes[-1]
+
+
+def test_fixed_epochs_and_bad_input():
+    assert plan(110.0, epochs=2).epochs == 2
+    with pytest.raises(ValueError):
+        plan(0.0)

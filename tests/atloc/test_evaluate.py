@@ -1,0 +1,91 @@
+"""The metric path on made-up network outputs, against answers computed by hand.
+
+Two sequences; translation normalised with a mean and per-axis std unlike
+the test frames'; predictions 3-4-5 m off and 90 degrees turned; a training
+mean far from the test mean, so a baseline taken from the wrong mean shows.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from atloc.data.index import DatasetIndex, Intrinsics, Sequence
+from atloc.data.stats import PoseStats
+from atloc.evaluate import FramePoses, format_table, read_predictions_csv, sequence_metrics, write_predictions_csv
+from atloc.geometry import qlog
+
+STATS = PoseStats(t_mean=np.array([1000.0, -500.0, 20.0]), t_std=np.array([10.0, 5.0, 2.0]))
+TRAIN_MEAN = np.array([1000.0, -500.0, 20.0])
+
+
+def _yaw(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+
+def _index() -> DatasetIndex:
+    """Sequence A: 3 frames at 1100, -500, 20 + (i, 0, 0) with yaw 0; sequence B: 2 frames, yaw 30."""
+    def seq(name, positions, yaw):
+        poses = np.tile(np.eye(4), (len(positions), 1, 1))
+        poses[:, :3, :3] = _yaw(yaw)
+        poses[:, :3, 3] = positions
+        return Sequence(name, np.arange(len(positions), dtype=np.int64) * 100 + 7,
+                        [Path(f"{name}/{i}.png") for i in range(len(positions))], poses)
+
+    a = seq("seq-a", np.array([[1100.0, -500, 20], [1101, -500, 20], [1102, -500, 20]]), 0.0)
+    b = seq("seq-b", np.array([[1000.0, -440, 20], [1000, -440, 26]]), 30.0)
+    return DatasetIndex("robotcar", Path("/x"), "s", "test", [a, b], Intrinsics(1, 1, 1, 1, 2, 2),
+                        aliases={"LOOP9": "seq-b"})
+
+
+def _outputs(index: DatasetIndex) -> np.ndarray:
+    """Network outputs (normalised translation, log q): A off by (3, 4, 0) m, 0 deg; B off by (0, 0, 5) m, turned 90."""
+    t_true = index.positions
+    offset = np.array([[3.0, 4, 0], [3, 4, 0], [3, 4, 0], [0, 0, 5], [0, 0, 5]])
+    t_pred = (t_true + offset - STATS.t_mean) / STATS.t_std
+    yaws = [0.0, 0.0, 0.0, 120.0, 120.0]  # B's truth is 30: 90 degrees off
+    w = np.stack([qlog(np.array([np.cos(np.radians(y) / 2), 0, 0, np.sin(np.radians(y) / 2)])) for y in yaws])
+    return np.concatenate([t_pred, w], axis=1).astype(np.float32)
+
+
+def test_metrics_match_hand_computed_answers():
+    index = _index()
+    poses = FramePoses.from_outputs(_outputs(index), index, STATS)
+    np.testing.assert_allclose(poses.t_error_m, [5, 5, 5, 5, 5], atol=1e-3)  # float32 outputs, metres
+    np.testing.assert_allclose(poses.r_error_deg, [0, 0, 0, 90, 90], atol=1e-3)
+    m = sequence_metrics(poses, index, TRAIN_MEAN)
+    a, b = m["sequences"]["seq-a"], m["sequences"]["seq-b"]
+    assert a["frames"] == 3 and b["frames"] == 2 and m["overall"]["frames"] == 5
+    assert a["median_t_m"] == pytest.approx(5, abs=1e-3) and a["median_r_deg"] == pytest.approx(0, abs=1e-3)
+    assert b["mean_r_deg"] == pytest.approx(90, abs=1e-3)
+    assert m["overall"]["median_r_deg"] == pytest.approx(0, abs=1e-3)
+    assert m["overall"]["mean_r_deg"] == pytest.approx(36, abs=1e-3)  # (0 + 0 + 0 + 90 + 90) / 5
+    # the baseline always predicts the *training* mean (1000, -500, 20)
+    assert a["baseline_median_t_m"] == pytest.approx(101.0)  # 100, 101, 102 m away
+    assert b["baseline_median_t_m"] == pytest.approx((60.0 + np.hypot(60, 6)) / 2)  # median of two
+    assert m["overall"]["baseline_median_t_m"] == pytest.approx(100.0)  # of 60, 60.3, 100, 101, 102
+
+
+def test_predictions_csv_round_trip(tmp_path):
+    index = _index()
+    poses = FramePoses.from_outputs(_outputs(index), index, STATS)
+    path = tmp_path / "p.csv"
+    m = index.sequence_index == 1
+    part = FramePoses(poses.t_true[m], poses.q_true[m], poses.t_pred[m], poses.q_pred[m])
+    write_predictions_csv(path, part, index.sequences[1].frame_ids, "timestamp")
+    csv = read_predictions_csv(path)
+    np.testing.assert_array_equal(csv["timestamp"], [7, 107])
+    np.testing.assert_allclose(np.c_[csv["tx"], csv["ty"], csv["tz"]], index.sequences[1].poses[:, :3, 3])
+    np.testing.assert_allclose(csv["tz_pred"] - csv["tz"], [5, 5], atol=1e-3)
+    np.testing.assert_allclose(csv["r_error_deg"], [90, 90], atol=1e-3)
+    np.testing.assert_allclose(np.c_[csv["qw_pred"], csv["qz_pred"]],
+                               [[np.cos(np.radians(60)), np.sin(np.radians(60))]] * 2, atol=1e-6)
+
+
+def test_table_shows_labels_and_numbers():
+    index = _index()
+    m = sequence_metrics(FramePoses.from_outputs(_outputs(index), index, STATS), index, TRAIN_MEAN)
+    m["sequences"]["seq-b"]["label"] = "LOOP9 (seq-b)"
+    table = format_table(m, "title")
+    assert "LOOP9 (seq-b)" in table and "5.00 m" in table and "90.00°" in table and "101.00 m" in table
