@@ -21,6 +21,25 @@ import types
 from pathlib import Path
 
 
+def record_training_samples(patch=setattr) -> list[int]:
+    """Make PoseDataset record the index of every training sample drawn; returns the (growing) list.
+
+    ``patch``: how to replace the method (``monkeypatch.setattr`` in a test, so it is undone).
+    """
+    from atloc.data.datasets import PoseDataset
+
+    seen: list[int] = []
+    original = PoseDataset.__getitem__
+
+    def recording(self, i):
+        if self.train:
+            seen.append(int(i))
+        return original(self, i)
+
+    patch(PoseDataset, "__getitem__", recording)
+    return seen
+
+
 def run(rank: int, world: int, port: int, cfg_dict: dict, faults: dict, result_dir: str) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port), OMP_NUM_THREADS="1")
@@ -53,17 +72,7 @@ def run(rank: int, world: int, port: int, cfg_dict: dict, faults: dict, result_d
             return terms._replace(total=terms.total * float("nan")) if calls["n"] == mine["nan_at_step"] else terms
 
         loop.TrainStep.forward = poisoned
-    seen: list[int] = []
-    from atloc.data.datasets import PoseDataset
-
-    original_getitem = PoseDataset.__getitem__
-
-    def recording(self, i):
-        if self.train:
-            seen.append(int(i))
-        return original_getitem(self, i)
-
-    PoseDataset.__getitem__ = recording
+    seen = record_training_samples()
     outcome: dict = {"rank": rank}
     try:
         row = loop.train(TrainConfig.from_dict(cfg_dict))

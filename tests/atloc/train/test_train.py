@@ -18,6 +18,7 @@ from atloc.runs import RunDir, TrainConfig
 from atloc.runs.checkpoint import save_checkpoint
 from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
 
+from tests.atloc.train.ddp_worker import record_training_samples
 from tests.atloc.train.test_distributed import free_port
 from tests.conftest import tiny_args, tiny_config
 
@@ -151,17 +152,7 @@ def test_the_best_score_survives_a_resume(trained_run, copy_run):
 
 @pytest.mark.slow
 def test_the_same_seed_gives_the_same_weights_another_seed_others(tiny_street, cache_dir, tmp_path, monkeypatch):
-    from atloc.data.datasets import PoseDataset
-
-    drawn: list[int] = []
-    getitem = PoseDataset.__getitem__
-
-    def recording(self, i):
-        if self.train:
-            drawn.append(int(i))
-        return getitem(self, i)
-
-    monkeypatch.setattr(PoseDataset, "__getitem__", recording)
+    drawn = record_training_samples(monkeypatch.setattr)
 
     def run(name, seed):
         drawn.clear()
