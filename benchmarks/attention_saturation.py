@@ -2,10 +2,11 @@
 
 The attention block has no 1/sqrt(d) scale (DESIGN §2), so at random init
 its affinities are large and every row of the softmax is close to one-hot.
-This prints, over frames of one sequence: the mean of each row's largest
-weight, the share of rows whose largest weight exceeds 0.9, the mean row
-entropy (a uniform row has ln 256 = 5.55 nats) and the size of the attention
-branch's output relative to its input, |W(y)| / |x|.
+This prints, over frames of one sequence, ``explain.attention``'s summaries:
+the mean of each row's largest weight, the share of rows whose largest
+weight exceeds 0.9, the mean row entropy (a uniform row has ln 256 = 5.55
+nats) and the size of the attention branch's output relative to its input,
+|W(y)| / |x|.
 
     python benchmarks/attention_saturation.py --run runs/demo/atloc --seq LOOP1
 """
@@ -13,45 +14,32 @@ branch's output relative to its input, |W(y)| / |x|.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from atloc.data.transforms import ImageNormalizer
 from atloc.models import build_model
+from atloc.models.attention import UNIFORM_ROW_ENTROPY
 from atloc.runs import open_run
-
-
-def saturation(model: torch.nn.Module, images: torch.Tensor) -> dict[str, float]:
-    """Statistics of the attention of ``model`` on normalised images (B, 3, H, W)."""
-    with torch.no_grad():
-        f = model.eval().forward_features(images)
-    rows = f.attention.double()  # (B, 256, 256), rows sum to 1
-    row_max = rows.max(dim=-1).values
-    entropy = -(rows * rows.clamp_min(1e-300).log()).sum(dim=-1)
-    branch = (f.attended - f.encoder).norm(dim=1) / f.encoder.norm(dim=1)
-    return {"row_max": row_max.mean().item(), "rows_over_0.9": (row_max > 0.9).double().mean().item(),
-            "entropy_nats": entropy.mean().item(), "branch_over_input": branch.mean().item()}
+from explain.attention import batch_statistics, check_attention
+from explain.cache import frame_batches, open_sequence
 
 
 def main(run: Path, seq: str, checkpoint: str = "last", frames: int = 48, seed: int = 0) -> dict[str, dict]:
     opened = open_run(run, checkpoint)
-    model, cfg, stats = opened.model, opened.config, opened.stats
-    if cfg.model not in ("atloc", "atloc-plus"):
-        raise SystemExit(f"{run}: an {cfg.model} run has no attention block")
-    dataset = opened.dataset(opened.index("test", [seq]), progress=False)
-    step = max(1, len(dataset) // frames)
-    images = ImageNormalizer(stats.image)(torch.stack([torch.as_tensor(dataset[i]["image"])
-                                                       for i in range(0, len(dataset), step)])).float()
+    check_attention(opened)
+    ref = open_sequence(opened, seq)
+    rows = np.arange(0, len(ref), max(1, len(ref) // frames))
+    images = torch.cat([x for _, _, x in frame_batches(ref, 64, rows)])
     torch.manual_seed(seed)
-    result = {"random init": saturation(build_model(cfg.model, pretrained=False), images),
-              f"trained ({checkpoint})": saturation(model, images)}
-    print(f"{len(images)} frames of {seq}; a uniform row has entropy {math.log(256):.2f} nats")
+    result = {"random init": batch_statistics(build_model(opened.model_name, pretrained=False), images),
+              f"trained ({checkpoint})": batch_statistics(opened.model, images)}
+    print(f"{len(images)} frames of {seq}; a uniform row has entropy {UNIFORM_ROW_ENTROPY:.2f} nats")
     print(f"{'':16s} {'mean row max':>12s} {'rows > 0.9':>10s} {'entropy':>8s} {'|W(y)|/|x|':>10s}")
     for name, r in result.items():
-        print(f"{name:16s} {r['row_max']:12.4f} {r['rows_over_0.9']:10.1%} {r['entropy_nats']:8.2f} "
-              f"{r['branch_over_input']:10.3f}")
+        print(f"{name:16s} {r['row_max']:12.4f} {r['rows_over_0.9']:10.1%} {r['row_entropy']:8.2f} "
+              f"{r['branch_ratio']:10.3f}")
     return result
 
 

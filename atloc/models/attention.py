@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -39,3 +41,28 @@ class AttentionBlock(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, C) -> (B, C)."""
         return self.forward_with_attention(x)[0]
+
+
+#: ln 256: the entropy of a uniform row of the 256x256 attention (nats).
+UNIFORM_ROW_ENTROPY = math.log(256)
+
+
+def attention_statistics(attention: torch.Tensor, encoder: torch.Tensor, attended: torch.Tensor
+                         ) -> dict[str, torch.Tensor]:
+    """Per-frame summaries of the attention (the explain layer and training diagnostics share them).
+
+    Args:
+        attention: (B, K, K) row-softmaxed attention (rows sum to 1).
+        encoder: (B, C) the block's input x.
+        attended: (B, C) the block's output W(y) + x.
+    Returns (each (B,) float64):
+        ``row_entropy``: mean entropy of a row in nats (ln K for a uniform row, 0 for one-hot);
+        ``row_max``: mean of each row's largest weight (1/K uniform, 1 one-hot);
+        ``branch_ratio``: |W(y)| / |x|, how much the branch changes the feature.
+    """
+    rows = attention.double()
+    entropy = -(rows * rows.clamp_min(1e-300).log()).sum(dim=-1).mean(dim=-1)
+    row_max = rows.max(dim=-1).values.mean(dim=-1)
+    x = encoder.double()
+    branch = (attended.double() - x).norm(dim=1) / x.norm(dim=1).clamp_min(1e-12)
+    return {"row_entropy": entropy, "row_max": row_max, "branch_ratio": branch}

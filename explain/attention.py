@@ -1,0 +1,175 @@
+"""Attention: the 256x256 channel-affinity matrix per frame, and how peaked and how strong it is.
+
+AtLoc's non-local block turns the 2048-d feature into 256 "positions" and
+softmaxes their affinities row by row (DESIGN §2). Per frame this reports
+the mean row entropy (ln 256 = 5.55 nats for uniform rows, 0 for one-hot),
+the mean largest weight per row (1/256 to 1) and the size of the branch's
+output against its input, |W(y)| / |x| (0: the block passes the feature
+through unchanged). The summaries come from the cached forward pass
+(``explain.cache``); matrices are computed for the frames asked for.
+
+    python -m explain.attention --run runs/demo/atloc --seq LOOP1
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+from atloc.errors import AtLocError
+from atloc.fileio import atomic_path, write_json_atomic
+from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
+from atloc.runs import Run, open_run
+from explain.cache import (SequenceRef, add_run_arguments, cache_key, cached, check_frames, frame_batches,
+                           open_sequence, run_cli, sequence_dir, sequence_features)
+
+SUMMARY_COLUMNS = ("row_entropy", "row_max", "branch_ratio")
+
+
+def check_attention(run: Run) -> None:
+    if run.model_name not in ("atloc", "atloc-plus"):
+        raise AtLocError(f"{run.dir.path}: an {run.model_name} run has no attention block "
+                         f"(models with one: atloc, atloc-plus)")
+
+
+@torch.no_grad()
+def batch_statistics(model: torch.nn.Module, images: torch.Tensor) -> dict[str, float]:
+    """Mean attention summaries of a model on normalised images (B, 3, H, W), plus the share of rows > 0.9."""
+    f = model.eval().forward_features(images)
+    if f.attention is None:
+        raise AtLocError("this model has no attention block")
+    stats = {k: float(v.mean()) for k, v in attention_statistics(f.attention, f.encoder, f.attended).items()}
+    stats["rows_over_0.9"] = float((f.attention.double().max(dim=-1).values > 0.9).double().mean())
+    return stats
+
+
+def frame_summaries(ref: SequenceRef) -> pd.DataFrame:
+    """Per frame: frame, frame_id, the three summaries and the frame's pose errors (from the cache)."""
+    check_attention(ref.run)
+    feats = sequence_features(ref.run, ref)
+    return pd.DataFrame({"frame": np.arange(len(feats)), "frame_id": feats.frame_ids,
+                         **{k: feats.arrays[k] for k in SUMMARY_COLUMNS},
+                         "t_error_m": feats.t_error_m, "r_error_deg": feats.r_error_deg})
+
+
+def sequence_summary(frames: pd.DataFrame) -> dict[str, float]:
+    """Mean and median of each summary over a sequence's frames."""
+    out = {"frames": int(len(frames))}
+    for k in SUMMARY_COLUMNS:
+        out[f"mean_{k}"] = float(frames[k].mean())
+        out[f"median_{k}"] = float(frames[k].median())
+    return out
+
+
+@torch.no_grad()
+def attention_matrices(ref: SequenceRef, frames: list[int] | np.ndarray | None = None,
+                       overwrite: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The attention matrices of some frames (default 8 spread over the sequence): (rows (F,), (F, 256, 256))."""
+    check_attention(ref.run)
+    rows = check_frames(ref, frames if frames is not None else
+                        np.unique(np.linspace(0, len(ref) - 1, min(8, len(ref))).round().astype(int)))
+
+    def compute() -> dict[str, np.ndarray]:
+        mats = [ref.run.model.forward_features(x).attention.float().numpy()
+                for _, _, x in frame_batches(ref, 32, rows)]
+        return {"rows": rows, "matrices": np.concatenate(mats).astype(np.float16)}
+
+    key = cache_key(ref, kind="attention", rows=[int(r) for r in rows])
+    arrays = cached(sequence_dir(ref) / "attention_matrices.npz", key, compute, overwrite)
+    return arrays["rows"], arrays["matrices"].astype(np.float32)
+
+
+def matrices_figure(rows: np.ndarray, matrices: np.ndarray, title: str = "") -> Figure:
+    """The matrices of a few frames side by side, on one log colour scale from their smallest to largest weight."""
+    n = len(rows)
+    cols = min(4, n)
+    fig = Figure(figsize=(3.1 * cols, 3.0 * ((n + cols - 1) // cols) + 0.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots((n + cols - 1) // cols, cols)).ravel()
+    floor = max(float(matrices[matrices > 0].min()) if (matrices > 0).any() else 1e-6, 1e-6)
+    peak = max(float(matrices.max()), floor * 10)
+    image = None
+    for ax, r, m in zip(axes, rows, matrices):
+        image = ax.imshow(np.maximum(m, floor), norm=LogNorm(floor, peak), cmap="magma", interpolation="nearest")
+        ax.set_title(f"frame {int(r)}", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in axes[n:]:
+        ax.axis("off")
+    if image is not None:
+        fig.colorbar(image, ax=axes.tolist(), shrink=0.8, label="attention weight")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def summaries_figure(frames: pd.DataFrame, title: str = "") -> Figure:
+    """The three summaries along the sequence, with the position error for reference."""
+    fig = Figure(figsize=(9, 6.5), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    axes[0].plot(frames["frame"], frames["row_entropy"])
+    axes[0].axhline(UNIFORM_ROW_ENTROPY, color="k", ls="--", lw=0.8, label="uniform rows")
+    axes[0].set_ylabel("row entropy\n(nats)")
+    axes[0].legend(loc="lower right", fontsize=8)
+    axes[1].plot(frames["frame"], frames["row_max"])
+    axes[1].set_ylabel("largest weight\nper row")
+    axes[2].plot(frames["frame"], frames["branch_ratio"])
+    axes[2].set_ylabel("|W(y)| / |x|")
+    axes[3].plot(frames["frame"], frames["t_error_m"], color="tab:red")
+    axes[3].set_ylabel("position\nerror (m)")
+    axes[3].set_xlabel("frame")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = None, checkpoint: str = "auto",
+         root: Path | None = None, out: Path | None = None, overwrite: bool = False) -> Path:
+    """Per-frame CSV, per-sequence JSON, matrices and summaries plots for each sequence; returns the folder."""
+    opened = open_run(run, checkpoint, root)
+    check_attention(opened)
+    out = Path(out) if out is not None else opened.dir.path / "explain" / "attention"
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {}
+    names = seq or [s.name for s in opened.index("test", require_images=False).sequences]
+    for name in names:
+        ref = open_sequence(opened, name)
+        table = frame_summaries(ref)
+        rows, mats = attention_matrices(ref, frames, overwrite)
+        with atomic_path(out / f"frames_{ref.stem}.csv") as tmp:
+            table.to_csv(tmp, index=False)
+        with atomic_path(out / f"matrices_{ref.stem}.png") as tmp:
+            matrices_figure(rows, mats, f"{opened.name}: attention on {ref.label}").savefig(tmp, dpi=100)
+        with atomic_path(out / f"summaries_{ref.stem}.png") as tmp:
+            summaries_figure(table, f"{opened.name}: attention along {ref.label}").savefig(tmp, dpi=100)
+        with atomic_path(out / f"matrices_{ref.stem}.npz") as tmp:
+            np.savez_compressed(tmp, rows=rows, matrices=mats.astype(np.float16))
+        summary[ref.label] = sequence_summary(table)
+        s = summary[ref.label]
+        print(f"{ref.label}: row entropy {s['mean_row_entropy']:.2f} of {UNIFORM_ROW_ENTROPY:.2f} nats, "
+              f"largest weight per row {s['mean_row_max']:.4f}, |W(y)|/|x| {s['mean_branch_ratio']:.3f} "
+              f"({s['frames']} frames)")
+    write_json_atomic(out / "summary.json", summary)
+    print(f"wrote per-frame CSVs, matrices (PNG, npz), summaries plots and summary.json to {out}")
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m explain.attention", description=__doc__.splitlines()[0])
+    add_run_arguments(parser)
+    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
+    parser.add_argument("--frames", type=int, nargs="+", default=None,
+                        help="frames whose matrices to save (default: 8 spread over each sequence)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/attention)")
+    parser.add_argument("--overwrite", action="store_true")
+    return parser
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.frames, a.checkpoint, a.root, a.out, a.overwrite),
+                             build_parser()))

@@ -1,0 +1,321 @@
+"""One forward pass per (checkpoint, sequence), cached: the data every analysis reads (DESIGN §7).
+
+For each frame of a sequence: the encoder and attended features, the
+network output, the predicted and true poses with their errors, and the
+attention summaries (``atloc.models.attention.attention_statistics``; NaN
+for models without attention). Stored as ``RUN/explain/<digest>/<seq>/features.npz``
+where ``<digest>`` is the checkpoint's content hash, so a retrained run never
+reads stale results; each file also records its key and is recomputed when
+the key differs. Writes are atomic (two processes computing the same file
+both end with a complete one).
+
+    python -m explain.cache --run runs/demo/atloc --seq LOOP1 LOOP2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import zipfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from atloc.data.index import DatasetIndex
+from atloc.data.transforms import ImageNormalizer
+from atloc.errors import AtLocError, DatasetError
+from atloc.evaluate import FramePoses
+from atloc.fileio import atomic_path
+from atloc.models.attention import attention_statistics
+from atloc.runs import Run, open_run
+
+log = logging.getLogger(__name__)
+
+#: Bumped when what a cache file holds changes: older files are recomputed.
+CACHE_VERSION = 1
+#: Explain works in fp32: saliency needs exact gradients and a 64x64 forward pass is cheap.
+PRECISION = "fp32"
+
+
+@dataclass
+class SequenceRef:
+    """One sequence of a run's dataset: folder name, label and stem for titles and files, its frames."""
+
+    run: Run
+    name: str
+    label: str
+    stem: str
+    index: DatasetIndex
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+
+def known_sequences(run: Run) -> list[str]:
+    """Names a user may give: the train and test sequence folders and the aliases that point at them."""
+    names: list[str] = []
+    aliases: dict[str, str] = {}
+    for split in ("train", "test"):
+        try:
+            index = run.index(split, require_images=False)
+        except DatasetError:
+            continue
+        names += [s.name for s in index.sequences if s.name not in names]
+        aliases.update(index.aliases)
+    scene_dir = run.data_root / run.config.data.scene if run.config.data.scene else run.data_root
+    extra = sorted(a for a, folder in aliases.items() if folder in names or (scene_dir / folder).is_dir())
+    return extra + names
+
+
+def open_sequence(run: Run, seq: str) -> SequenceRef:
+    """The sequence ``seq`` (folder name or alias) of the run's dataset; a one-line error lists those there are."""
+    try:
+        index = run.index("test", [seq])
+    except DatasetError as exc:
+        if "not found" not in str(exc):
+            raise
+        raise AtLocError(f"sequence {seq!r} is not in {run.data_root}: sequences there: "
+                         f"{', '.join(known_sequences(run))}") from None
+    name = index.sequences[0].name
+    return SequenceRef(run, name, run.label(name, index), run.stem(name, index), index)
+
+
+def sequence_dir(ref: SequenceRef) -> Path:
+    """``RUN/explain/<checkpoint digest>/<sequence stem>``: where a sequence's cached results live."""
+    return ref.run.dir.path / "explain" / ref.run.digest / ref.stem
+
+
+def cache_key(ref: SequenceRef, **more) -> dict:
+    """What a cached file was computed from; a file whose key differs is recomputed."""
+    data = ref.run.config.data
+    return {"version": CACHE_VERSION, "digest": ref.run.digest, "sequence": ref.name, "frames": len(ref),
+            "first_frame": int(ref.index.sequences[0].frame_ids[0]), "crop": data.crop_size, "resize": data.resize,
+            "precision": PRECISION, **more}
+
+
+def read_cached(path: Path, key: dict) -> dict[str, np.ndarray] | None:
+    """The arrays of ``path`` if it exists and was computed for ``key``, else None (also for a damaged file)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if json.loads(str(data["key"])) != key:
+                return None
+            return {k: data[k] for k in data.files if k != "key"}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:  # a damaged or foreign file: recompute
+        log.warning("%s: unreadable cache file (%s); recomputing", path, exc)
+        return None
+
+
+def write_cached(path: Path, key: dict, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` and their key atomically (a reader sees the old file or the whole new one)."""
+    with atomic_path(path) as tmp:
+        np.savez(tmp, key=np.array(json.dumps(key)), **arrays)
+    return path
+
+
+def cached(path: Path, key: dict, compute: Callable[[], dict[str, np.ndarray]], overwrite: bool = False
+           ) -> dict[str, np.ndarray]:
+    """The arrays cached at ``path`` for ``key``, computed and written first when absent, stale or ``overwrite``."""
+    if not overwrite:
+        found = read_cached(path, key)
+        if found is not None:
+            log.debug("%s: reused", path)
+            return found
+    arrays = compute()
+    write_cached(path, key, arrays)
+    return arrays
+
+
+def frame_batches(ref: SequenceRef, batch_size: int = 64, frames: np.ndarray | None = None,
+                  progress: bool = False, desc: str = "") -> Iterator[tuple[np.ndarray, torch.Tensor, torch.Tensor]]:
+    """Test-time crops of a sequence in batches: (frame rows (B,), uint8 (B, S, S, 3), normalised (B, 3, S, S)).
+
+    ``frames``: rows of the sequence to take (default all), e.g. from ``check_frames``.
+    """
+    if batch_size < 1:
+        raise AtLocError(f"batch size {batch_size}: must be at least 1")
+    dataset = ref.run.dataset(ref.index, progress=progress)
+    normalise = ImageNormalizer(ref.run.stats.image)
+    rows = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
+    for start in tqdm(range(0, len(rows), batch_size), disable=not progress, desc=desc or ref.label,
+                      unit="batch", leave=False):
+        chunk = rows[start:start + batch_size]
+        images = torch.stack([dataset[int(i)]["image"] for i in chunk])
+        yield chunk, images, normalise(images).contiguous()
+
+
+def check_frames(ref: SequenceRef, frames: list[int] | np.ndarray | None) -> np.ndarray:
+    """Frame rows (0-based positions in the sequence), checked to exist. None -> all."""
+    if frames is None:
+        return np.arange(len(ref))
+    rows = np.asarray(list(frames), dtype=np.int64)
+    bad = rows[(rows < 0) | (rows >= len(ref))]
+    if len(bad):
+        raise AtLocError(f"frame {int(bad[0])} is out of range: {ref.label} has frames 0..{len(ref) - 1}")
+    return rows
+
+
+@dataclass
+class SequenceFeatures:
+    """The cached forward pass of one sequence (N frames). Positions in metres, quaternions (w, x, y, z)."""
+
+    ref: SequenceRef
+    arrays: dict[str, np.ndarray]
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            return self.__dict__["arrays"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __len__(self) -> int:
+        return len(self.arrays["frame_ids"])
+
+    def feature(self, which: str) -> np.ndarray:
+        """``encoder`` (N, 2048) or ``attended`` (N, D) features."""
+        if which not in FEATURE_KINDS:
+            raise AtLocError(f"feature {which!r} does not exist; features: {', '.join(FEATURE_KINDS)}")
+        return self.arrays[which]
+
+    @property
+    def has_attention(self) -> bool:
+        return bool(np.isfinite(self.arrays["row_entropy"]).all())
+
+
+#: Which feature an analysis reads: the encoder's output, or what the pose heads see (after attention).
+FEATURE_KINDS = ("attended", "encoder")
+
+
+@torch.no_grad()
+def compute_features(ref: SequenceRef, batch_size: int = 64, progress: bool = False) -> dict[str, np.ndarray]:
+    """One fp32 forward pass over the sequence: the arrays of ``features.npz`` (module docstring)."""
+    model = ref.run.model
+    if model is None:
+        raise AtLocError(f"{ref.run.dir.path}: opened without its model")
+    model.eval()
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("encoder", "attended", "outputs", "row_entropy",
+                                                          "row_max", "branch_ratio")}
+    for _, _, x in frame_batches(ref, batch_size, progress=progress, desc=f"features {ref.label}"):
+        f = model.forward_features(x)
+        parts["encoder"].append(f.encoder.float().numpy())
+        parts["attended"].append(f.attended.float().numpy())
+        parts["outputs"].append(model.pose_from_features(f.attended).float().numpy() if hasattr(
+            model, "pose_from_features") else model(x).float().numpy())
+        if f.attention is not None:
+            stats = attention_statistics(f.attention, f.encoder, f.attended)
+            for k, v in stats.items():
+                parts[k].append(v.numpy())
+        else:
+            for k in ("row_entropy", "row_max", "branch_ratio"):
+                parts[k].append(np.full(len(x), np.nan))
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    poses = FramePoses.from_outputs(arrays["outputs"], ref.index, ref.run.stats.pose)
+    arrays.update(frame_ids=ref.index.sequences[0].frame_ids.astype(np.int64), t_true=poses.t_true,
+                  q_true=poses.q_true, t_pred=poses.t_pred, q_pred=poses.q_pred, t_error_m=poses.t_error_m,
+                  r_error_deg=poses.r_error_deg)
+    return arrays
+
+
+def sequence_features(run: Run, seq: str | SequenceRef, overwrite: bool = False, batch_size: int = 64,
+                      progress: bool = False) -> SequenceFeatures:
+    """The cached forward pass of ``seq`` (computed on first use)."""
+    ref = seq if isinstance(seq, SequenceRef) else open_sequence(run, seq)
+    path = sequence_dir(ref) / "features.npz"
+    arrays = cached(path, cache_key(ref, kind="features"), lambda: compute_features(ref, batch_size, progress),
+                    overwrite)
+    return SequenceFeatures(ref, arrays)
+
+
+def split_sequences(run: Run, split: str) -> list[str]:
+    """The sequence folders of a split of the run's dataset."""
+    if split not in ("train", "test"):
+        raise AtLocError(f"split {split!r} does not exist; splits: train, test")
+    return [s.name for s in run.index(split, require_images=False).sequences]
+
+
+#: The runs ``atloc demo`` writes (its default ``--out``): what comparisons open when given no run.
+DEMO_RUNS = (Path("runs/demo/atloc"), Path("runs/demo/atloc-basic"))
+
+
+def open_runs(paths: list[Path] | None, checkpoint: str = "auto", root: Path | None = None) -> list[Run]:
+    """Open the runs to compare: ``paths``, or the demo's two runs (relative to the working directory)."""
+    if not paths:
+        missing = [p for p in DEMO_RUNS if not p.is_dir()]
+        if missing:
+            raise AtLocError(f"no --run given and {missing[0].absolute()} does not exist: run `atloc demo` "
+                             f"first or name runs with --run")
+        paths = list(DEMO_RUNS)
+    return [open_run(p, checkpoint, root) for p in paths]
+
+
+def run_labels(runs: list[Run]) -> list[str]:
+    """Short names for runs in tables and legends: the model name, or the folder name when models repeat."""
+    models = [r.model_name for r in runs]
+    if len(set(models)) == len(models):
+        return models
+    names = [r.name for r in runs]
+    return names if len(set(names)) == len(names) else [str(r.dir.path) for r in runs]
+
+
+def main(run: Path, seq: list[str] | None = None, split: str = "test", checkpoint: str = "auto",
+         root: Path | None = None, overwrite: bool = False, batch_size: int = 64, progress: bool = True) -> list[Path]:
+    """Cache the forward pass of ``seq`` (default: every sequence of ``split``); returns the files."""
+    opened = open_run(run, checkpoint, root)
+    paths = []
+    for name in seq or split_sequences(opened, split):
+        feats = sequence_features(opened, name, overwrite, batch_size, progress)
+        paths.append(sequence_dir(feats.ref) / "features.npz")
+        print(f"{feats.ref.label}: {len(feats)} frames -> {paths[-1]}")
+    return paths
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, many: bool = False) -> None:
+    """``--run --checkpoint --root``: how every explain CLI opens a run.
+
+    ``many``: ``--run`` may repeat and defaults to the demo's two runs (``DEMO_RUNS``).
+    """
+    if many:
+        parser.add_argument("--run", type=Path, action="append", default=None,
+                            help="a run directory; repeat to compare (default: runs/demo/atloc and "
+                                 "runs/demo/atloc-basic)")
+    else:
+        parser.add_argument("--run", type=Path, required=True, help="a run directory (atloc train / atloc demo)")
+    parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
+    parser.add_argument("--root", type=Path, default=None, help="the dataset's new place, if it has moved")
+
+
+def run_cli(entry: Callable[[argparse.Namespace], object], parser: argparse.ArgumentParser,
+            argv: list[str] | None = None) -> int:
+    """Parse, run, and turn an AtLocError into its one line on stderr with exit status 2."""
+    import sys
+
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        entry(args)
+    except AtLocError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m explain.cache", description=__doc__.splitlines()[0])
+    add_run_arguments(parser)
+    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the split's)")
+    parser.add_argument("--split", default="test", choices=["train", "test"])
+    parser.add_argument("--overwrite", action="store_true", help="recompute even when cached")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    return parser
+
+
+if __name__ == "__main__":
+    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.split, a.checkpoint, a.root, a.overwrite, a.batch_size,
+                                            a.progress), build_parser()))
