@@ -11,8 +11,9 @@ from atloc.demo import DemoConfig
 
 def run(args: argparse.Namespace) -> int:
     from atloc.demo import main
+    from explain.demo import build  # the CLI is the entry layer: the one place atloc reaches explain
 
-    main(dataclass_from_args(DemoConfig, args))
+    main(dataclass_from_args(DemoConfig, args), build_explain=build)
     return 0
 
 

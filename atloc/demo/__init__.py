@@ -9,8 +9,16 @@
 3. train ``atloc`` and ``atloc-basic`` on the street's training traversals
    with the demo's recipe (``atloc.demo.recipe``), each into ``<out>/<model>``;
 4. evaluate both on the test traversals LOOP1 and LOOP2;
-5. print the comparison with the mean-position baseline and write it, with
+5. build the explain layer's cheap outputs for both runs (``explain.demo``:
+   gradient x input on the test sequences, attention summaries, feature
+   distance on LOOP1 and PROBE_STATIC, t-SNE embeddings), planned inside the
+   budget; on a machine too slow for both, training comes first and the
+   plan says how to build them afterwards;
+6. print the comparison with the mean-position baseline and write it, with
    the plan, the CPU and what was trained, to ``<out>/comparison.json``.
+
+The explain step is passed in by the caller (``atloc demo`` passes
+``explain.demo.build``), so ``atloc`` itself does not import ``explain``.
 
 Runs already trained are reused, so a second ``atloc demo`` only re-evaluates.
 """
@@ -19,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional
@@ -56,6 +65,8 @@ class DemoConfig:
     crop_size: int = field(default=RECIPE.crop_size, metadata={"help": "training/test crop of the stored images"})
     resize: int = field(default=RECIPE.resize, metadata={"help": "short side of the stored images"})
     indoor: bool = field(default=True, metadata={"help": "also generate the indoor scene"})
+    explain: Literal["auto", "on", "off"] = field(default="auto", metadata={
+        "help": "build the explain outputs: auto: when the plan fits them in the budget"})
     progress: bool = field(default=True, metadata={"help": "progress bars"})
 
     def validate(self) -> "DemoConfig":
@@ -89,8 +100,18 @@ def _trained(run: RunDir) -> TrainConfig | None:
     return cfg if rows and (rows[-1]["epoch"] >= cfg.optim.epochs or "stopped" in rows[-1]) else None
 
 
+#: What the explain step passes forward per model besides the test frames (train split and the probes), and
+#: the sequences whose saliency it computes.
+EXPLAIN_SEQUENCES = ["LOOP1", "LOOP2", "PROBE_STATIC", "PROBE_LIGHT"]
+SALIENCY_SEQUENCES = ["LOOP1", "LOOP2", "PROBE_STATIC"]
+
+
 def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
-    """Measure this machine's throughput with the recipe's model and batch, and plan the epochs from it."""
+    """Measure this machine's throughput with the recipe's model and batch, and plan the epochs from it.
+
+    With ``--explain auto`` the explain outputs are planned in when the plan
+    still fits the budget with them, else left for afterwards (said in the plan).
+    """
     from atloc.device import cpu_model, default_device, resolve_precision
     from atloc.runs.data import open_split
     from atloc.train.throughput import measure_train_throughput
@@ -103,12 +124,28 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
     ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
     per_epoch = frames // cfg.batch_size * cfg.batch_size  # whole batches (drop_last)
-    return plan_demo(ips, per_epoch, elapsed_s + time.perf_counter() - t0, test_frames, cpu_model(), precision,
-                     epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes)
+    elapsed = elapsed_s + time.perf_counter() - t0
+    common = dict(epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes)
+    plain = plan_demo(ips, per_epoch, elapsed, test_frames, cpu_model(), precision, **common)
+    if cfg.explain == "off":
+        return plain
+    explain_frames = frames + len(open_split(probe.data, "test", EXPLAIN_SEQUENCES, require_images=False))
+    saliency_frames = len(open_split(probe.data, "test", SALIENCY_SEQUENCES, require_images=False))
+    full = plan_demo(ips, per_epoch, elapsed, test_frames, cpu_model(), precision, explain_frames=explain_frames,
+                     saliency_frames=saliency_frames, **common)
+    if cfg.explain == "on" or (full.total_s <= full.budget_s and full.reaches_target >= plain.reaches_target):
+        return full
+    plain.notes.append(f"the explain outputs (about {full.explain_s / 60:.1f} min more) do not fit as well: "
+                       f"build them afterwards with `python -m explain.demo --out {cfg.out}`")
+    return plain
 
 
-def main(cfg: DemoConfig) -> dict:
-    """Run the demo; returns the comparison written to ``<out>/comparison.json``."""
+def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[Path]]] | None = None) -> dict:
+    """Run the demo; returns the comparison written to ``<out>/comparison.json``.
+
+    ``build_explain(out, progress)``: builds the explain outputs of the runs in
+    ``out`` and returns what it wrote by analysis (``explain.demo.build``).
+    """
     from atloc.device import cpu_model, cpu_speed_flags
     from atloc.train.loop import train
 
@@ -142,6 +179,11 @@ def main(cfg: DemoConfig) -> dict:
                                       progress=cfg.progress)
         timings[f"{model}_eval_s"] = time.perf_counter() - t0
         trained[model] = _what_trained(run)
+    built: dict[str, list[Path]] = {}
+    if build_explain is not None and cfg.explain != "off" and (plan is None or plan.explain_s or cfg.explain == "on"):
+        t0 = time.perf_counter()
+        built = build_explain(cfg.out, cfg.progress)
+        timings["explain_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - start
 
     atloc_m, basic_m = results["atloc"]["overall"], results["atloc-basic"]["overall"]
@@ -158,6 +200,7 @@ def main(cfg: DemoConfig) -> dict:
         "trained": trained,
         "timings_s": timings,
         "settings": {k: str(v) for k, v in vars(cfg).items()},
+        "explain": {k: [str(p) for p in v] for k, v in built.items()},
     }
     write_json_atomic(cfg.out / "comparison.json", comparison)
 
@@ -173,6 +216,12 @@ def main(cfg: DemoConfig) -> dict:
           f"{t['images_per_s']:.0f} images/s) on {cpu_model()}; the demo took {timings['total_s'] / 60:.1f} min")
     print(f"runs in {cfg.out}/atloc and {cfg.out}/atloc-basic; look at {cfg.out}/atloc/trajectory_*.png and "
           f"{cfg.out}/comparison.json; re-evaluate with: atloc eval {cfg.out}/atloc --seq LOOP1 LOOP2")
+    if built:
+        print("explain outputs (open the PNGs; CSVs hold the numbers behind them):")
+        for name, paths in built.items():
+            print(f"  {name}: " + ", ".join(str(p) for p in paths))
+    elif cfg.explain != "off":
+        print(f"explain outputs not built; build them with: python -m explain.demo --out {cfg.out}")
     return comparison
 
 

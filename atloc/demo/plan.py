@@ -31,6 +31,8 @@ IMAGES_MOST = 21000
 SETUP_S_PER_MODEL = 8.0
 #: Test frames are predicted about this many times faster than they train (forward only, no optimiser).
 EVAL_SPEEDUP = 3.0
+#: Seconds of the explain outputs beyond their forward and backward passes (t-SNE, figures, CSVs), both models.
+EXPLAIN_FIXED_S = 40.0
 
 
 @dataclass
@@ -48,6 +50,7 @@ class DemoPlan:
     budget_s: float
     reaches_target: bool  # whether the plan trains the images the recipe needs
     notes: list[str] = field(default_factory=list)
+    explain_s: float = 0.0  # estimated, within total_s
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -55,13 +58,14 @@ class DemoPlan:
     def summary(self) -> str:
         lines = [f"plan: {self.cpu}, {self.precision}, {self.images_per_s:.0f} training images/s measured; "
                  f"{self.epochs} epochs of {self.train_frames} frames = {self.images_per_model} images per model, "
-                 f"about {self.train_s_per_model / 60:.1f} min per model and {self.total_s / 60:.1f} min in all"]
+                 f"about {self.train_s_per_model / 60:.1f} min per model and {self.total_s / 60:.1f} min in all"
+                 + (f" ({self.explain_s / 60:.1f} min of it for the explain outputs)" if self.explain_s else "")]
         return "\n".join(lines + [f"plan: {n}" for n in self.notes])
 
 
 def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_frames: int, cpu: str,
               precision: str, epochs: int | None = None, max_images: int | None = None,
-              max_minutes: float | None = None) -> DemoPlan:
+              max_minutes: float | None = None, explain_frames: int = 0, saliency_frames: int = 0) -> DemoPlan:
     """Fit the demo's schedule to this machine (module docstring).
 
     Args:
@@ -72,13 +76,19 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
         epochs: a fixed number of epochs instead of a plan.
         max_images: at most this many images per model.
         max_minutes: the whole demo's cap (default: plan for BUDGET_MINUTES, but exceed it to reach the target).
+        explain_frames: frames per model the explain outputs pass forward (features of every split);
+            0: no explain outputs.
+        saliency_frames: frames per model whose saliency they compute (a forward and a backward pass each).
     """
     if images_per_s <= 0 or train_frames <= 0:
         raise ValueError(f"need a positive throughput and training set, got {images_per_s} images/s, "
                          f"{train_frames} frames")
     budget_s = 60.0 * (max_minutes if max_minutes is not None else BUDGET_MINUTES)
     eval_s = eval_frames / (EVAL_SPEEDUP * images_per_s)
-    fixed_s = elapsed_s + 2 * (SETUP_S_PER_MODEL + eval_s)
+    explain_s = 0.0
+    if explain_frames or saliency_frames:
+        explain_s = EXPLAIN_FIXED_S + 2 * (explain_frames / (EVAL_SPEEDUP * images_per_s) + saliency_frames / images_per_s)
+    fixed_s = elapsed_s + 2 * (SETUP_S_PER_MODEL + eval_s) + explain_s
     notes: list[str] = []
 
     def cost(n_epochs: int) -> float:
@@ -107,4 +117,5 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
     images = epochs * train_frames
     return DemoPlan(cpu=cpu, precision=precision, images_per_s=images_per_s, train_frames=train_frames,
                     epochs=epochs, images_per_model=images, train_s_per_model=images / images_per_s,
-                    total_s=cost(epochs), budget_s=budget_s, reaches_target=epochs >= needed, notes=notes)
+                    total_s=cost(epochs), budget_s=budget_s, reaches_target=epochs >= needed, notes=notes,
+                    explain_s=explain_s)

@@ -39,6 +39,12 @@ def test_demo_pipeline(tiny_street, tmp_path, capsys, monkeypatch):
     ratio = comparison["models"]["atloc"]["median_t_m"] / comparison["models"]["atloc"]["baseline_median_t_m"]
     assert comparison["atloc_over_baseline"] == ratio
     assert "AtLoc/baseline" in printed and "each model trained 64 images (1 epoch, fp32" in printed
+    # the explain outputs were planned in and built inside the runs, and the demo says where they are
+    assert plan["explain_s"] > 0 and comparison["timings_s"]["explain_s"] > 0
+    assert {"attention", "feature distance", "embeddings", "saliency on distractors"} <= set(comparison["explain"])
+    for files in comparison["explain"].values():
+        assert all(str(f).startswith(str(out)) and (tmp_path / f).is_file() for f in files)
+    assert "explain outputs (open the PNGs" in printed
     # a second demo reuses the trained runs and does not plan again
     before = RunDir(out / "atloc").last.stat().st_mtime_ns
     assert main(args) == 0

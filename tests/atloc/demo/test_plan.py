@@ -56,3 +56,16 @@ def test_fixed_epochs_and_bad_input():
     assert plan(110.0, epochs=2).epochs == 2
     with pytest.raises(ValueError):
         plan(0.0)
+
+
+def test_the_explain_outputs_are_planned_inside_the_budget():
+    without = plan(60.0)  # a machine whose epochs the budget limits
+    with_explain = plan(60.0, explain_frames=2000, saliency_frames=480)
+    assert without.explain_s == 0 and with_explain.explain_s > 0
+    assert with_explain.total_s <= 60 * BUDGET_MINUTES  # still fits: fewer epochs instead
+    assert with_explain.epochs < without.epochs
+    # the estimate: fixed cost plus forward passes at EVAL_SPEEDUP x and backward passes at 1 x the training rate
+    from atloc.demo.plan import EVAL_SPEEDUP, EXPLAIN_FIXED_S
+
+    assert with_explain.explain_s == pytest.approx(EXPLAIN_FIXED_S + 2 * (2000 / (EVAL_SPEEDUP * 60) + 480 / 60))
+    assert "for the explain outputs" in with_explain.summary()

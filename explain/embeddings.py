@@ -1,0 +1,641 @@
+"""t-SNE and UMAP of a split's features, and whether feature distance follows place (DESIGN §7).
+
+For each run: the features of every frame of a split (the cached forward
+pass, ``explain.cache``), mapped to 2-D by t-SNE (scikit-learn) and UMAP
+(umap-learn), coloured by the place along the route and by sequence. With
+the numbers a reviewer asked for, per run, side by side:
+
+- retrieval error: for each frame, the training frame with the nearest
+  feature (L2); the position (m) and rotation (deg) distance between the
+  two frames' true poses, against the model's own regression error. For
+  ``--split train`` a frame is matched to the other training sequences only
+  (its own sequence would hand it its neighbour in time);
+- trustworthiness (``sklearn.manifold.trustworthiness``) of the features as
+  an embedding of the true positions (are feature-space neighbours spatial
+  neighbours) and of each 2-D map as an embedding of the features (is the
+  picture faithful);
+- Spearman correlation of pairwise feature distance with pairwise position
+  distance (every pair, or a fixed sample of pairs for large splits).
+
+Place along the route: the arc length (m) of the nearest point on the
+reference path, the ground truth of the run's first training sequence
+(closed into a loop when its ends are near each other), so one colour is one
+place in every sequence whatever frame a sequence starts at; a closed loop is
+drawn with a cyclic colour map.
+
+Embeddings and metrics are cached under ``RUN/explain/<digest>/embeddings/``.
+
+    python -m explain.embeddings                      # the demo's two runs, test split
+    python -m explain.embeddings --run runs/demo/atloc --split train --method tsne
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
+from scipy.spatial.distance import pdist
+from scipy.stats import spearmanr
+from sklearn.manifold import TSNE, trustworthiness
+from sklearn.neighbors import NearestNeighbors
+from tqdm import tqdm
+
+from atloc.errors import AtLocError
+from atloc.fileio import atomic_path, write_json_atomic
+from atloc.geometry import rotation_error_deg
+from atloc.plots import top_view_axes
+from atloc.runs import Run
+from explain.cache import (FEATURE_KINDS, SequenceRef, add_run_arguments, cache_key, cached, open_runs, run_cli,
+                           run_labels, sequence_features, split_sequences)
+
+log = logging.getLogger(__name__)
+
+#: Bumped when what an embeddings cache file holds changes: older files are recomputed.
+EMBEDDINGS_VERSION = 1
+METHODS = ("tsne", "umap")
+METHOD_NAMES = {"tsne": "t-SNE", "umap": "UMAP"}
+SPLITS = ("test", "train")
+#: Neighbourhood size of both trustworthiness scores (lowered for tiny splits: it must stay below N / 2).
+TRUST_NEIGHBORS = 10
+#: Pairs for the Spearman correlation: all of them up to this many, else a fixed sample of this many.
+MAX_PAIRS = 500_000
+#: Seed of that sample (fixed: the correlation must not move with the t-SNE/UMAP seed).
+PAIR_SEED = 0
+TSNE_PERPLEXITY = 30.0
+UMAP_NEIGHBORS = 15
+#: umap-learn's 0.5 pipeline, named so that 0.6's change of default neither warns nor moves the maps.
+UMAP_PARAMS = {"min_dist": 0.1, "compatibility_layout": True}
+#: Fewest frames a map is made of (t-SNE needs perplexity < N; trustworthiness k < N / 2).
+MIN_FRAMES = 5
+#: A reference path whose ends are closer than this share of its length is a loop.
+LOOP_TOLERANCE = 0.1
+
+
+# ---------------------------------------------------------------- checks
+
+
+def check_methods(methods: list[str] | tuple[str, ...] | str) -> list[str]:
+    """The methods asked for, in order, without repeats; a one-line error names those there are."""
+    methods = [methods] if isinstance(methods, str) else list(methods)
+    if not methods:
+        raise AtLocError(f"no method given; methods: {', '.join(METHODS)}")
+    for m in methods:
+        if m not in METHODS:
+            raise AtLocError(f"method {m!r} does not exist; methods: {', '.join(METHODS)}")
+    return list(dict.fromkeys(methods))
+
+
+def check_feature(feature: str) -> str:
+    if feature not in FEATURE_KINDS:
+        raise AtLocError(f"feature {feature!r} does not exist; features: {', '.join(FEATURE_KINDS)}")
+    return feature
+
+
+def check_split(split: str) -> str:
+    if split not in SPLITS:
+        raise AtLocError(f"split {split!r} does not exist; splits: {', '.join(SPLITS)}")
+    return split
+
+
+# ---------------------------------------------------------------- a split's features
+
+
+@dataclass
+class SplitFeatures:
+    """The cached features of a split of one run, sequences concatenated (N frames in all)."""
+
+    run: Run
+    split: str
+    feature: str
+    refs: list[SequenceRef]
+    features: np.ndarray  # (N, D) float32
+    t_true: np.ndarray  # (N, 3) metres
+    q_true: np.ndarray  # (N, 4) (w, x, y, z)
+    t_error_m: np.ndarray  # (N,) the model's own regression error
+    r_error_deg: np.ndarray  # (N,)
+    frame_ids: np.ndarray  # (N,) int64 timestamps / frame numbers
+    frame: np.ndarray  # (N,) int64 row of the frame in its sequence
+    sequence: np.ndarray  # (N,) int64 index into ``refs``
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    @property
+    def labels(self) -> list[str]:
+        return [r.label for r in self.refs]
+
+    def key(self) -> list[dict]:
+        """What the split's frames are (checkpoint digest, sequences, their frames): part of every cache key."""
+        return [cache_key(r) for r in self.refs]
+
+
+def split_features(run: Run, split: str = "test", feature: str = "attended", progress: bool = False
+                   ) -> SplitFeatures:
+    """The cached forward pass of every sequence of ``split`` (computed on first use), concatenated."""
+    check_split(split)
+    check_feature(feature)
+    parts = [sequence_features(run, name, progress=progress) for name in split_sequences(run, split)]
+    if not parts:
+        raise AtLocError(f"{run.dir.path}: the {split} split has no sequences")
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return SplitFeatures(
+        run=run, split=split, feature=feature, refs=[p.ref for p in parts],
+        features=np.concatenate([p.feature(feature) for p in parts]).astype(np.float32, copy=False),
+        t_true=cat("t_true"), q_true=cat("q_true"), t_error_m=cat("t_error_m"), r_error_deg=cat("r_error_deg"),
+        frame_ids=cat("frame_ids").astype(np.int64),
+        frame=np.concatenate([np.arange(len(p), dtype=np.int64) for p in parts]),
+        sequence=np.concatenate([np.full(len(p), i, dtype=np.int64) for i, p in enumerate(parts)]))
+
+
+# ---------------------------------------------------------------- place along the route
+
+
+def is_loop(path: np.ndarray, tolerance: float = LOOP_TOLERANCE) -> bool:
+    """Whether a path's ends are within ``tolerance`` of its length of each other. (M, 3) -> bool."""
+    if len(path) < 3:
+        return False
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    return length > 0 and float(np.linalg.norm(path[-1] - path[0])) <= tolerance * length
+
+
+def route_segments(path: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segments of a path: starts (S, 3), vectors (S, 3), arc length at each start (S,); closed adds last->first."""
+    path = np.asarray(path, dtype=np.float64)
+    ends = np.concatenate([path[1:], path[:1]]) if closed else path[1:]
+    starts = path[:len(ends)]
+    vectors = ends - starts
+    lengths = np.linalg.norm(vectors, axis=1)
+    return starts, vectors, np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+
+
+def route_length(path: np.ndarray, closed: bool) -> float:
+    """Length (m) of a path, with the closing segment when ``closed``. (M, 3) -> float."""
+    _, vectors, _ = route_segments(path, closed)
+    return float(np.linalg.norm(vectors, axis=1).sum())
+
+
+def route_position(points: np.ndarray, path: np.ndarray, closed: bool | None = None, chunk: int = 2048
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Place of each point along a path: (arc length (m) of the nearest point on the path, distance (m) to it).
+
+    (N, 3), (M, 3) -> (N,), (N,). The nearest point is on the path's
+    segments (not only its vertices), so the arc length is continuous;
+    ``closed`` (default: ``is_loop(path)``) adds the segment from the last
+    point back to the first, so the arc length runs over [0, route_length).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    path = np.asarray(path, dtype=np.float64)
+    if len(path) == 0:
+        raise ValueError("route_position: empty path")
+    if len(path) == 1:
+        return np.zeros(len(points)), np.linalg.norm(points - path[0], axis=1)
+    closed = is_loop(path) if closed is None else closed
+    starts, vectors, arc0 = route_segments(path, closed)
+    len2 = (vectors ** 2).sum(axis=1)
+    arc, offset = np.empty(len(points)), np.empty(len(points))
+    step = max(1, chunk * 256 // len(starts))
+    for lo in range(0, len(points), step):
+        p = points[lo:lo + step, None, :] - starts[None]  # (n, S, 3)
+        t = np.clip(np.divide((p * vectors).sum(-1), len2, out=np.zeros(p.shape[:2]), where=len2 > 0), 0.0, 1.0)
+        dist = np.linalg.norm(p - t[..., None] * vectors, axis=-1)  # (n, S)
+        best = dist.argmin(axis=1)
+        rows = np.arange(len(best))
+        arc[lo:lo + step] = arc0[best] + t[rows, best] * np.sqrt(len2[best])
+        offset[lo:lo + step] = dist[rows, best]
+    return arc, offset
+
+
+# ---------------------------------------------------------------- the numbers
+
+
+def retrieval_errors(query: np.ndarray, reference: np.ndarray, t_query: np.ndarray, q_query: np.ndarray,
+                     t_reference: np.ndarray, q_reference: np.ndarray, query_groups: np.ndarray | None = None,
+                     reference_groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Localisation by feature retrieval: each query frame takes the pose of the reference frame nearest in feature.
+
+    query (N, D), reference (M, D) features; poses t (., 3) metres and q (., 4).
+    With groups (N,), (M,) (e.g. sequence ids), a query frame is matched
+    only to reference frames of other groups (pass the same set twice with
+    its sequences as groups: a frame never finds itself or its own sequence).
+    Returns (index into the reference (N,), position error m (N,), rotation error deg (N,)).
+    """
+    query, reference = np.asarray(query), np.asarray(reference)
+    index = np.empty(len(query), dtype=np.int64)
+    if query_groups is None or reference_groups is None:
+        blocks = [(np.arange(len(query)), np.arange(len(reference)))]
+    else:
+        blocks = [(np.flatnonzero(query_groups == g), np.flatnonzero(reference_groups != g))
+                  for g in np.unique(query_groups)]
+    for rows, candidates in blocks:
+        if len(candidates) == 0:
+            raise AtLocError("retrieval: no reference frame outside the query's own sequence")
+        nn = NearestNeighbors(n_neighbors=1).fit(reference[candidates])
+        index[rows] = candidates[nn.kneighbors(query[rows], return_distance=False)[:, 0]]
+    t_error = np.linalg.norm(np.asarray(t_query) - np.asarray(t_reference)[index], axis=1)
+    r_error = rotation_error_deg(np.asarray(q_query, dtype=np.float64), np.asarray(q_reference, np.float64)[index])
+    return index, t_error, np.asarray(r_error)
+
+
+def trust_neighbors(n: int, wanted: int = TRUST_NEIGHBORS) -> int:
+    """The neighbourhood size used for N points: ``wanted``, lowered to stay below N / 2 (sklearn's bound)."""
+    k = min(wanted, (n - 1) // 2)
+    if k < 1:
+        raise AtLocError(f"trustworthiness needs at least 3 frames, got {n}")
+    return k
+
+
+def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS) -> float:
+    """Trustworthiness of ``embedded`` (N, d) as a picture of ``original`` (N, D): 1 when its k nearest are true."""
+    return float(trustworthiness(np.asarray(original, np.float64), np.asarray(embedded, np.float64),
+                                 n_neighbors=trust_neighbors(len(original), n_neighbors)))
+
+
+def pair_sample(n: int, max_pairs: int = MAX_PAIRS, seed: int = PAIR_SEED) -> tuple[np.ndarray, np.ndarray] | None:
+    """None when all n (n - 1) / 2 pairs fit in ``max_pairs``, else a fixed sample (i (P,), j (P,)), i != j."""
+    if n * (n - 1) // 2 <= max_pairs:
+        return None
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, n, size=max_pairs)
+    j = rng.integers(0, n - 1, size=max_pairs)
+    return i, j + (j >= i)
+
+
+def pair_distances(x: np.ndarray, pairs: tuple[np.ndarray, np.ndarray] | None, chunk: int = 8192) -> np.ndarray:
+    """L2 distance of the pairs of rows of x (N, D): all pairs in ``pdist`` order (pairs None), or (P,) given ones."""
+    x = np.asarray(x, dtype=np.float64)
+    if pairs is None:
+        return pdist(x)
+    i, j = pairs
+    return np.concatenate([np.linalg.norm(x[i[lo:lo + chunk]] - x[j[lo:lo + chunk]], axis=1)
+                           for lo in range(0, len(i), chunk)])
+
+
+def distance_correlation(features: np.ndarray, positions: np.ndarray, max_pairs: int = MAX_PAIRS,
+                         seed: int = PAIR_SEED) -> tuple[float, int]:
+    """Spearman rho of feature distance with position distance over the same pairs of frames, and the pair count.
+
+    (N, D), (N, 3) -> (rho, pairs): every pair up to ``max_pairs``, else a fixed sample of that many.
+    """
+    pairs = pair_sample(len(features), max_pairs, seed)
+    d_feature = pair_distances(features, pairs)
+    d_position = pair_distances(positions, pairs)
+    if len(d_feature) < 2:
+        raise AtLocError(f"Spearman correlation needs at least 3 frames, got {len(features)}")
+    return float(spearmanr(d_feature, d_position).statistic), len(d_feature)
+
+
+# ---------------------------------------------------------------- the maps
+
+
+def tsne_perplexity(n: int, wanted: float = TSNE_PERPLEXITY) -> float:
+    """t-SNE's perplexity for N points: ``wanted``, lowered to (N - 1) / 3 for small N (it must stay below N)."""
+    return float(min(wanted, max(1.0, (n - 1) / 3)))
+
+
+def embed(features: np.ndarray, method: str, seed: int = 0) -> tuple[np.ndarray, dict]:
+    """A 2-D map of features (N, D) -> ((N, 2) float64, the parameters used). umap-learn is imported only here."""
+    check_methods([method])
+    n = len(features)
+    if n < MIN_FRAMES:
+        raise AtLocError(f"{METHOD_NAMES[method]} needs at least {MIN_FRAMES} frames, got {n}")
+    x = np.asarray(features, dtype=np.float32)
+    if method == "tsne":
+        perplexity = tsne_perplexity(n)
+        if perplexity < TSNE_PERPLEXITY:
+            log.info("t-SNE: %d frames, perplexity lowered from %g to %.3g", n, TSNE_PERPLEXITY, perplexity)
+        params = {"perplexity": perplexity, "init": "pca", "learning_rate": "auto", "max_iter": 1000}
+        coords = TSNE(n_components=2, random_state=seed, **params).fit_transform(x)
+    else:
+        import umap  # slow first import (numba); only when asked for
+
+        n_neighbors = min(UMAP_NEIGHBORS, n - 1)
+        if n_neighbors < UMAP_NEIGHBORS:
+            log.info("UMAP: %d frames, n_neighbors lowered from %d to %d", n, UMAP_NEIGHBORS, n_neighbors)
+        params = {"n_neighbors": n_neighbors, **UMAP_PARAMS}
+        coords = umap.UMAP(n_components=2, random_state=seed, n_jobs=1, **params).fit_transform(x)
+    return np.asarray(coords, dtype=np.float64), params
+
+
+def cache_dir(run: Run) -> Path:
+    """``RUN/explain/<checkpoint digest>/embeddings``: where a run's embeddings and metrics are cached."""
+    return run.dir.path / "explain" / run.digest / "embeddings"
+
+
+def embedding_key(data: SplitFeatures, method: str, seed: int) -> dict:
+    """What a cached map was computed from (a file whose key differs is recomputed)."""
+    return {"version": EMBEDDINGS_VERSION, "kind": "embedding", "split": data.split, "feature": data.feature,
+            "method": method, "seed": int(seed), "perplexity": TSNE_PERPLEXITY, "umap_neighbors": UMAP_NEIGHBORS,
+            "umap": UMAP_PARAMS,
+            "trust_neighbors": TRUST_NEIGHBORS, "sequences": data.key()}
+
+
+def embedding_path(data: SplitFeatures, method: str, seed: int) -> Path:
+    return cache_dir(data.run) / f"{data.split}-{data.feature}-{method}-seed{seed}.npz"
+
+
+def embedding(data: SplitFeatures, method: str, seed: int = 0, overwrite: bool = False) -> dict[str, np.ndarray]:
+    """The cached map of a split: ``coords`` (N, 2) and ``trust`` () of the map as a picture of the features."""
+    def compute() -> dict[str, np.ndarray]:
+        log.info("%s: %s of %d %s features (%s split)", data.run.dir.path, METHOD_NAMES[method], len(data),
+                 data.feature, data.split)
+        coords, _ = embed(data.features, method, seed)
+        return {"coords": coords, "trust": np.array(trust(data.features, coords))}
+
+    return cached(embedding_path(data, method, seed), embedding_key(data, method, seed), compute, overwrite)
+
+
+def metrics_key(data: SplitFeatures, reference: SplitFeatures) -> dict:
+    return {"version": EMBEDDINGS_VERSION, "kind": "embedding-metrics", "split": data.split,
+            "feature": data.feature, "trust_neighbors": TRUST_NEIGHBORS, "max_pairs": MAX_PAIRS,
+            "pair_seed": PAIR_SEED, "sequences": data.key(), "reference": reference.key()}
+
+
+def metrics_path(data: SplitFeatures) -> Path:
+    return cache_dir(data.run) / f"{data.split}-{data.feature}-metrics.npz"
+
+
+def split_metrics(data: SplitFeatures, reference: SplitFeatures, overwrite: bool = False) -> dict[str, np.ndarray]:
+    """The cached numbers of a split against the training split ``reference``.
+
+    ``nn_index`` (N,) into the reference, ``nn_t_error_m`` / ``nn_r_error_deg`` (N,),
+    ``trust_features`` () of the features as a picture of the positions,
+    ``spearman_rho`` (), ``spearman_pairs`` ().
+    """
+    def compute() -> dict[str, np.ndarray]:
+        log.info("%s: retrieval, trustworthiness and distance correlation of %d frames", data.run.dir.path,
+                 len(data))
+        same = data.split == reference.split
+        index, t_err, r_err = retrieval_errors(
+            data.features, reference.features, data.t_true, data.q_true, reference.t_true, reference.q_true,
+            data.sequence if same else None, reference.sequence if same else None)
+        rho, pairs = distance_correlation(data.features, data.t_true)
+        return {"nn_index": index, "nn_t_error_m": t_err, "nn_r_error_deg": r_err,
+                "trust_features": np.array(trust(data.t_true, data.features)), "spearman_rho": np.array(rho),
+                "spearman_pairs": np.array(pairs)}
+
+    return cached(metrics_path(data), metrics_key(data, reference), compute, overwrite)
+
+
+# ---------------------------------------------------------------- one run
+
+
+@dataclass
+class RunEmbeddings:
+    """What one run contributes: the per-frame table (N rows) and its summary numbers."""
+
+    label: str
+    table: pd.DataFrame
+    metrics: dict
+
+
+def analyse_run(run: Run, label: str, split: str = "test", methods: list[str] | tuple[str, ...] = METHODS,
+                feature: str = "attended", seed: int = 0, overwrite: bool = False, progress: bool = False
+                ) -> RunEmbeddings:
+    """Maps, route positions and numbers of one run's split, all from caches (computed on first use)."""
+    methods = check_methods(methods)
+    data = split_features(run, split, feature, progress)
+    reference = data if split == "train" else split_features(run, "train", feature, progress)
+    path = reference.t_true[reference.sequence == 0]
+    closed = is_loop(path)
+    arc, offset = route_position(data.t_true, path, closed)
+    numbers = split_metrics(data, reference, overwrite)
+    maps = {m: embedding(data, m, seed, overwrite) for m in methods}
+
+    table = pd.DataFrame({
+        "run": label, "sequence": [data.labels[i] for i in data.sequence], "frame": data.frame,
+        "frame_id": data.frame_ids, "x": data.t_true[:, 0], "y": data.t_true[:, 1], "z": data.t_true[:, 2],
+        "route_position_m": arc, "route_offset_m": offset, "t_error_m": data.t_error_m,
+        "r_error_deg": data.r_error_deg, "nn_t_error_m": numbers["nn_t_error_m"],
+        "nn_r_error_deg": numbers["nn_r_error_deg"]})
+    for m, found in maps.items():
+        table[f"{m}_x"], table[f"{m}_y"] = found["coords"][:, 0], found["coords"][:, 1]
+
+    k = trust_neighbors(len(data))
+    metrics = {
+        "run": str(run.dir.path), "model": run.model_name, "checkpoint": run.checkpoint_path.name,
+        "digest": run.digest, "split": split, "feature": feature, "frames": len(data),
+        "reference_frames": len(reference),
+        "regression_t_median_m": float(np.median(data.t_error_m)),
+        "regression_t_mean_m": float(np.mean(data.t_error_m)),
+        "regression_r_median_deg": float(np.median(data.r_error_deg)),
+        "regression_r_mean_deg": float(np.mean(data.r_error_deg)),
+        "retrieval_t_median_m": float(np.median(numbers["nn_t_error_m"])),
+        "retrieval_t_mean_m": float(np.mean(numbers["nn_t_error_m"])),
+        "retrieval_r_median_deg": float(np.median(numbers["nn_r_error_deg"])),
+        "retrieval_r_mean_deg": float(np.mean(numbers["nn_r_error_deg"])),
+        "trust_n_neighbors": k, "trust_features_positions": float(numbers["trust_features"]),
+        **{f"trust_map_{m}": float(found["trust"]) for m, found in maps.items()},
+        "spearman_rho": float(numbers["spearman_rho"]), "spearman_pairs": int(numbers["spearman_pairs"]),
+        "route_length_m": route_length(path, closed), "route_closed": closed,
+        "route_reference": reference.refs[0].label,
+        "retrieval_from": "other training sequences" if split == "train" else "training split",
+        "seed": int(seed)}
+    return RunEmbeddings(label, table, metrics)
+
+
+#: Rows of the side-by-side table: metric key -> what it says.
+METRIC_ROWS = {
+    "frames": "frames",
+    "regression_t_median_m": "regression position error, median (m)",
+    "regression_t_mean_m": "regression position error, mean (m)",
+    "retrieval_t_median_m": "retrieval position error, median (m)",
+    "retrieval_t_mean_m": "retrieval position error, mean (m)",
+    "regression_r_median_deg": "regression rotation error, median (deg)",
+    "regression_r_mean_deg": "regression rotation error, mean (deg)",
+    "retrieval_r_median_deg": "retrieval rotation error, median (deg)",
+    "retrieval_r_mean_deg": "retrieval rotation error, mean (deg)",
+    "trust_features_positions": "trustworthiness of features vs positions",
+    "trust_map_tsne": "trustworthiness of t-SNE map vs features",
+    "trust_map_umap": "trustworthiness of UMAP map vs features",
+    "spearman_rho": "Spearman rho, feature vs position distance",
+}
+
+
+def metrics_table(metrics: dict[str, dict]) -> pd.DataFrame:
+    """The numbers side by side: one row per metric, one column per run (label -> ``RunEmbeddings.metrics``)."""
+    rows = {}
+    for key, text in METRIC_ROWS.items():
+        if not any(key in m for m in metrics.values()):
+            continue
+        if key.startswith("trust_"):
+            text += f" (k={next(iter(metrics.values()))['trust_n_neighbors']})"
+        if key == "spearman_rho":
+            text += f" ({next(iter(metrics.values()))['spearman_pairs']:,} pairs)"
+        rows[text] = {label: m.get(key, np.nan) for label, m in metrics.items()}
+    frame = pd.DataFrame.from_dict(rows, orient="index")
+    frame.index.name = "metric"
+    return frame
+
+
+def format_table(frame: pd.DataFrame) -> str:
+    """The side-by-side table as text (integers plain, other numbers to 3 decimals)."""
+    shown = frame.map(lambda v: f"{v:,.0f}" if float(v).is_integer() and abs(v) >= 10 else f"{v:.3f}")
+    return shown.to_string()
+
+
+# ---------------------------------------------------------------- the figure
+
+
+def shifted(name: str, origin: float) -> str:
+    """``easting (m)`` with an origin of 619900 -> ``easting - 619900 (m)``."""
+    if origin == 0:
+        return name
+    base, _, unit = name.partition(" (")
+    return f"{base} - {origin:.0f}" + (f" ({unit}" if unit else "")
+
+
+def summary(info: dict) -> str:
+    """A run's numbers in one title line (empty without them)."""
+    if "retrieval_t_median_m" not in info:
+        return ""
+    return (f"median error: retrieval {info['retrieval_t_median_m']:.2f} m, regression "
+            f"{info['regression_t_median_m']:.2f} m\nSpearman {info['spearman_rho']:.2f}, trustworthiness vs place "
+            f"{info['trust_features_positions']:.2f}")
+
+
+def embedding_figure(table: pd.DataFrame, metrics: dict[str, dict] | None = None,
+                     methods: list[str] | tuple[str, ...] | None = None, kind: str = "robotcar") -> Figure:
+    """Per run a row: the route (the colour key), then per method the map by route position and by sequence.
+
+    ``table``: rows as ``RunEmbeddings.table`` (columns run, sequence, x, y, z,
+    route_position_m, ``<method>_x``, ``<method>_y``), one or more runs;
+    ``metrics``: label -> ``RunEmbeddings.metrics`` for titles and the route
+    length (a closed route is coloured with a cyclic map). Pure: no pyplot.
+    """
+    metrics = metrics or {}
+    runs = list(dict.fromkeys(table["run"]))
+    methods = [m for m in (methods or METHODS) if f"{m}_x" in table.columns]
+    sequences = list(dict.fromkeys(table["sequence"]))
+    seq_colour = {s: f"C{i % 10}" for i, s in enumerate(sequences)}
+    ncols = 1 + 2 * len(methods)
+    fig = Figure(figsize=(3.3 * ncols, 3.5 * len(runs) + 0.6), dpi=110, layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(runs), ncols, squeeze=False))
+    for row, label in enumerate(runs):
+        rows = table[table["run"] == label]
+        info = metrics.get(label, {})
+        closed = bool(info.get("route_closed", False))
+        period = float(info.get("route_length_m") or rows["route_position_m"].max() or 1.0)
+        norm, cmap = Normalize(0.0, period), ("hsv" if closed else "viridis")
+        pos = rows[["x", "y", "z"]].to_numpy()
+        ax_x, ax_y, name_x, name_y = top_view_axes(kind, pos)
+        origin = np.floor(pos.min(axis=0) / 100.0) * 100.0  # UTM metres are unreadable as tick labels
+
+        ax = axes[row, 0]
+        dots = ax.scatter(pos[:, ax_x] - origin[ax_x], pos[:, ax_y] - origin[ax_y], c=rows["route_position_m"],
+                          cmap=cmap, norm=norm, s=5, linewidths=0)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(shifted(name_x, origin[ax_x]), fontsize=8)
+        ax.set_ylabel(shifted(name_y, origin[ax_y]), fontsize=8)
+        ax.tick_params(labelsize=6)
+        ax.set_title(f"{label}\n{summary(info)}" if summary(info) else f"{label}\nroute", fontsize=9)
+        bar = fig.colorbar(dots, ax=ax, shrink=0.8, pad=0.01)
+        bar.set_label("route position (m)" + (", loop" if closed else ""), fontsize=7)
+        bar.ax.tick_params(labelsize=6)
+
+        for j, m in enumerate(methods):
+            xy = rows[[f"{m}_x", f"{m}_y"]].to_numpy()
+            score = info.get(f"trust_map_{m}")
+            scored = f" (trustworthiness {score:.2f})" if score is not None else ""
+            ax = axes[row, 1 + 2 * j]
+            ax.scatter(xy[:, 0], xy[:, 1], c=rows["route_position_m"], cmap=cmap, norm=norm, s=5, linewidths=0)
+            ax.set_title(f"{METHOD_NAMES[m]}{scored}\nby route position", fontsize=9)
+            ax = axes[row, 2 + 2 * j]
+            for s in dict.fromkeys(rows["sequence"]):
+                pick = (rows["sequence"] == s).to_numpy()
+                ax.scatter(xy[pick, 0], xy[pick, 1], color=seq_colour[s], s=5, linewidths=0, label=s)
+            ax.set_title(f"{METHOD_NAMES[m]}\nby sequence", fontsize=9)
+            if j == 0:
+                ax.legend(fontsize=6, markerscale=2.5, loc="best", framealpha=0.7, handletextpad=0.2)
+        for ax in axes[row, 1:]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    if metrics:
+        first = next(iter(metrics.values()))
+        fig.suptitle(f"{first.get('feature', '')} features, {first.get('split', '')} split: where each frame "
+                     f"lies on the route (left, the colour key) and where its feature lies in the map", fontsize=10)
+    return fig
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def output_paths(out: Path, split: str, feature: str) -> dict[str, Path]:
+    stem = f"{split}-{feature}"
+    return {"figure": out / f"embeddings-{stem}.png", "table": out / f"embeddings-{stem}.csv",
+            "metrics": out / f"metrics-{stem}.json", "metrics_table": out / f"metrics-{stem}.csv"}
+
+
+def main(run: list[Path] | None = None, split: str = "test", method: list[str] | tuple[str, ...] = METHODS,
+         feature: str = "attended", checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
+         overwrite: bool = False, seed: int = 0, progress: bool = True) -> dict[str, Path]:
+    """Maps and numbers of ``split`` for each run, side by side; returns the files written.
+
+    Args:
+        run: run directories (default: the demo's ``runs/demo/atloc`` and ``runs/demo/atloc-basic``).
+        split: ``test`` or ``train``.
+        method: ``tsne`` and/or ``umap``.
+        feature: ``attended`` (what the pose heads see) or ``encoder``.
+        checkpoint: ``auto``, ``best``, ``last`` or a checkpoint file, for every run.
+        root: the dataset's new place, if it has moved.
+        out: folder of the PNG, CSV and JSON (default: the first run's ``explain/embeddings``).
+        overwrite: recompute the cached maps and numbers (not the forward pass: ``explain.cache --overwrite``).
+        seed: seed of t-SNE and UMAP.
+        progress: progress bars.
+    """
+    methods = check_methods(method)
+    check_split(split)
+    check_feature(feature)
+    runs = open_runs(list(run) if run else None, checkpoint, root)
+    labels = run_labels(runs)
+    results = [analyse_run(r, label, split, methods, feature, seed, overwrite, progress)
+               for r, label in tqdm(list(zip(runs, labels)), desc="embeddings", unit="run", disable=not progress,
+                                    leave=False)]
+    table = pd.concat([r.table for r in results], ignore_index=True)
+    metrics = {r.label: r.metrics for r in results}
+    side = metrics_table(metrics)
+    print(f"{split} split, {feature} features; retrieval = pose of the training frame with the nearest feature"
+          + (" in another sequence" if split == "train" else ""))
+    print(format_table(side))
+
+    out = Path(out) if out is not None else runs[0].dir.path / "explain" / "embeddings"
+    paths = output_paths(out, split, feature)
+    fig = embedding_figure(table, metrics, methods, runs[0].kind)
+    with atomic_path(paths["figure"]) as tmp:
+        fig.savefig(tmp)
+    with atomic_path(paths["table"]) as tmp:
+        table.to_csv(tmp, index=False)
+    with atomic_path(paths["metrics_table"]) as tmp:
+        side.to_csv(tmp)
+    write_json_atomic(paths["metrics"], {"split": split, "feature": feature, "methods": methods, "seed": seed,
+                                         "runs": metrics})
+    for what, path in paths.items():
+        print(f"{what}: {path}")
+    return paths
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m explain.embeddings", description=__doc__.splitlines()[0])
+    add_run_arguments(parser, many=True)
+    parser.add_argument("--split", default="test", help="test or train")
+    parser.add_argument("--method", nargs="+", default=list(METHODS), help="tsne and/or umap (default both)")
+    parser.add_argument("--feature", default="attended", help="attended or encoder")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: RUN/explain/embeddings)")
+    parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps and numbers")
+    parser.add_argument("--seed", type=int, default=0, help="seed of t-SNE and UMAP")
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    return parser
+
+
+def cli(argv: list[str] | None = None) -> int:
+    return run_cli(lambda a: main(a.run, a.split, a.method, a.feature, a.checkpoint, a.root, a.out, a.overwrite,
+                                  a.seed, a.progress), build_parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())
