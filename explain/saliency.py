@@ -207,6 +207,16 @@ def heatmap(maps: np.ndarray, colormap: str = "jet") -> np.ndarray:
     return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255).round().astype(np.uint8)
 
 
+def stretch(maps: np.ndarray, percentile: float = 99.0) -> np.ndarray:
+    """For display: each map divided by its ``percentile``-th value and clipped to [0, 1]. (N, H, W) -> (N, H, W).
+
+    Gradient maps are sparse: divided by the maximum, a few pixels reach 1
+    and the rest is too faint to see; the stored maps keep the maximum.
+    """
+    top = np.percentile(maps.reshape(len(maps), -1), percentile, axis=1)
+    return np.clip(maps / np.maximum(top, np.finfo(np.float32).tiny)[:, None, None], 0, 1).astype(np.float32)
+
+
 def overlay(images: np.ndarray, maps: np.ndarray, alpha: float = 0.6, colormap: str = "jet") -> np.ndarray:
     """Saliency drawn over RGB images: (N, H, W, 3) uint8, (N, H, W) [0, 1] -> (N, H, W, 3) uint8 RGB.
 
@@ -259,7 +269,7 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     rows = check_frames(ref, frames)
     maps = sequence_saliency(ref, method, target, rows, batch_size, overwrite=overwrite, progress=progress)
     images = sequence_images(ref, rows)
-    over = overlay(images, maps)
+    over = overlay(images, stretch(maps))
     out = Path(out) if out is not None else opened.dir.path / "explain" / "saliency" / ref.stem / f"{method}_{target}"
     out.mkdir(parents=True, exist_ok=True)
     shown = rows[np.linspace(0, len(rows) - 1, min(pngs, len(rows))).round().astype(int)] if pngs else []

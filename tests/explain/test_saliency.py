@@ -164,3 +164,13 @@ def test_bad_choices_are_one_line_errors(atloc_run, capsys, args, message):
                    sal.build_parser(), ["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+def test_display_stretch_lifts_faint_maps_and_keeps_their_order():
+    maps = np.linspace(0, 1, 200, dtype=np.float32).reshape(2, 10, 10) ** 4
+    shown = sal.stretch(maps, percentile=90)
+    assert shown.max() == 1 and (shown >= maps).all()
+    flat, orig = shown.reshape(2, -1), maps.reshape(2, -1)
+    assert (np.diff(flat, axis=1) >= 0).all() and (np.diff(orig, axis=1) >= 0).all()  # order kept
+    assert (flat[:, -10:] == 1).all() and (flat[:, :-10] < 1).all()  # the top 10% saturate, the rest do not
+    assert (sal.stretch(np.zeros((1, 3, 3))) == 0).all()
