@@ -55,8 +55,9 @@ MUTATIONS = {
     "saliency-channel-sum": ("explain/saliency.py", "raw = captum_attributions(forward, x, method, truth, options).abs().amax(dim=1)", "raw = captum_attributions(forward, x, method, truth, options).abs().sum(dim=1)", "tests/explain/test_saliency.py -k exact"),
     "overlay-bgr": ("explain/saliency.py", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255)", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., 2::-1] * 255)", "tests/explain/test_saliency.py -k overlay"),
     "video-no-bgr": ("explain/saliency.py", "writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))", "writer.write(frame)", "tests/explain/test_saliency.py -k video"),
-    "saliency-cache-no-target": ("explain/saliency.py", 'key = cache_key(ref, kind="saliency", method=method, target=target,', 'key = cache_key(ref, kind="saliency", method=method,', "tests/explain/test_saliency.py -k cached"),
-    "cache-key-no-digest": ("explain/cache.py", '"digest": ref.run.digest, ', "", "tests/explain/test_cache.py -k checkpoint_changes"),
+    # (the digest and the target are in a cache file's path and in its key: removing either alone changes nothing)
+    "saliency-path-no-target": ("explain/saliency.py", 'path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"', 'path = sequence_dir(ref) / f"saliency_{method}.npz"', "tests/explain/test_saliency.py -k cached"),
+    "features-no-attention-stats": ("explain/cache.py", "            stats = attention_statistics(f.attention, f.encoder, f.attended)", "            stats = attention_statistics(f.attention, f.encoder, f.encoder)", "tests/explain/test_cache.py -k forward_pass"),
     "share-whole-map": ("explain/distractors.py", "    on = (maps * masks).sum(axis=(1, 2))", "    on = maps.sum(axis=(1, 2)) * masks.mean(axis=(1, 2))", "tests/explain/test_distractors_and_attention.py -k share"),
     "crop-masks-uncropped": ("explain/annotations.py", "            out[i] = m[top:top + crop, left:left + crop]", "            out[i] = cv2.resize(m, (crop, crop), interpolation=cv2.INTER_AREA)", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
     "annotations-misaligned": ("explain/annotations.py", "    rows = np.array([row_of[int(f)] for f in frame_ids])", "    rows = np.arange(len(frame_ids))[::-1]", "tests/explain/test_distractors_and_attention.py -k crop_masks"),

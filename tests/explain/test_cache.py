@@ -31,7 +31,9 @@ def test_features_match_a_forward_pass_and_the_evaluation(atloc_run):
     np.testing.assert_allclose(feats.encoder, f.encoder.numpy(), rtol=1e-3, atol=1e-3)
     np.testing.assert_allclose(feats.outputs, out.numpy(), rtol=1e-2, atol=1e-2)
     stats = attention_statistics(f.attention, f.encoder, f.attended)
-    np.testing.assert_allclose(feats.row_entropy, stats["row_entropy"].numpy(), rtol=1e-2, atol=1e-3)
+    for k in ("row_entropy", "row_max", "branch_ratio"):
+        np.testing.assert_allclose(feats.arrays[k], stats[k].numpy(), rtol=1e-2, atol=1e-3)
+    assert (feats.branch_ratio > 0).all()
     # the errors are those `atloc eval` writes
     from atloc.evaluate import read_predictions_csv
 
