@@ -1,0 +1,200 @@
+"""The app's views: widgets and layout only; every number and figure comes from ``explain`` (and ``views``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import altair as alt
+import numpy as np
+import pandas as pd
+import streamlit as st
+
+from app.runs import OpenedRun
+from atloc.errors import AtLocError
+from explain import attention, embeddings, feature_distance, neighbours, saliency
+from explain.annotations import sequence_annotations
+from explain.cache import known_sequences, open_sequence, run_labels, sequence_features
+from explain.distractors import distractor_share
+
+
+def _error_box(fn):
+    """Run a view; an AtLocError (bad input, a broken run) shows as one line and the rest of the app works."""
+    def wrapped(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except AtLocError as exc:
+            st.error(str(exc))
+    wrapped.__name__ = fn.__name__
+    return wrapped
+
+
+def _sequence_picker(opened: list[OpenedRun], key: str = "seq") -> str:
+    names = known_sequences(opened[0].run)
+    default = names.index("LOOP1") if "LOOP1" in names else 0
+    return st.sidebar.selectbox("sequence", names, index=default, key=key)
+
+
+# ------------------------------------------------------------------------------------------------ Runs
+
+@_error_box
+def runs_view(folder: Path, names: list[str]) -> None:
+    """Paper-style tables across runs and sequences (from ``atloc eval``'s metrics.json) and training curves."""
+    st.header("Runs")
+    st.caption("How accurate is each run, per sequence, against always predicting the training mean?")
+    rows, curves = [], []
+    for name in names:
+        run_dir = (Path(folder) / name)
+        metrics = run_dir / "metrics.json"
+        if metrics.is_file():
+            data = json.loads(metrics.read_text())
+            for seq, m in {**data.get("sequences", {}), "overall": data.get("overall", {})}.items():
+                if m.get("frames"):
+                    rows.append({"run": name, "sequence": m.get("alias") or seq, "frames": m["frames"],
+                                 "median t (m)": m["median_t_m"], "median R (deg)": m["median_r_deg"],
+                                 "mean t (m)": m["mean_t_m"], "mean R (deg)": m["mean_r_deg"],
+                                 "baseline median t (m)": m.get("baseline_median_t_m")})
+        log = run_dir / "metrics.jsonl"
+        if log.is_file():
+            for line in log.read_text().splitlines():
+                r = json.loads(line)
+                curves.append({"run": name, "epoch": r.get("epoch"), "loss": r.get("loss"),
+                               "val median t (m)": r.get("val_median_t_m")})
+    if rows:
+        st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
+    else:
+        st.info("No run has been evaluated yet: `atloc eval RUN` writes the numbers this table shows.")
+    if curves:
+        frame = pd.DataFrame(curves)
+        st.subheader("Training curves")
+        chart = alt.Chart(frame).mark_line(point=True).encode(x="epoch:Q", y=alt.Y("loss:Q", title="training loss"),
+                                                             color="run:N", tooltip=["run", "epoch", "loss"])
+        st.altair_chart(chart, width="stretch")
+        if frame["val median t (m)"].notna().any():
+            val = frame.dropna(subset=["val median t (m)"])
+            st.altair_chart(alt.Chart(val).mark_line(point=True).encode(
+                x="epoch:Q", y="val median t (m):Q", color="run:N"), width="stretch")
+
+
+# ---------------------------------------------------------------------------------------------- Frames
+
+@_error_box
+def frames_view(opened: list[OpenedRun]) -> None:
+    """One frame: the image with both runs' saliency, its distractor share, attention, errors, place, neighbours."""
+    st.header("Frames")
+    st.caption("Where does each model look in this frame, and what does it take the frame for?")
+    seq = _sequence_picker(opened)
+    runs = [o.run for o in opened]
+    labels = run_labels(runs)
+    refs = [open_sequence(r, seq) for r in runs]
+    n = len(refs[0])
+    c1, c2, c3 = st.columns([3, 2, 2])
+    frame = c1.slider("frame", 0, n - 1, min(n - 1, st.session_state.get("frame", 0)), key="frame")
+    method = c2.selectbox("method", saliency.METHODS, key="method")
+    target = c3.selectbox("target", saliency.TARGETS, index=saliency.TARGETS.index("t_norm"), key="target")
+    images = saliency.sequence_images(refs[0], np.array([frame]))
+    cols = st.columns(1 + len(runs))
+    cols[0].image(images[0], caption=f"{refs[0].label}, frame {frame}", width="stretch", clamp=True)
+    notes = sequence_annotations(refs[0])
+    for col, run, ref, label in zip(cols[1:], runs, refs, labels):
+        with st.spinner(f"{method} saliency of {target} ({label})"):
+            maps = saliency.sequence_saliency(ref, method, target, frames=[frame])
+        col.image(saliency.overlay(images, saliency.stretch(maps))[0], caption=f"{label}: {method} of {target}",
+                  width="stretch")
+        feats = sequence_features(run, ref)
+        text = f"error {feats.t_error_m[frame]:.2f} m, {feats.r_error_deg[frame]:.1f}°"
+        if notes is not None:
+            masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)[frame:frame + 1]
+            share, area = distractor_share(maps, masks)
+            text += f"; saliency on distractors {share[0]:.1%} of the mass, {area[0]:.1%} of the area"
+        col.caption(text)
+    if notes is None:
+        st.caption("This dataset has no distractor masks (only generated scenes do).")
+    left, right = st.columns(2)
+    with left:
+        st.subheader("Place on the route")
+        feats = sequence_features(runs[0], refs[0])
+        route = pd.DataFrame({"east": feats.t_true[:, 1], "north": feats.t_true[:, 0], "kind": "ground truth"})
+        for run, ref, label in zip(runs, refs, labels):
+            f = sequence_features(run, ref)
+            route = pd.concat([route, pd.DataFrame({"east": f.t_pred[:, 1], "north": f.t_pred[:, 0],
+                                                    "kind": f"{label} prediction"})])
+        here = pd.DataFrame({"east": [feats.t_true[frame, 1]], "north": [feats.t_true[frame, 0]]})
+        base = alt.Chart(route).mark_circle(size=12).encode(
+            x=alt.X("east:Q", scale=alt.Scale(zero=False)), y=alt.Y("north:Q", scale=alt.Scale(zero=False)),
+            color="kind:N")
+        st.altair_chart(base + alt.Chart(here).mark_point(size=200, color="black", shape="cross").encode(
+            x="east:Q", y="north:Q"), width="stretch")
+    with right:
+        if runs[0].model_name in ("atloc", "atloc-plus"):
+            st.subheader("Attention matrix")
+            rows, mats = attention.attention_matrices(refs[0], [frame])
+            st.pyplot(attention.matrices_figure(rows, mats, f"{labels[0]}, frame {frame}"))
+        st.subheader("Nearest training frames in feature space")
+        st.dataframe(neighbours.nearest_training_frames(runs[0], seq, frame, k=5), hide_index=True)
+
+
+# ------------------------------------------------------------------------------------ Feature distance
+
+@_error_box
+def feature_distance_view(opened: list[OpenedRun]) -> None:
+    """The paper's Fig. 8 from a chosen start frame, with the annotations under it."""
+    st.header("Feature distance")
+    st.caption("Do the features stay put when only traffic or light changes, and move when the camera does?")
+    seq = _sequence_picker(opened, key="fd_seq")
+    runs = [o.run for o in opened]
+    n = len(open_sequence(runs[0], seq))
+    c1, c2, c3 = st.columns(3)
+    start = c1.number_input("start frame", 0, n - 1, 0, key="fd_start")
+    feature = c2.selectbox("feature", ["attended", "encoder"], key="fd_feature")
+    normalise = c3.selectbox("normalise", feature_distance.NORMALISE_CHOICES, key="fd_normalise")
+    with st.spinner("feature distances (one cached forward pass per run and sequence)"):
+        profile = feature_distance.feature_distance_profile(runs, seq, int(start), feature, normalise)
+    st.pyplot(feature_distance.profile_figure(profile))
+    st.dataframe(profile.summary(), width="content")
+
+
+# ------------------------------------------------------------------------------------------ Embeddings
+
+@_error_box
+def embeddings_view(opened: list[OpenedRun]) -> None:
+    """Interactive maps of a split's features with the numbers beside them, per run."""
+    st.header("Embeddings")
+    st.caption("Do spatially close images get close features, and distant ones distant features?")
+    c1, c2, c3 = st.columns(3)
+    split = c1.selectbox("split", ["test", "train"], key="emb_split")
+    method = c2.selectbox("method", list(embeddings.METHODS), key="emb_method")
+    colour = c3.selectbox("colour by", ["route_position_m", "sequence", "t_error_m"], key="emb_colour")
+    runs = [o.run for o in opened]
+    labels = run_labels(runs)
+    results = []
+    for run, label in zip(runs, labels):
+        with st.spinner(f"{method} of {label}'s {split} features (cached after the first time)"):
+            results.append(embeddings.analyse_run(run, label, split, [method]))
+    cols = st.columns(len(results))
+    for col, res in zip(cols, results):
+        table = res.table
+        col.subheader(res.label)
+        chart = alt.Chart(table).mark_circle(size=18).encode(
+            x=alt.X(f"{method}_x:Q", title=None), y=alt.Y(f"{method}_y:Q", title=None),
+            color=alt.Color(f"{colour}:{'N' if colour == 'sequence' else 'Q'}",
+                            scale=alt.Scale(scheme="sinebow") if colour == "route_position_m" else alt.Undefined),
+            tooltip=["sequence", "frame", "frame_id", alt.Tooltip("x:Q", format=".1f"),
+                     alt.Tooltip("y:Q", format=".1f"), alt.Tooltip("z:Q", format=".1f"),
+                     alt.Tooltip("t_error_m:Q", format=".2f")]).interactive()
+        col.altair_chart(chart, width="stretch")
+    st.subheader("Separation numbers")
+    st.dataframe(embeddings.metrics_table({r.label: r.metrics for r in results}), width="stretch")
+
+
+# ---------------------------------------------------------------------------------------- Trajectories
+
+@_error_box
+def trajectories_view(opened: list[OpenedRun]) -> None:
+    """Ground truth against prediction in 3D, coloured by error; the Rerun recording; the viser scene."""
+    from app.trajectories import trajectories_panel
+
+    st.header("Trajectories")
+    st.caption("Where along the route does each model go wrong, and by how much?")
+    seq = _sequence_picker(opened, key="traj_seq")
+    trajectories_panel(opened, seq)

@@ -1,0 +1,132 @@
+"""Every view of the app through streamlit's AppTest, with interactions; no runs; a broken run; run names."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from app.runs import default_runs_folder, find_runs, open_app_run, resolve_run
+from atloc.errors import AtLocError
+
+
+def _types(at) -> list[str]:
+    out = []
+
+    def walk(node):
+        out.append(getattr(node, "type", ""))
+        children = getattr(node, "children", None)
+        if isinstance(children, dict):
+            for c in children.values():
+                walk(c)
+    walk(at._tree)
+    return out
+
+
+def _ok(at):
+    assert not at.exception, [e.value for e in at.exception]
+    assert not at.error, [e.value for e in at.error]
+
+
+def test_runs_view_opens_on_the_demo_runs_with_tables_and_curves(app_test):
+    at = app_test()
+    _ok(at)
+    assert at.header[0].value == "Runs"
+    table = at.dataframe[0].value
+    assert set(table["run"]) == {"demo/atloc", "demo/atloc-basic"}
+    assert {"LOOP1", "LOOP2", "overall"} <= set(table["sequence"])
+    assert "vega_lite_chart" in _types(at)  # the training curves
+    assert at.sidebar.selectbox(key="run").value == "demo/atloc"
+    assert at.sidebar.selectbox(key="run2").value == "demo/atloc-basic"
+
+
+def test_frames_view_scrubber_and_selectors(app_test):
+    at = app_test()
+    at.sidebar.radio(key="view").set_value("Frames").run()
+    _ok(at)
+    assert _types(at).count("image") >= 4  # the frame, two overlays, the attention matrix
+    captions = " ".join(c.value for c in at.caption)
+    assert "saliency on distractors" in captions and "error" in captions
+    nearest = at.dataframe[0].value
+    assert len(nearest) == 5 and (nearest["rank"] == [1, 2, 3, 4, 5]).all()
+    at.slider(key="frame").set_value(3).run()
+    _ok(at)
+    assert "frame 3" in " ".join(c.value for c in at.caption) or any("frame 3" in str(i.proto) for i in at.get("image"))
+    at.selectbox(key="method").set_value("gradcam").run()
+    at.selectbox(key="target").set_value("pose_error").run()
+    _ok(at)
+    assert "gradcam of pose_error" in str([i.proto for i in at.get("image")])
+    at.sidebar.selectbox(key="seq").set_value("LOOP2").run()
+    _ok(at)
+
+
+def test_feature_distance_view_with_a_start_frame(app_test):
+    at = app_test()
+    at.sidebar.radio(key="view").set_value("Feature distance").run()
+    _ok(at)
+    summary = at.dataframe[0].value
+    assert list(summary.index) == ["atloc", "atloc-basic"]
+    at.number_input(key="fd_start").set_value(2).run()
+    at.selectbox(key="fd_feature").set_value("encoder").run()
+    _ok(at)
+    assert "image" in _types(at)  # the figure
+
+
+def test_embeddings_view_and_switching_runs(app_test):
+    at = app_test()
+    at.sidebar.radio(key="view").set_value("Embeddings").run()
+    _ok(at)
+    assert _types(at).count("vega_lite_chart") == 2  # one map per run
+    metrics = at.dataframe[0].value
+    assert list(metrics.columns) == ["atloc", "atloc-basic"]
+    at.sidebar.selectbox(key="run2").set_value("(none)").run()
+    _ok(at)
+    assert _types(at).count("vega_lite_chart") == 1
+    at.sidebar.selectbox(key="run").set_value("demo/atloc-basic").run()
+    _ok(at)
+    assert list(at.dataframe[0].value.columns) == ["atloc-basic"]
+
+
+def test_trajectories_view(app_test):
+    at = app_test()
+    at.sidebar.radio(key="view").set_value("Trajectories").run()
+    _ok(at)
+    assert "plotly_chart" in _types(at)
+
+
+def test_no_runs_says_how_to_make_one(app_test, tmp_path):
+    at = app_test(tmp_path)
+    assert not at.exception
+    assert at.title[0].value == "No runs yet" and "atloc demo --out" in at.markdown[0].value
+
+
+def test_a_broken_run_shows_its_error_and_the_rest_works(app_test, app_runs, tmp_path):
+    folder = tmp_path / "runs"
+    shutil.copytree(app_runs, folder)
+    for ck in (folder / "demo" / "atloc-basic" / "checkpoints").iterdir():
+        ck.unlink()
+    at = app_test(folder)
+    assert not at.exception
+    assert at.dataframe[0].value is not None  # the Runs table still draws
+    assert any("no such checkpoint" in e.value for e in at.error)
+    at.sidebar.radio(key="view").set_value("Feature distance").run()
+    assert not at.exception
+    assert list(at.dataframe[0].value.index) == ["atloc"]  # the working run alone
+
+
+def test_run_names_stay_inside_the_runs_folder(app_runs, tmp_path):
+    assert find_runs(app_runs) == ["demo/atloc", "demo/atloc-basic"]
+    assert resolve_run(app_runs, "demo/atloc") == (app_runs / "demo" / "atloc").resolve()
+    for name in ("../../etc", "/etc", "demo/../../x", ".."):
+        with pytest.raises(AtLocError, match="outside the runs folder|inside"):
+            resolve_run(app_runs, name)
+    (tmp_path / "link").symlink_to(app_runs / "demo")
+    outside = tmp_path / "runs"
+    outside.mkdir()
+    (outside / "escape").symlink_to(tmp_path / "link")
+    with pytest.raises(AtLocError, match="outside the runs folder"):
+        resolve_run(outside, "escape/atloc")
+    assert open_app_run(app_runs, "../../etc").error.endswith("refused")
+    assert default_runs_folder(["--runs", "x"]) .as_posix() == "x"
+    assert default_runs_folder([], {"ATLOC_APP_RUNS": "y"}).as_posix() == "y"
+    assert default_runs_folder([], {}).as_posix() == "runs"
