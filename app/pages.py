@@ -192,9 +192,14 @@ def embeddings_view(opened: list[OpenedRun]) -> None:
 @_error_box
 def trajectories_view(opened: list[OpenedRun]) -> None:
     """Ground truth against prediction in 3D, coloured by error; the Rerun recording; the viser scene."""
-    from app.trajectories import trajectories_panel
+    from app.trajectories import recording_panel, trajectories_panel, viser_panel
 
     st.header("Trajectories")
     st.caption("Where along the route does each model go wrong, and by how much?")
     seq = _sequence_picker(opened, key="traj_seq")
     trajectories_panel(opened, seq)
+    left, right = st.columns(2)
+    with left:
+        recording_panel(opened, seq)
+    with right:
+        viser_panel(opened, seq)

@@ -14,20 +14,63 @@ def trajectories_panel(opened: list[OpenedRun], seq: str) -> None:
     runs = [o.run for o in opened]
     labels = run_labels(runs)
     fig = go.Figure()
-    origin = None
-    for run, label in zip(runs, labels):
-        f = sequence_features(run, open_sequence(run, seq))
-        if origin is None:
-            origin = np.round(f.t_true[0])
-            gt = f.t_true - origin
-            fig.add_trace(go.Scatter3d(x=gt[:, 1], y=gt[:, 0], z=-gt[:, 2] if run.kind == "robotcar" else gt[:, 2],
-                                       mode="lines", name="ground truth", line=dict(color="black", width=4)))
-        p = f.t_pred - origin
-        fig.add_trace(go.Scatter3d(x=p[:, 1], y=p[:, 0], z=-p[:, 2] if run.kind == "robotcar" else p[:, 2],
-                                   mode="markers", name=f"{label} (colour: error m)",
-                                   marker=dict(size=3, color=f.t_error_m, colorscale="Turbo", showscale=True,
-                                               colorbar=dict(title="m", x=1.0 + 0.1 * labels.index(label))),
-                                   text=[f"frame {i}: {e:.2f} m" for i, e in enumerate(f.t_error_m)]))
-    fig.update_layout(height=600, scene=dict(xaxis_title="east (m)", yaxis_title="north (m)", zaxis_title="up (m)",
-                                             aspectmode="data"), margin=dict(l=0, r=0, t=30, b=0))
+    feats = [sequence_features(run, open_sequence(run, seq)) for run in runs]
+    top = float(max(np.percentile(f.t_error_m, 95) for f in feats))  # one colour scale for every run
+    origin = np.round(feats[0].t_true[0])
+    up = -1.0 if runs[0].kind == "robotcar" else 1.0  # RobotCar's third axis points down
+
+    def enu(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d = t - origin  # (northing, easting, down) -> east, north, up
+        return (d[:, 1], d[:, 0], up * d[:, 2]) if runs[0].kind == "robotcar" else (d[:, 0], d[:, 1], d[:, 2])
+
+    x, y, z = enu(feats[0].t_true)
+    fig.add_trace(go.Scatter3d(x=x, y=y, z=z, mode="lines", name="ground truth", line=dict(color="black", width=5)))
+    for k, (f, label) in enumerate(zip(feats, labels)):
+        x, y, z = enu(f.t_pred)
+        fig.add_trace(go.Scatter3d(
+            x=x, y=y, z=z, mode="markers", name=f"{label} prediction",
+            marker=dict(size=3, symbol=["circle", "diamond", "square"][k % 3], color=f.t_error_m, cmin=0, cmax=top,
+                        colorscale="Turbo", showscale=k == 0, colorbar=dict(title="error (m)", x=1.02)),
+            text=[f"{label}, frame {i}: {e:.2f} m, {r:.1f}°" for i, (e, r) in enumerate(zip(f.t_error_m,
+                                                                                           f.r_error_deg))]))
+    span = np.ptp(np.concatenate([enu(f.t_true)[0] for f in feats[:1]])) or 1.0
+    height = np.ptp(np.concatenate([enu(f.t_true)[1] for f in feats[:1]])) or 1.0
+    fig.update_layout(height=620, legend=dict(x=0, y=1),
+                      scene=dict(xaxis_title="east (m)", yaxis_title="north (m)", zaxis_title="up (m)",
+                                 aspectmode="manual", aspectratio=dict(x=1, y=height / span, z=0.25),
+                                 camera=dict(eye=dict(x=0.2, y=-1.1, z=1.4))),
+                      margin=dict(l=0, r=0, t=30, b=0))
     st.plotly_chart(fig, width="stretch")
+
+
+def recording_panel(opened: list[OpenedRun], seq: str) -> None:
+    """The Rerun recording of the first run's sequence (written once into the run's views/), for download."""
+    from views.rerun_view import write_recording
+    from views.trajectory import open_run_view
+
+    run = opened[0].run
+    ref = open_sequence(run, seq)
+    path = run.dir.path / "views" / f"{ref.stem}.rrd"
+    if not path.is_file():
+        if st.button("write the Rerun recording", key="rrd_write"):
+            with st.spinner(f"logging {ref.label} to {path.name}"):
+                write_recording(open_run_view(run, seq), path, progress=False)
+    if path.is_file():
+        st.download_button(f"download {path.name} ({path.stat().st_size / 1e6:.1f} MB; open with `rerun FILE`)",
+                           path.read_bytes(), file_name=path.name, key="rrd_download")
+
+
+def viser_panel(opened: list[OpenedRun], seq: str) -> None:
+    """Start the viser scene of the runs on 127.0.0.1 (a free port) and link to it; it runs until the app stops."""
+    from views.viser_view import main as viser_main
+
+    servers = st.session_state.setdefault("viser_servers", {})
+    key = (str(opened[0].run.dir.path), seq)
+    if key not in servers and st.button("start the 3D scene (viser, 127.0.0.1)", key="viser_start"):
+        compare = opened[1].run.dir.path if len(opened) > 1 else None
+        with st.spinner("starting viser"):
+            servers[key] = viser_main([opened[0].run.dir.path], seq, host="127.0.0.1", port=0, compare=compare,
+                                      block=False)
+    if key in servers:
+        url = servers[key].url
+        st.markdown(f"viser scene: [{url}]({url})")

@@ -87,11 +87,29 @@ def test_embeddings_view_and_switching_runs(app_test):
     assert list(at.dataframe[0].value.columns) == ["atloc-basic"]
 
 
-def test_trajectories_view(app_test):
+def test_trajectories_view_writes_the_recording_and_starts_viser_locally(app_test, app_runs):
+    import urllib.request
+
     at = app_test()
     at.sidebar.radio(key="view").set_value("Trajectories").run()
     _ok(at)
     assert "plotly_chart" in _types(at)
+    at.button(key="rrd_write").click().run()
+    _ok(at)
+    written = list((app_runs / "demo" / "atloc" / "views").glob("LOOP1_*.rrd"))
+    assert len(written) == 1 and written[0].stat().st_size > 0
+    assert "download_button" in _types(at)
+    at.button(key="viser_start").click().run()
+    _ok(at)
+    servers = at.session_state["viser_servers"]
+    (scene,) = servers.values()
+    try:
+        assert scene.url.startswith("http://127.0.0.1:")
+        assert any(scene.url in m.value for m in at.markdown)
+        with urllib.request.urlopen(scene.url, timeout=10) as r:
+            assert r.status == 200
+    finally:
+        scene.stop()
 
 
 def test_no_runs_says_how_to_make_one(app_test, tmp_path):
