@@ -21,7 +21,7 @@ from atloc import __version__
 from atloc.errors import AtLocError
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
-SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo")
+SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "view")
 
 
 class UsageError(Exception):

@@ -3,17 +3,31 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
 import atloc.demo as demo_module
 from atloc.demo import DemoConfig
 
 
+def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
+    """What the demo builds after training: the explain outputs, then the Rerun recordings of both runs."""
+    import os
+
+    os.environ.setdefault("RERUN_ANALYTICS", "off")
+    # the CLI is the entry layer: the one place atloc reaches explain and views
+    from explain.demo import build
+    from views import build_demo_views
+
+    built = dict(build(out, progress))
+    built.update(build_demo_views(out, progress))
+    return built
+
+
 def run(args: argparse.Namespace) -> int:
     from atloc.demo import main
-    from explain.demo import build  # the CLI is the entry layer: the one place atloc reaches explain
 
-    main(dataclass_from_args(DemoConfig, args), build_explain=build)
+    main(dataclass_from_args(DemoConfig, args), build_explain=build_outputs)
     return 0
 
 

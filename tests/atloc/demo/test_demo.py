@@ -1,6 +1,8 @@
 """atloc demo on a tiny pre-generated street: planned, both models trained, evaluated on LOOP1/LOOP2, compared."""
 
 import json
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +14,7 @@ pytestmark = pytest.mark.slow
 
 def test_demo_pipeline(tiny_street, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("ATLOC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("RERUN_ANALYTICS", "off")
     out = tmp_path / "demo"
     # the tiny street has 4 x 16 training frames: --max-images 64 plans one epoch of 8 batches
     args = ["demo", "--out", str(out), "--data", str(tiny_street), "--max-images", "64", "--batch-size", "8",
@@ -45,6 +48,16 @@ def test_demo_pipeline(tiny_street, tmp_path, capsys, monkeypatch):
     for files in comparison["explain"].values():
         assert all(str(f).startswith(str(out)) and (tmp_path / f).is_file() for f in files)
     assert "explain outputs (open the PNGs" in printed
+    # and the Rerun recordings of both runs' test sequences, with the command that opens them
+    (rrd_key,) = [k for k in comparison["explain"] if k.startswith("rerun recordings")]
+    rrds = [Path(f) for f in comparison["explain"][rrd_key]]
+    assert sorted((f.parent.parent.name, f.name.split("_")[0]) for f in rrds) == [
+        ("atloc", "LOOP1"), ("atloc", "LOOP2"), ("atloc-basic", "LOOP1"), ("atloc-basic", "LOOP2")]
+    assert all(f.parent == out / f.parent.parent.name / "views" and f.suffix == ".rrd" for f in rrds)
+    verify = subprocess.run(["rerun", "rrd", "verify", *map(str, rrds)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    assert f"open: rerun FILE.rrd; the 3D scene: atloc view viser {out / 'atloc'}" in printed
+    assert str(rrds[0]) in printed
     # a second demo reuses the trained runs and does not plan again
     before = RunDir(out / "atloc").last.stat().st_mtime_ns
     assert main(args) == 0

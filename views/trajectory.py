@@ -1,0 +1,491 @@
+"""What both viewers show, loaded once: one sequence's cameras, paths, errors, images and explain outputs.
+
+Two sources:
+
+- **a run** (``open_run_view``): the run is opened with ``atloc.runs.open_run``
+  (without its weights), the sequence with ``explain.cache.open_sequence``
+  (an unknown name lists those there are). Ground truth comes from the
+  dataset's own pose files, the prediction and the per-frame errors from the
+  predictions CSV ``atloc eval`` writes (``RUN/predictions/<stem>.csv``; a run
+  without it is told to run ``atloc eval RUN --seq S``). Images are the
+  test-time crops the network saw, with the intrinsics of that crop; the
+  saliency overlay and the attention summaries are read from the explain
+  cache when it holds them (never computed here).
+- **a dataset** (``open_dataset_view``): ground truth alone, from
+  ``--dataset --root [--scene] --seq``; images (thumbnails of the native
+  frames) when the files are there.
+
+Poses are converted once (``views.frames``): optical camera-to-world in the
+display frame (east-north-up for RobotCar, the dataset's own for 7-Scenes),
+in metres from ``origin`` (the first ground-truth frame, whole metres).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from atloc.data.index import DATASET_KINDS, DatasetIndex, DatasetMetadata, Intrinsics
+from atloc.errors import AtLocError, DatasetError
+from views import frames as fr
+
+log = logging.getLogger(__name__)
+
+#: The saliency map the viewers overlay when the explain cache holds it (what ``atloc demo`` computes).
+DEFAULT_SALIENCY = ("gradxinput", "t_norm")
+#: The attention summaries of the explain features cache, by their name there.
+ATTENTION_KEYS = ("row_entropy", "row_max", "branch_ratio")
+#: Short side of the thumbnails made from native dataset images (ground-truth-only views).
+THUMBNAIL_SHORT_SIDE = 120
+
+
+# ---------------------------------------------------------------- colours
+
+
+@dataclass(frozen=True)
+class ErrorScale:
+    """Colours of a per-frame error: ``colormap`` from 0 to ``vmax`` (larger errors saturate)."""
+
+    vmax: float
+    unit: str = "m"
+    colormap: str = "turbo"
+
+    @classmethod
+    def for_errors(cls, errors: np.ndarray, unit: str = "m", percentile: float = 95.0) -> "ErrorScale":
+        """A scale whose top is a round number near the ``percentile``-th error (so a few outliers don't flatten it)."""
+        finite = np.asarray(errors, np.float64)
+        finite = finite[np.isfinite(finite)]
+        top = float(np.percentile(finite, percentile)) if len(finite) else 1.0
+        return cls(nice_ceiling(top), unit)
+
+    def colors(self, errors: np.ndarray) -> np.ndarray:
+        """(N,) errors -> (N, 3) uint8 RGB."""
+        from matplotlib import colormaps
+
+        x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)
+        return (colormaps[self.colormap](x)[..., :3] * 255).round().astype(np.uint8)
+
+    def levels(self, errors: np.ndarray, n: int = 24) -> np.ndarray:
+        """(N,) errors -> (N,) int colour level in 0..n-1 (for strips of one colour)."""
+        x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)
+        return np.minimum((x * n).astype(np.int64), n - 1)
+
+    def level_colors(self, n: int = 24) -> np.ndarray:
+        """The colour of each level's centre: (n, 3) uint8."""
+        return self.colors((np.arange(n) + 0.5) / n * self.vmax)
+
+    def ticks(self, count: int = 5) -> np.ndarray:
+        return np.linspace(0.0, self.vmax, count)
+
+    def legend_image(self, width: int = 320, bar_height: int = 24, title: str = "") -> np.ndarray:
+        """A colour bar with tick labels: (H, W, 3) uint8 RGB."""
+        pad, text_h = 12, 16
+        height = bar_height + 2 * text_h + 2 * pad
+        img = np.full((height, width, 3), 255, np.uint8)
+        bar = self.colors(np.linspace(0.0, self.vmax, width - 2 * pad))
+        top = pad + text_h
+        img[top:top + bar_height, pad:width - pad] = bar[None]
+        font = cv2.FONT_HERSHEY_SIMPLEX
+        if title:
+            cv2.putText(img, title, (pad, pad + 10), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        for k, v in enumerate(self.ticks()):
+            x = pad + int(round(k / 4 * (width - 2 * pad - 1)))
+            label = f"{v:g}" + (f"{self.unit}+" if k == 4 else "")
+            (tw, _), _ = cv2.getTextSize(label, font, 0.4, 1)
+            cv2.line(img, (x, top + bar_height), (x, top + bar_height + 4), (0, 0, 0), 1)
+            cv2.putText(img, label, (min(max(x - tw // 2, 0), width - tw), top + bar_height + 16), font, 0.4,
+                        (0, 0, 0), 1, cv2.LINE_AA)
+        return img
+
+    def legend_markdown(self, what: str) -> str:
+        """A Markdown legend: what the colours mean, with the colour of each tick as hex."""
+        rows = [f"| {v:g} {self.unit}{'+' if k == 4 else ''} | `#{c[0]:02x}{c[1]:02x}{c[2]:02x}` |"
+                for k, (v, c) in enumerate(zip(self.ticks(), self.colors(self.ticks())))]
+        return "\n".join([f"**{what}** coloured by error ({self.colormap}, 0 to {self.vmax:g} {self.unit}; "
+                          f"larger errors take the top colour)", "", "| error | colour |", "| --- | --- |", *rows])
+
+
+def nice_ceiling(x: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 x 10^k at or above ``x`` (x > 0; 1 for x <= 0)."""
+    if not np.isfinite(x) or x <= 0:
+        return 1.0
+    base = 10.0 ** math.floor(math.log10(x))
+    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+        if m * base >= x * (1 - 1e-12):
+            return float(m * base)
+    return float(10 * base)  # pragma: no cover
+
+
+# ---------------------------------------------------------------- the sequence
+
+
+@dataclass
+class SequenceView:
+    """One sequence as the viewers show it. N frames; poses optical camera-to-world, display frame, metres.
+
+    Attributes:
+        kind: ``robotcar`` or ``7scenes``.
+        name: the sequence folder.
+        label, stem: ``LOOP1 (2026-...)`` for titles, ``LOOP1_2026-...`` for file names.
+        source: the run directory, or the dataset root for a ground-truth-only view.
+        model: the run's model name (None without a run).
+        frame_ids: (N,) int64 RobotCar timestamps (microseconds) or 7-Scenes frame numbers.
+        truth: (N, 4, 4) ground-truth cameras.
+        prediction: (N, 4, 4) predicted cameras, or None.
+        t_error_m, r_error_deg: (N,) per-frame errors from the predictions CSV, or None.
+        intrinsics: of the images shown (the network's crop, or a thumbnail), else the dataset's native ones.
+        origin: (3,) what was subtracted from the display positions (display frame, metres).
+        up: (3,) the display world's up axis.
+        attention: name -> (N,) attention summaries from the explain cache ({} when absent).
+        saliency_name: ``gradxinput_t_norm`` when overlays are available, else None.
+    """
+
+    kind: str
+    name: str
+    label: str
+    stem: str
+    source: Path
+    model: str | None
+    frame_ids: np.ndarray
+    truth: np.ndarray
+    prediction: np.ndarray | None
+    t_error_m: np.ndarray | None
+    r_error_deg: np.ndarray | None
+    intrinsics: Intrinsics
+    origin: np.ndarray
+    up: np.ndarray
+    attention: dict[str, np.ndarray] = field(default_factory=dict)
+    saliency_name: str | None = None
+    _images: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
+    _saliency: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    @property
+    def has_prediction(self) -> bool:
+        return self.prediction is not None
+
+    @property
+    def has_images(self) -> bool:
+        return self._images is not None
+
+    @property
+    def timestamps_us(self) -> np.ndarray | None:
+        """(N,) int64 microseconds since the epoch (RobotCar), else None."""
+        return self.frame_ids.astype(np.int64) if self.kind == "robotcar" else None
+
+    def images(self, rows: np.ndarray) -> np.ndarray:
+        """The images of frame rows (M,) -> (M, H, W, 3) uint8 RGB (``intrinsics`` gives their camera)."""
+        if self._images is None:
+            raise AtLocError(f"{self.label}: no images")
+        return self._images(np.asarray(rows, np.int64))
+
+    def saliency(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Saliency overlays of the rows the cache holds: (overlays (K, H, W, 3) uint8, held (M,) bool)."""
+        rows = np.asarray(rows, np.int64)
+        if self._saliency is None:
+            return np.zeros((0, 1, 1, 3), np.uint8), np.zeros(len(rows), bool)
+        return self._saliency(rows)
+
+    @property
+    def extent(self) -> float:
+        """Diagonal of the ground-truth path's bounding box, metres (at least 1 mm)."""
+        p = self.truth[:, :3, 3]
+        return float(max(np.linalg.norm(p.max(0) - p.min(0)), 1e-3)) if len(p) else 1.0
+
+    def frustum_depth(self) -> float:
+        """A frustum size that reads well at the path's scale: 2% of the extent."""
+        return 0.02 * self.extent
+
+    def error_scale(self) -> ErrorScale | None:
+        return ErrorScale.for_errors(self.t_error_m) if self.t_error_m is not None else None
+
+
+def default_origin(kind: str, truth_display: np.ndarray) -> np.ndarray:
+    """The origin of a display frame: the first ground-truth position, rounded to whole metres (RobotCar) or 0."""
+    if kind == "robotcar" and len(truth_display):
+        return np.round(truth_display[0, :3, 3])
+    return np.zeros(3)
+
+
+def strided_rows(n: int, count: int) -> np.ndarray:
+    """At most ``count`` rows of ``n`` frames, evenly spread, first and last included. -> (K,) int64."""
+    if n <= 0 or count <= 0:
+        return np.zeros(0, np.int64)
+    if count >= n:
+        return np.arange(n, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, count).round().astype(np.int64))
+
+
+# ---------------------------------------------------------------- from a run
+
+
+def _aliases(run) -> dict[str, str]:
+    from atloc.data.aliases import merged_aliases
+
+    scene_dir = Path(run.data_root) / (run.config.data.scene or "")
+    try:
+        meta = DatasetMetadata.read(scene_dir)
+    except DatasetError:
+        meta = None
+    return merged_aliases(meta.aliases if meta else {})
+
+
+def predicted_sequences(run) -> list[str]:
+    """Sequence folders of ``run`` that have a predictions CSV (``atloc eval``), sorted by file name."""
+    folder = run.dir.predictions
+    if not folder.is_dir():
+        return []
+    aliases = _aliases(run)
+    names = []
+    for csv_path in sorted(folder.glob("*.csv")):
+        stem = csv_path.stem
+        alias, _, rest = stem.partition("_")
+        names.append(rest if rest and aliases.get(alias) == rest else stem)
+    return names
+
+
+def sequence_labels(run) -> dict[str, str]:
+    """``{label: folder}`` of the sequences of ``run`` with predictions (labels as ``LOOP1 (<folder>)``)."""
+    from atloc.data.aliases import sequence_label
+
+    aliases = _aliases(run)
+    return {sequence_label(name, aliases): name for name in predicted_sequences(run)}
+
+
+def _open(run, checkpoint: str, root: Path | None):
+    from atloc.runs import Run, open_run
+
+    return run if isinstance(run, Run) else open_run(Path(run), checkpoint, root=root, load_model=False)
+
+
+def read_predictions(path: Path, index_frame_ids: np.ndarray, eval_hint: str) -> dict[str, np.ndarray]:
+    """The columns of a predictions CSV, checked to hold the sequence's frames in order."""
+    from atloc.evaluate import read_predictions_csv
+
+    try:
+        cols = read_predictions_csv(path)
+    except (OSError, ValueError, IndexError) as exc:
+        raise AtLocError(f"{path}: not a predictions CSV ({' '.join(str(exc).split())[:120]}); "
+                         f"write it again with `{eval_hint}`") from None
+    need = ("tx", "ty", "tz", "qw", "qx", "qy", "qz", "tx_pred", "ty_pred", "tz_pred", "qw_pred", "qx_pred",
+            "qy_pred", "qz_pred", "t_error_m", "r_error_deg")
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise AtLocError(f"{path}: no column {missing[0]}; write it again with `{eval_hint}`")
+    ids = cols.get("timestamp", cols.get("frame"))
+    if ids is None or len(ids) != len(index_frame_ids) or not np.array_equal(ids.astype(np.int64), index_frame_ids):
+        got = 0 if ids is None else len(ids)
+        raise AtLocError(f"{path}: its {got} frames are not the {len(index_frame_ids)} frames of the sequence in the "
+                         f"data; write it again with `{eval_hint}`")
+    return cols
+
+
+def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = None, images: bool = True,
+                  saliency: tuple[str, str] | None = DEFAULT_SALIENCY) -> SequenceView:
+    """The sequence ``seq`` (folder or alias) of a run: ground truth, prediction, errors, images, explain outputs.
+
+    ``run``: a run directory or an opened ``atloc.runs.Run``. ``images``:
+    also serve the test-time crops (and the saliency overlays of ``saliency``
+    = (method, target) when cached). Raises AtLocError (one line) for an
+    unknown sequence (listing those there are) or a missing predictions CSV.
+    """
+    from explain.cache import cache_key, open_sequence, read_cached, sequence_dir
+
+    opened = _open(run, checkpoint, root)
+    ref = open_sequence(opened, seq)
+    index: DatasetIndex = ref.index
+    hint = f"atloc eval {opened.dir.path} --seq {seq}"
+    csv_path = opened.dir.predictions_csv(ref.stem)
+    if not csv_path.is_file():
+        have = predicted_sequences(opened)
+        there = f" (it has predictions for {', '.join(have)})" if have else ""
+        raise AtLocError(f"{opened.dir.path}: no predictions for {ref.label} ({csv_path} does not exist){there}; "
+                         f"run `{hint}` first")
+    frame_ids = index.sequences[0].frame_ids.astype(np.int64)
+    cols = read_predictions(csv_path, frame_ids, hint)
+    kind = index.kind
+    truth = fr.camera_poses(kind, index.poses)
+    pred = fr.camera_poses_tq(kind, np.stack([cols["tx_pred"], cols["ty_pred"], cols["tz_pred"]], 1),
+                              np.stack([cols["qw_pred"], cols["qx_pred"], cols["qy_pred"], cols["qz_pred"]], 1))
+    origin = default_origin(kind, truth)
+    truth, pred = fr.shift_origin(truth, origin), fr.shift_origin(pred, origin)
+    view = SequenceView(kind=kind, name=ref.name, label=ref.label, stem=ref.stem, source=opened.dir.path,
+                        model=opened.model_name, frame_ids=frame_ids, truth=truth, prediction=pred,
+                        t_error_m=cols["t_error_m"], r_error_deg=cols["r_error_deg"], intrinsics=index.intrinsics,
+                        origin=origin, up=fr.up_vector(kind, truth))
+    _check_metrics_checkpoint(opened)
+
+    # the explain cache is keyed by the checkpoint's content hash: read it only if it is there
+    explain_dir = opened.dir.path / "explain"
+    if explain_dir.is_dir():
+        feats = read_cached(sequence_dir(ref) / "features.npz", cache_key(ref, kind="features"))
+        if feats is not None:
+            view.attention = {k: np.asarray(feats[k], np.float64) for k in ATTENTION_KEYS
+                              if k in feats and np.isfinite(feats[k]).all()}
+    if images:
+        _attach_run_images(view, ref, saliency if explain_dir.is_dir() else None)
+    return view
+
+
+def _check_metrics_checkpoint(opened) -> None:
+    """Warn when the run's metrics say its predictions came from another checkpoint than the one opened."""
+    import json
+
+    path = opened.dir.metrics
+    try:
+        written = json.loads(path.read_text()).get("checkpoint")
+    except (OSError, ValueError):
+        return
+    if written and Path(written).name != opened.checkpoint_path.name:
+        log.warning("%s: the predictions were written from %s, the explain outputs are read for %s",
+                    opened.dir.path, Path(written).name, opened.checkpoint_path.name)
+
+
+def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None) -> None:
+    from atloc.data.image_store import resized_shape
+
+    run = ref.run
+    paths = ref.index.image_paths
+    if not paths or not Path(paths[0]).is_file():
+        return
+    native = ref.index.intrinsics
+    data = run.config.data
+    shape = resized_shape(native.height, native.width, data.resize)
+    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size)
+    state: dict = {}
+
+    def dataset():
+        if "dataset" not in state:
+            state["dataset"] = run.dataset(ref.index, progress=False)
+        return state["dataset"]
+
+    def images(rows: np.ndarray) -> np.ndarray:
+        ds = dataset()
+        return np.stack([ds[int(i)]["image"].numpy() for i in rows]) if len(rows) else \
+            np.zeros((0, data.crop_size, data.crop_size, 3), np.uint8)
+
+    view._images = images
+    if saliency is None:
+        return
+    from explain.cache import cache_key, read_cached, sequence_dir
+
+    method, target = saliency
+    key = cache_key(ref, kind="saliency", method=method, target=target, options={})
+    held = read_cached(sequence_dir(ref) / f"saliency_{method}_{target}.npz", key)
+    if held is None:
+        return
+    where = {int(r): i for i, r in enumerate(held["rows"])}
+
+    def overlays(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from explain.saliency import overlay, stretch
+
+        mask = np.array([int(r) in where for r in rows], bool)
+        kept = rows[mask]
+        if not len(kept):
+            return np.zeros((0, data.crop_size, data.crop_size, 3), np.uint8), mask
+        maps = held["maps"][[where[int(r)] for r in kept]].astype(np.float32)
+        return overlay(images(kept), stretch(maps)), mask
+
+    view._saliency = overlays
+    view.saliency_name = f"{method}_{target}"
+
+
+# ---------------------------------------------------------------- from a dataset alone
+
+
+def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = None,
+                      images: bool = True) -> SequenceView:
+    """Ground truth of one sequence of a dataset on disk (no run): the route, and thumbnails when images exist."""
+    from atloc.data.readers import find_scene, open_index
+
+    if dataset not in DATASET_KINDS:
+        raise AtLocError(f"--dataset {dataset!r}: expected one of {', '.join(DATASET_KINDS)}")
+    root = Path(root)
+    base, scene_name = find_scene(dataset, root, scene)
+    try:
+        index = open_index(dataset, base, scene_name, "test", [seq], require_images=False)
+    except DatasetError as exc:
+        if "not found" not in str(exc):
+            raise
+        raise AtLocError(f"sequence {seq!r} is not in {base / scene_name}: sequences there: "
+                         f"{', '.join(dataset_sequences(dataset, base / scene_name)) or 'none'}") from None
+    s = index.sequences[0]
+    truth = fr.camera_poses(dataset, s.poses)
+    origin = default_origin(dataset, truth)
+    truth = fr.shift_origin(truth, origin)
+    from atloc.data.aliases import sequence_label, sequence_stem
+
+    view = SequenceView(kind=dataset, name=s.name, label=sequence_label(s.name, index.aliases),
+                        stem=sequence_stem(s.name, index.aliases), source=base / scene_name, model=None,
+                        frame_ids=s.frame_ids.astype(np.int64), truth=truth, prediction=None, t_error_m=None,
+                        r_error_deg=None, intrinsics=index.intrinsics, origin=origin, up=fr.up_vector(dataset, truth))
+    if images and s.image_paths and Path(s.image_paths[0]).is_file():
+        _attach_thumbnails(view, dataset, s.image_paths)
+    return view
+
+
+def dataset_labels(kind: str, scene_dir: Path) -> dict[str, str]:
+    """``{label: folder}`` of the sequences of a scene on disk."""
+    from atloc.data.aliases import merged_aliases, sequence_label
+
+    try:
+        meta = DatasetMetadata.read(scene_dir)
+    except DatasetError:
+        meta = None
+    aliases = merged_aliases(meta.aliases if meta else {})
+    folders = [f for f in dataset_sequences(kind, scene_dir) if (Path(scene_dir) / f).is_dir()]
+    return {sequence_label(f, aliases): f for f in folders}
+
+
+def dataset_sequences(kind: str, scene_dir: Path) -> list[str]:
+    """The sequence folders of a scene on disk (and the aliases that name them)."""
+    from atloc.data.aliases import alias_of
+
+    def is_sequence(p: Path) -> bool:
+        if not p.is_dir() or p.name.startswith("."):
+            return False
+        return (p / "stereo.timestamps").is_file() if kind == "robotcar" else any(p.glob("frame-*.pose.txt"))
+
+    folders = sorted(p.name for p in Path(scene_dir).iterdir() if is_sequence(p))
+    try:
+        meta = DatasetMetadata.read(scene_dir)
+    except DatasetError:
+        meta = None
+    aliases = (meta.aliases if meta else {}) or {}
+    named = [a for f in folders if (a := alias_of(f, aliases))]
+    return named + folders
+
+
+def _attach_thumbnails(view: SequenceView, kind: str, paths: list[Path]) -> None:
+    from atloc.data.image_store import image_loader, resize_short_side, resized_shape
+
+    loader = image_loader(kind)
+    native = view.intrinsics
+    h, w = resized_shape(native.height, native.width, THUMBNAIL_SHORT_SIDE)
+    view.intrinsics = native.scaled(w, h)
+
+    def images(rows: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(rows), h, w, 3), np.uint8)
+        for k, i in enumerate(rows):
+            img = resize_short_side(loader(paths[int(i)]), THUMBNAIL_SHORT_SIDE)
+            out[k] = img if img.shape[:2] == (h, w) else cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        return out
+
+    view._images = images
+
+
+# ---------------------------------------------------------------- several
+
+
+def same_frames(a: SequenceView, b: SequenceView) -> bool:
+    """Whether two views show the same frames (so one's prediction can be drawn beside the other's)."""
+    return a.kind == b.kind and np.array_equal(a.frame_ids, b.frame_ids) and np.allclose(a.origin, b.origin)
+

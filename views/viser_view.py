@@ -1,0 +1,468 @@
+"""A viser scene of a sequence: both paths, strided camera frustums with thumbnails, a frame slider.
+
+    python -m views.viser_view --run runs/demo/atloc --seq LOOP1        # http://127.0.0.1:8080
+    python -m views.viser_view --dataset robotcar --root ../shared/data/robotcar/loop --seq 2014-06-26-08-53-56
+
+What it shows (scene node names)::
+
+    /truth/path          the ground-truth path (green line segments)
+    /prediction/path     the predicted path, each segment coloured by its position error
+    /compare/path        a second run's prediction (e.g. the ablation), same colour scale, when switched on
+    /cameras/<k>         ground-truth frustums every few frames, with the frame's image as a thumbnail
+    /current/truth       the highlighted ground-truth camera of the slider's frame (with its image)
+    /current/prediction  the predicted camera of that frame (orange); /current/compare the second run's (violet)
+    /current/error       the segment from the true to the predicted position
+
+GUI: the run and the sequence (runs: those named, and when one is named,
+the runs beside it in its folder that have predictions, e.g. the demo's
+ablation), a switch and a choice for the second run, the frame slider, the
+frame's image and saliency overlay, its errors, the colour legend. Frustums
+follow the OpenCV convention (x right, y down, z forward) in the display
+frame of ``views.frames`` (east-north-up for RobotCar). The server binds
+127.0.0.1 unless told otherwise; a port in use is an error (viser itself
+would silently move to the next port).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from atloc.errors import AtLocError
+from views import frames as fr
+from views.trajectory import ErrorScale, SequenceView, same_frames, strided_rows
+
+log = logging.getLogger(__name__)
+
+TRUTH_COLOR = (40, 200, 80)
+CAMERA_COLOR = (110, 110, 110)
+PRED_COLOR = (255, 140, 0)
+COMPARE_COLOR = (150, 60, 220)
+ERROR_COLOR = (230, 40, 40)
+#: Ground-truth frustums drawn along the path by default.
+DEFAULT_CAMERAS = 100
+THUMBNAIL_SIDE = 96
+
+
+@dataclass
+class Source:
+    """Something the scene can show: a run (with predictions) or a dataset scene (ground truth alone)."""
+
+    name: str
+    run: object | None = None  # atloc.runs.Run, opened without its weights
+    dataset: str | None = None
+    root: Path | None = None
+    scene: str | None = None
+
+    def sequences(self) -> dict[str, str]:
+        """``{label: folder}`` of what there is to show: sequences with predictions, or the scene's sequences."""
+        from views.trajectory import dataset_labels, sequence_labels
+
+        if self.run is not None:
+            return sequence_labels(self.run)
+        from atloc.data.readers import find_scene
+
+        base, scene = find_scene(self.dataset, self.root, self.scene)
+        return dataset_labels(self.dataset, base / scene)
+
+    def view(self, seq: str) -> SequenceView:
+        from views.trajectory import open_dataset_view, open_run_view
+
+        if self.run is not None:
+            return open_run_view(self.run, seq)
+        return open_dataset_view(self.dataset, self.root, seq, self.scene)
+
+
+def run_sources(paths: list[Path], checkpoint: str = "auto", siblings: bool = True) -> list[Source]:
+    """The runs to offer: ``paths``, plus (for one path) the runs beside it with predictions (the demo's ablation)."""
+    from atloc.runs import open_run
+
+    paths = [Path(p) for p in paths]
+    if siblings and len(paths) == 1:
+        parent = paths[0].absolute().parent
+        more = sorted(p for p in parent.iterdir() if p.is_dir() and p.absolute() != paths[0].absolute()
+                      and (p / "config.json").is_file() and any((p / "predictions").glob("*.csv")))
+        paths += more
+    sources, names = [], set()
+    for i, p in enumerate(paths):
+        try:
+            opened = open_run(p, checkpoint, load_model=False)
+        except AtLocError:
+            if i == 0:
+                raise
+            log.warning("%s: not offered (it does not open as a run)", p)
+            continue
+        name = opened.name if opened.name not in names else str(opened.dir.path)
+        names.add(name)
+        sources.append(Source(name, run=opened))
+    return sources
+
+
+def _segments(points: np.ndarray) -> np.ndarray:
+    """A polyline (N, 3) as segments (N-1, 2, 3) (one zero-length segment for N == 1)."""
+    if len(points) < 2:
+        return np.repeat(points[:1, None], 2, axis=1) if len(points) else np.zeros((0, 2, 3))
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+def _segment_colors(scale: ErrorScale, errors: np.ndarray) -> np.ndarray:
+    """Colours (N-1, 2, 3) uint8 of the segments of a path by the larger error of their two frames."""
+    e = np.asarray(errors, np.float64)
+    seg = np.maximum(e[:-1], e[1:]) if len(e) > 1 else e[:1]
+    c = scale.colors(seg)
+    return np.repeat(c[:, None], 2, axis=1)
+
+
+def _thumbnail(image: np.ndarray, side: int = THUMBNAIL_SIDE) -> np.ndarray:
+    import cv2
+
+    h, w = image.shape[:2]
+    s = side / max(h, w)
+    if s >= 1:
+        return image
+    return cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
+
+
+class ViserScene:
+    """A running viser server with the scene and controls (module docstring); ``stop()`` ends it."""
+
+    def __init__(self, server, sources: list[Source], cameras: int = DEFAULT_CAMERAS):
+        self.server = server
+        self.sources = {s.name: s for s in sources}
+        self.cameras = cameras
+        self.view: SequenceView | None = None
+        self.compare: SequenceView | None = None
+        self.frame = 0
+        self._lock = threading.RLock()
+        self._nodes: list = []
+        self._compare_nodes: list = []
+        self._current: dict = {}
+        self._views: dict[tuple[str, str], SequenceView] = {}
+        self._build_gui()
+
+    # ---------------------------------------------------------------- access
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def node(self, name: str):
+        """The scene node ``name`` (e.g. ``/current/truth``), or None."""
+        return self.server.scene.get_handle_by_name(name)
+
+    def load(self, source: str, seq: str) -> SequenceView:
+        key = (source, seq)
+        if key not in self._views:
+            self._views[key] = self.sources[source].view(seq)
+        return self._views[key]
+
+    # ---------------------------------------------------------------- GUI
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        names = list(self.sources)
+        self._quiet = False  # set while the scene itself changes GUI values (their callbacks then do nothing)
+        self._labels: dict[str, str] = {}  # sequence dropdown: label -> folder
+        self.run_choice = gui.add_dropdown("run", names, initial_value=names[0])
+        self.seq_choice = gui.add_dropdown("sequence", ["-"], initial_value="-")
+        others = names[1:] or ["-"]
+        self.compare_toggle = gui.add_checkbox("show second run", False, disabled=len(names) < 2,
+                                               hint="draw another run's prediction beside the first")
+        self.compare_choice = gui.add_dropdown("second run", others, initial_value=others[0], disabled=len(names) < 2)
+        self.slider = gui.add_slider("frame", min=0, max=1, step=1, initial_value=0)
+        self.info = gui.add_markdown("")
+        self.image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="image")
+        self.saliency_image = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="saliency", visible=False)
+        self.legend = gui.add_markdown("")
+
+        def user(fn):
+            def callback(_event) -> None:
+                if not self._quiet:
+                    try:
+                        fn()
+                    except AtLocError as exc:
+                        self.info.content = f"**error**: {exc}"
+            return callback
+
+        self.run_choice.on_update(user(lambda: self._switch_run(self.run_choice.value)))
+        self.seq_choice.on_update(user(lambda: self.show(self.run_choice.value, self._labels[self.seq_choice.value])))
+        self.compare_toggle.on_update(user(
+            lambda: self.set_compare(self.compare_choice.value if self.compare_toggle.value else None)))
+        self.compare_choice.on_update(user(
+            lambda: self.set_compare(self.compare_choice.value) if self.compare_toggle.value else None))
+        self.slider.on_update(user(lambda: self.set_frame(int(self.slider.value))))
+
+    def _set_quietly(self, handle, **values) -> None:
+        was, self._quiet = self._quiet, True
+        try:
+            for k, v in values.items():
+                setattr(handle, k, v)
+        finally:
+            self._quiet = was
+
+    def _switch_run(self, source: str) -> None:
+        """The run (or dataset) dropdown changed: show its sequence of the same name, else its first."""
+        seqs = self.sources[source].sequences()
+        if not seqs:
+            self.info.content = f"**{source}** has no predictions (run `atloc eval` on it)"
+            return
+        current = self.view.name if self.view is not None else None
+        self.show(source, current if current in seqs.values() else next(iter(seqs.values())))
+
+    # ---------------------------------------------------------------- scene
+
+    def show(self, source: str, seq: str) -> SequenceView:
+        """Show sequence ``seq`` of ``source`` (a run or dataset name of the GUI), frame 0."""
+        with self._lock:
+            view = self.load(source, seq)
+            for h in self._nodes:
+                h.remove()
+            self._nodes = []
+            self.view = view
+            scene = self.server.scene
+            scene.set_up_direction(fr.up_name(view.up))
+            depth = view.frustum_depth()
+            width = max(depth * 0.08, 1e-3)
+            truth_t = view.truth[:, :3, 3]
+            self._nodes.append(scene.add_line_segments("/truth/path", _segments(truth_t), TRUTH_COLOR,
+                                                       thickness=2.0, thickness_units="screen"))
+            scale = view.error_scale()
+            if view.has_prediction:
+                pred_t = view.prediction[:, :3, 3]
+                self._nodes.append(scene.add_line_segments(
+                    "/prediction/path", _segments(pred_t), _segment_colors(scale, view.t_error_m),
+                    thickness=2.0, thickness_units="screen"))
+            rows = strided_rows(len(view), self.cameras)
+            thumbs = view.images(rows) if view.has_images else None
+            fov, aspect = fr.vertical_fov(view.intrinsics), view.intrinsics.width / view.intrinsics.height
+            q = fr.rotation_wxyz(view.truth[rows])
+            for k, i in enumerate(rows):
+                self._nodes.append(scene.add_camera_frustum(
+                    f"/cameras/{int(i)}", fov=fov, aspect=aspect, scale=depth, thickness=1.0, thickness_units="screen",
+                    color=CAMERA_COLOR, image=None if thumbs is None else _thumbnail(thumbs[k]), wxyz=q[k],
+                    position=truth_t[i]))
+            self._current = {
+                "truth": scene.add_camera_frustum("/current/truth", fov=fov, aspect=aspect, scale=1.6 * depth,
+                                                  thickness=3.0, thickness_units="screen", color=TRUTH_COLOR),
+            }
+            if view.has_prediction:
+                self._current["prediction"] = scene.add_camera_frustum(
+                    "/current/prediction", fov=fov, aspect=aspect, scale=1.6 * depth, thickness=3.0,
+                    thickness_units="screen", color=PRED_COLOR)
+                self._current["error"] = scene.add_line_segments(
+                    "/current/error", np.zeros((1, 2, 3)), ERROR_COLOR, thickness=width)
+            self._nodes += list(self._current.values())
+            self._set_quietly(self.slider, value=0, max=max(len(view) - 1, 1), disabled=len(view) < 2)
+            self.legend.content = (scale.legend_markdown("/prediction/path") if scale is not None
+                                   else "Ground truth only (no run): the green path and its cameras.")
+            self.saliency_image.visible = view.saliency_name is not None
+            labels = self.sources[source].sequences()
+            self._labels = labels if view.label in labels else {view.label: view.name, **labels}
+            self._set_quietly(self.run_choice, value=source)
+            self._set_quietly(self.seq_choice, options=list(self._labels), value=view.label)
+            others = [n for n in self.sources if n != source] or ["-"]
+            keep = self.compare_choice.value if self.compare_choice.value in others else others[0]
+            self._set_quietly(self.compare_choice, options=others, value=keep)
+            self.frame = 0
+            self.set_compare(keep if self.compare_toggle.value else None)
+            self.set_frame(0)
+            return view
+
+    def set_compare(self, source: str | None) -> SequenceView | None:
+        """Draw ``source``'s prediction of the current sequence beside the first (None: remove it)."""
+        with self._lock:
+            for h in self._compare_nodes:
+                h.remove()
+            self._compare_nodes, self.compare = [], None
+            self._current.pop("compare", None)
+            view = self.view
+            if source is None or view is None or source not in self.sources:
+                self._update_info()
+                return None
+            try:
+                other = self.load(source, view.name)
+            except AtLocError as exc:
+                self.info.content = f"**second run**: {exc}"
+                return None
+            if not other.has_prediction or not same_frames(view, other):
+                self.info.content = f"**second run**: {source} has no prediction of the same frames of {view.label}"
+                return None
+            scale = view.error_scale() or other.error_scale()
+            scene = self.server.scene
+            self._compare_nodes.append(scene.add_line_segments(
+                "/compare/path", _segments(other.prediction[:, :3, 3]), _segment_colors(scale, other.t_error_m),
+                thickness=1.0, thickness_units="screen"))
+            fov, aspect = fr.vertical_fov(view.intrinsics), view.intrinsics.width / view.intrinsics.height
+            self._current["compare"] = scene.add_camera_frustum(
+                "/current/compare", fov=fov, aspect=aspect, scale=1.6 * view.frustum_depth(), thickness=3.0,
+                thickness_units="screen", color=COMPARE_COLOR)
+            self._compare_nodes.append(self._current["compare"])
+            self.compare = other
+            self.set_frame(self.frame)
+            return other
+
+    def set_frame(self, i: int) -> None:
+        """Move the highlighted cameras to frame row ``i`` and show its image and errors."""
+        with self._lock:
+            view = self.view
+            if view is None:
+                return
+            i = int(np.clip(i, 0, len(view) - 1))
+            self.frame = i
+            self._set_quietly(self.slider, value=i)
+            T = view.truth[i]
+            cur = self._current
+            cur["truth"].position, cur["truth"].wxyz = T[:3, 3], fr.rotation_wxyz(T)
+            if view.has_images:
+                img = view.images(np.array([i]))[0]
+                cur["truth"].image = img
+                self.image.image = img
+                if view.saliency_name:
+                    over, held = view.saliency(np.array([i]))
+                    self.saliency_image.image = over[0] if held[0] else np.zeros_like(img)
+            if view.has_prediction:
+                P = view.prediction[i]
+                cur["prediction"].position, cur["prediction"].wxyz = P[:3, 3], fr.rotation_wxyz(P)
+                cur["error"].points = np.stack([T[:3, 3], P[:3, 3]])[None].astype(np.float32)
+            if self.compare is not None and "compare" in cur:
+                C = self.compare.prediction[i]
+                cur["compare"].position, cur["compare"].wxyz = C[:3, 3], fr.rotation_wxyz(C)
+            self._update_info()
+
+    def _update_info(self) -> None:
+        view = self.view
+        if view is None:
+            return
+        i = self.frame
+        lines = [f"**{view.model or 'ground truth'}** on **{view.label}**, frame {i} of {len(view)} "
+                 f"(id {int(view.frame_ids[i])})"]
+        if view.has_prediction:
+            lines.append(f"- position error **{view.t_error_m[i]:.2f} m**, rotation error "
+                         f"**{view.r_error_deg[i]:.1f}°** (median {np.median(view.t_error_m):.2f} m)")
+        if self.compare is not None:
+            c = self.compare
+            lines.append(f"- second run ({c.model}): {c.t_error_m[i]:.2f} m, {c.r_error_deg[i]:.1f}° "
+                         f"(median {np.median(c.t_error_m):.2f} m)")
+        for name, values in view.attention.items():
+            lines.append(f"- attention {name}: {values[i]:.3g}")
+        self.info.content = "\n".join(lines)
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+def start_server(host: str, port: int):
+    """A viser server on exactly ``host:port`` (viser would move to the next free port; we refuse instead)."""
+    import viser
+
+    from views import check_port
+
+    if port != 0:
+        check_port(host, port, "--port")
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    if port != 0 and server.get_port() != port:  # lost a race for the port
+        server.stop()
+        raise AtLocError(f"port {port} on {host} is in use; choose another with --port")
+    return server
+
+
+def main(runs: list[Path] | None = None, seq: str | None = None, dataset: str | None = None,
+         root: Path | None = None, scene: str | None = None, host: str = "127.0.0.1", port: int = 8080,
+         checkpoint: str = "auto", compare: Path | None = None, cameras: int = DEFAULT_CAMERAS,
+         block: bool = True) -> ViserScene:
+    """Serve the scene of ``seq`` of the first run (or of a dataset's ground truth) at http://host:port.
+
+    Args:
+        runs: run directories to offer (the first is shown); with one, the runs beside it with predictions too.
+        seq: the sequence or alias (default: the first the run has predictions for; needed with ``dataset``).
+        dataset, root, scene: ground truth alone from a dataset on disk instead of runs.
+        host, port: where the server listens (127.0.0.1 unless told otherwise; 0 picks a free port).
+        checkpoint: which checkpoint's explain outputs to read.
+        compare: a run whose prediction is shown beside the first from the start.
+        cameras: how many ground-truth frustums to draw along the path.
+        block: serve until Ctrl-C, then stop (False: return the running scene; call ``stop()``).
+    """
+    if bool(runs) == (dataset is not None):
+        raise AtLocError("give run directories, or --dataset and --root for ground truth alone (not both)")
+    if cameras < 0:
+        raise AtLocError(f"--cameras {cameras}: must be at least 0")
+    if dataset is not None:
+        if root is None or seq is None:
+            raise AtLocError("--dataset needs --root and --seq")
+        sources = [Source(f"{dataset}: {Path(root).name}", dataset=dataset, root=Path(root), scene=scene)]
+    else:
+        listed = list(runs) + ([Path(compare)] if compare is not None and Path(compare) not in runs else [])
+        sources = run_sources(listed, checkpoint, siblings=compare is None)
+    first = sources[0]
+    if seq is None:
+        seqs = first.sequences()
+        if not seqs:
+            raise AtLocError(f"{first.run.dir.path}: no predictions (no {first.run.dir.predictions}/*.csv); run "
+                             f"`atloc eval {first.run.dir.path} --seq SEQ` first")
+        seq = next(iter(seqs.values()))
+    view = first.view(seq)  # bad input fails here, before a server starts
+    server = start_server(host, port)
+    try:
+        scene_ = ViserScene(server, sources, cameras)
+        scene_._views[(first.name, seq)] = view
+        scene_.show(first.name, seq)
+        if compare is not None:
+            other = next(s.name for s in sources[1:] if s.run is not None and
+                         s.run.dir.path.absolute() == Path(compare).absolute())
+            scene_._set_quietly(scene_.compare_choice, value=other)
+            scene_._set_quietly(scene_.compare_toggle, value=True)
+            scene_.set_compare(other)
+    except BaseException:
+        server.stop()
+        raise
+    print(f"viser scene of {view.label} ({view.model or 'ground truth'}): {scene_.url}", flush=True)
+    if block:
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            scene_.stop()
+    return scene_
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``main``, one to one (``atloc view viser``, in atloc/cli/view.py, takes the runs positionally)."""
+    parser.add_argument("--run", dest="runs", type=Path, action="append", default=None,
+                        help="a run directory; repeat to offer several")
+    parser.add_argument("--seq", default=None, help="sequence or alias (default: the run's first with predictions)")
+    parser.add_argument("--dataset", choices=["robotcar", "7scenes"], default=None,
+                        help="ground truth alone from a dataset on disk (with --root, --seq)")
+    parser.add_argument("--root", type=Path, default=None, help="the dataset's folder (with --dataset)")
+    parser.add_argument("--scene", default=None, help="scene folder under --root (default: the only one)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8080, help="port to listen on (default 8080)")
+    parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
+    parser.add_argument("--compare", type=Path, default=None, metavar="RUN",
+                        help="show this run's prediction beside the first from the start")
+    parser.add_argument("--cameras", type=int, default=DEFAULT_CAMERAS,
+                        help=f"ground-truth frustums along the path (default {DEFAULT_CAMERAS})")
+
+
+def main_from_args(args: argparse.Namespace) -> ViserScene:
+    return main(args.runs or None, args.seq, args.dataset, args.root, args.scene, args.host, args.port,
+                args.checkpoint, args.compare, args.cameras)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m views.viser_view", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return parser
+
+
+if __name__ == "__main__":
+    from explain.cache import run_cli
+
+    raise SystemExit(run_cli(main_from_args, build_parser()))
