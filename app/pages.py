@@ -14,7 +14,7 @@ from app.runs import OpenedRun
 from atloc.errors import AtLocError
 from explain import attention, embeddings, feature_distance, neighbours, saliency
 from explain.annotations import sequence_annotations
-from explain.cache import known_sequences, open_sequence, run_labels, sequence_features
+from explain.cache import is_cached, known_sequences, open_sequence, run_labels, sequence_features, split_sequences
 from explain.distractors import distractor_share
 
 
@@ -27,6 +27,22 @@ def _error_box(fn):
             st.error(str(exc))
     wrapped.__name__ = fn.__name__
     return wrapped
+
+
+def _forward_passes(runs: list, names_of) -> None:
+    """Compute the cached forward passes a view needs, with a progress bar (a no-op when all are cached).
+
+    ``names_of(run)``: the sequences of that run the view reads. The work is ``explain.cache``'s; only
+    the bar is here.
+    """
+    todo = [(run, name) for run in runs for name in names_of(run) if not is_cached(run, name)]
+    if not todo:
+        return
+    bar = st.progress(0.0, text="forward passes")
+    for k, (run, name) in enumerate(todo):
+        bar.progress(k / len(todo), text=f"forward pass {k + 1} of {len(todo)}: {run.name}, {name}")
+        sequence_features(run, name)
+    bar.empty()
 
 
 def _sequence_picker(opened: list[OpenedRun], key: str = "seq") -> str:
@@ -87,6 +103,7 @@ def frames_view(opened: list[OpenedRun]) -> None:
     runs = [o.run for o in opened]
     labels = run_labels(runs)
     refs = [open_sequence(r, seq) for r in runs]
+    _forward_passes(runs, lambda r: [seq] + split_sequences(r, "train"))
     n = len(refs[0])
     c1, c2, c3 = st.columns([3, 2, 2])
     frame = c1.slider("frame", 0, n - 1, min(n - 1, st.session_state.get("frame", 0)), key="frame")
@@ -148,7 +165,8 @@ def feature_distance_view(opened: list[OpenedRun]) -> None:
     start = c1.number_input("start frame", 0, n - 1, 0, key="fd_start")
     feature = c2.selectbox("feature", ["attended", "encoder"], key="fd_feature")
     normalise = c3.selectbox("normalise", feature_distance.NORMALISE_CHOICES, key="fd_normalise")
-    with st.spinner("feature distances (one cached forward pass per run and sequence)"):
+    _forward_passes(runs, lambda r: [seq] + (split_sequences(r, "train") if normalise == "train" else []))
+    with st.spinner("feature distances"):
         profile = feature_distance.feature_distance_profile(runs, seq, int(start), feature, normalise)
     st.pyplot(feature_distance.profile_figure(profile))
     st.dataframe(profile.summary(), width="content")
@@ -167,6 +185,7 @@ def embeddings_view(opened: list[OpenedRun]) -> None:
     colour = c3.selectbox("colour by", ["route_position_m", "sequence", "t_error_m"], key="emb_colour")
     runs = [o.run for o in opened]
     labels = run_labels(runs)
+    _forward_passes(runs, lambda r: split_sequences(r, split) + split_sequences(r, "train"))
     results = []
     for run, label in zip(runs, labels):
         with st.spinner(f"{method} of {label}'s {split} features (cached after the first time)"):

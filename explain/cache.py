@@ -232,6 +232,19 @@ def sequence_features(run: Run, seq: str | SequenceRef, overwrite: bool = False,
     return SequenceFeatures(ref, arrays)
 
 
+def is_cached(run: Run, seq: str) -> bool:
+    """Whether the forward pass of ``seq`` for the run's checkpoint is cached (so reading it costs no compute)."""
+    ref = open_sequence(run, seq)
+    path = sequence_dir(ref) / "features.npz"
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as data:  # reads the key alone, not the arrays
+            return json.loads(str(data["key"])) == cache_key(ref, kind="features")
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return False
+
+
 def split_sequences(run: Run, split: str) -> list[str]:
     """The sequence folders of a split of the run's dataset."""
     if split not in ("train", "test"):

@@ -136,7 +136,8 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     if cfg.explain == "on" or (full.total_s <= full.budget_s and full.reaches_target >= plain.reaches_target):
         return full
     plain.notes.append(f"the explain outputs (about {full.explain_s / 60:.1f} min more) do not fit as well: "
-                       f"build them afterwards with `python -m explain.demo --out {cfg.out}`")
+                       f"build them afterwards with `python -m explain.demo --out {cfg.out}` (and the 3D "
+                       f"recordings with `atloc view rerun {cfg.out}/atloc`)")
     return plain
 
 
@@ -221,7 +222,8 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
         for name, paths in built.items():
             print(f"  {name}: " + ", ".join(str(p) for p in paths))
     elif cfg.explain != "off":
-        print(f"explain outputs not built; build them with: python -m explain.demo --out {cfg.out}")
+        print(f"explain outputs not built; build them with: python -m explain.demo --out {cfg.out}, and the 3D "
+              f"recordings with: atloc view rerun {cfg.out}/atloc")
     return comparison
 
 

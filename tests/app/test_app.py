@@ -60,6 +60,20 @@ def test_frames_view_scrubber_and_selectors(app_test):
     _ok(at)
 
 
+def test_a_view_computes_what_is_missing_through_explain_and_caches_it(app_test, app_runs, tmp_path):
+    from atloc.runs import open_run
+    from explain.cache import is_cached, split_sequences
+
+    folder = tmp_path / "runs"
+    shutil.copytree(app_runs, folder, ignore=shutil.ignore_patterns("explain"))
+    run = open_run(folder / "demo" / "atloc")
+    assert not any(is_cached(run, s) for s in split_sequences(run, "train"))
+    at = app_test(folder)
+    at.sidebar.radio(key="view").set_value("Feature distance").run()
+    _ok(at)
+    assert all(is_cached(run, s) for s in split_sequences(run, "train") + ["LOOP1"])
+
+
 def test_feature_distance_view_with_a_start_frame(app_test):
     at = app_test()
     at.sidebar.radio(key="view").set_value("Feature distance").run()

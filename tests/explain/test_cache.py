@@ -117,3 +117,12 @@ def test_a_run_without_checkpoint_is_one_line(atloc_run, capsys):
                          ["--run", str(atloc_run)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "no such checkpoint" in err
+
+
+def test_is_cached_says_whether_a_forward_pass_would_be_free(atloc_run):
+    run = open_run(atloc_run)
+    assert not cache.is_cached(run, "LOOP2")
+    feats = cache.sequence_features(run, "LOOP2")
+    assert cache.is_cached(run, "LOOP2") and not cache.is_cached(run, "LOOP1")
+    (cache.sequence_dir(feats.ref) / "features.npz").write_bytes(b"damaged")
+    assert not cache.is_cached(run, "LOOP2")
