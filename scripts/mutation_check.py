@@ -86,6 +86,10 @@ MUTATIONS = {
     "serve-port-unchecked": ("views/rerun_view.py", "        check_port(host, port, \"--port\")\n", "", "tests/views/test_rerun_view.py -k bad_input"),
     "cli-imports-views-eagerly": ("atloc/cli/view.py", "from atloc.cli.dataclass_args import positive_int\n", "from atloc.cli.dataclass_args import positive_int\nimport views.rerun_view  # noqa\n", "tests/views/test_cli.py -k inside_cli"),
     "demo-no-views": ("atloc/cli/demo.py", "    built.update(build_demo_views(out, progress))\n", "", "tests/atloc/demo/test_demo.py"),
+    # the app
+    "app-run-escape": ("app/runs.py", "    if path != base and base not in path.parents:", "    if False:", "tests/app/test_app.py -k inside"),
+    "app-broken-run-crashes": ("app/runs.py", "    except AtLocError as exc:\n        return OpenedRun(name, None, str(exc))", "    except ZeroDivisionError as exc:\n        return OpenedRun(name, None, str(exc))", "tests/app/test_app.py -k broken"),
+    "app-viser-public": ("app/trajectories.py", 'host="127.0.0.1", port=0', 'host="0.0.0.0", port=0', "tests/app/test_app.py -k trajectories"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:
