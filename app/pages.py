@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -20,12 +21,12 @@ from explain.distractors import distractor_share
 
 def _error_box(fn):
     """Run a view; an AtLocError (bad input, a broken run) shows as one line and the rest of the app works."""
+    @functools.wraps(fn)
     def wrapped(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except AtLocError as exc:
             st.error(str(exc))
-    wrapped.__name__ = fn.__name__
     return wrapped
 
 
@@ -60,7 +61,7 @@ def runs_view(folder: Path, names: list[str]) -> None:
     st.caption("How accurate is each run, per sequence, against always predicting the training mean?")
     rows, curves = [], []
     for name in names:
-        run_dir = (Path(folder) / name)
+        run_dir = Path(folder) / name
         metrics = run_dir / "metrics.json"
         if metrics.is_file():
             data = json.loads(metrics.read_text())
@@ -113,15 +114,15 @@ def frames_view(opened: list[OpenedRun]) -> None:
     cols = st.columns(1 + len(runs))
     cols[0].image(images[0], caption=f"{refs[0].label}, frame {frame}", width="stretch", clamp=True)
     notes = sequence_annotations(refs[0])
-    for col, run, ref, label in zip(cols[1:], runs, refs, labels):
+    feats = [sequence_features(run, ref) for run, ref in zip(runs, refs)]  # each cached pass read once
+    for col, run, ref, label, f in zip(cols[1:], runs, refs, labels, feats):
         with st.spinner(f"{method} saliency of {target} ({label})"):
             maps = saliency.sequence_saliency(ref, method, target, frames=[frame])
         col.image(saliency.overlay(images, saliency.stretch(maps))[0], caption=f"{label}: {method} of {target}",
                   width="stretch")
-        feats = sequence_features(run, ref)
-        text = f"error {feats.t_error_m[frame]:.2f} m, {feats.r_error_deg[frame]:.1f}°"
+        text = f"error {f.t_error_m[frame]:.2f} m, {f.r_error_deg[frame]:.1f}°"
         if notes is not None:
-            masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)[frame:frame + 1]
+            masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size, [frame])
             share, area = distractor_share(maps, masks)
             text += f"; saliency on distractors {share[0]:.1%} of the mass, {area[0]:.1%} of the area"
         col.caption(text)
@@ -130,13 +131,11 @@ def frames_view(opened: list[OpenedRun]) -> None:
     left, right = st.columns(2)
     with left:
         st.subheader("Place on the route")
-        feats = sequence_features(runs[0], refs[0])
-        route = pd.DataFrame({"east": feats.t_true[:, 1], "north": feats.t_true[:, 0], "kind": "ground truth"})
-        for run, ref, label in zip(runs, refs, labels):
-            f = sequence_features(run, ref)
-            route = pd.concat([route, pd.DataFrame({"east": f.t_pred[:, 1], "north": f.t_pred[:, 0],
-                                                    "kind": f"{label} prediction"})])
-        here = pd.DataFrame({"east": [feats.t_true[frame, 1]], "north": [feats.t_true[frame, 0]]})
+        truth = feats[0].t_true
+        route = pd.concat([pd.DataFrame({"east": truth[:, 1], "north": truth[:, 0], "kind": "ground truth"})]
+                          + [pd.DataFrame({"east": f.t_pred[:, 1], "north": f.t_pred[:, 0],
+                                           "kind": f"{label} prediction"}) for f, label in zip(feats, labels)])
+        here = pd.DataFrame({"east": [truth[frame, 1]], "north": [truth[frame, 0]]})
         base = alt.Chart(route).mark_circle(size=12).encode(
             x=alt.X("east:Q", scale=alt.Scale(zero=False)), y=alt.Y("north:Q", scale=alt.Scale(zero=False)),
             color="kind:N")

@@ -33,8 +33,8 @@ def trajectories_panel(opened: list[OpenedRun], seq: str) -> None:
                         colorscale="Turbo", showscale=k == 0, colorbar=dict(title="error (m)", x=1.02)),
             text=[f"{label}, frame {i}: {e:.2f} m, {r:.1f}°" for i, (e, r) in enumerate(zip(f.t_error_m,
                                                                                            f.r_error_deg))]))
-    span = np.ptp(np.concatenate([enu(f.t_true)[0] for f in feats[:1]])) or 1.0
-    height = np.ptp(np.concatenate([enu(f.t_true)[1] for f in feats[:1]])) or 1.0
+    east, north, _ = enu(feats[0].t_true)
+    span, height = np.ptp(east) or 1.0, np.ptp(north) or 1.0
     fig.update_layout(height=620, legend=dict(x=0, y=1),
                       scene=dict(xaxis_title="east (m)", yaxis_title="north (m)", zaxis_title="up (m)",
                                  aspectmode="manual", aspectratio=dict(x=1, y=height / span, z=0.25),

@@ -33,20 +33,21 @@ class SequenceAnnotations:
     values: dict[str, np.ndarray]  # FRAME_COLUMNS present, each (N,)
     masks: np.ndarray  # (N, H, W) bool at render size
 
-    def crop_masks(self, resize: int, crop: int) -> np.ndarray:
-        """Distractor masks on the network's input: (N, crop, crop) float32 in [0, 1].
+    def crop_masks(self, resize: int, crop: int, rows: np.ndarray | None = None) -> np.ndarray:
+        """Distractor masks on the network's input: (N, crop, crop) float32 in [0, 1] (``rows``: those frames only).
 
         The same geometry as the test-time images (short side resized to
         ``resize`` with area averaging, then the centre crop), so a value is
         the share of that input pixel the distractors cover.
         """
-        n, h, w = self.masks.shape
+        masks = self.masks if rows is None else self.masks[np.asarray(rows, dtype=np.int64)]
+        n, h, w = masks.shape
         nh, nw = resized_shape(h, w, resize)
         top, left = crop_origin(nh, nw, crop, train=False)
         out = np.empty((n, crop, crop), np.float32)
         interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
         for i in range(n):
-            m = cv2.resize(self.masks[i].astype(np.float32), (nw, nh), interpolation=interp)
+            m = cv2.resize(masks[i].astype(np.float32), (nw, nh), interpolation=interp)
             out[i] = m[top:top + crop, left:left + crop]
         return np.clip(out, 0.0, 1.0)
 

@@ -27,7 +27,7 @@ from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
 from atloc.runs import Run, open_run
 from explain.cache import (SequenceRef, add_run_arguments, cache_key, cached, check_frames, frame_batches,
-                           open_sequence, run_cli, sequence_dir, sequence_features)
+                           open_sequence, run_cli, sequence_dir, sequence_features, split_sequences)
 
 SUMMARY_COLUMNS = ("row_entropy", "row_max", "branch_ratio")
 
@@ -136,7 +136,7 @@ def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = Non
     out = Path(out) if out is not None else opened.dir.path / "explain" / "attention"
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
-    names = seq or [s.name for s in opened.index("test", require_images=False).sequences]
+    names = seq or split_sequences(opened, "test")
     for name in names:
         ref = open_sequence(opened, name)
         table = frame_summaries(ref)

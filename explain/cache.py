@@ -15,6 +15,7 @@ both end with a complete one).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import zipfile
@@ -26,6 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.transforms import ImageNormalizer
 from atloc.errors import AtLocError, DatasetError
@@ -54,6 +56,11 @@ class SequenceRef:
 
     def __len__(self) -> int:
         return len(self.index)
+
+    @functools.cached_property
+    def dataset(self) -> PoseDataset:
+        """The test-time samples (centre crops) of the sequence, opened once (the image store checks every file)."""
+        return self.run.dataset(self.index, progress=False)
 
 
 def known_sequences(run: Run) -> list[str]:
@@ -98,15 +105,18 @@ def cache_key(ref: SequenceRef, **more) -> dict:
             "precision": PRECISION, **more}
 
 
-def read_cached(path: Path, key: dict) -> dict[str, np.ndarray] | None:
-    """The arrays of ``path`` if it exists and was computed for ``key``, else None (also for a damaged file)."""
+def read_cached(path: Path, key: dict, arrays: bool = True) -> dict[str, np.ndarray] | None:
+    """The arrays of ``path`` if it exists and was computed for ``key``, else None (also for a damaged file).
+
+    ``arrays=False`` reads the key alone and returns {} for a match (is the result there?).
+    """
     if not path.is_file():
         return None
     try:
         with np.load(path, allow_pickle=False) as data:
             if json.loads(str(data["key"])) != key:
                 return None
-            return {k: data[k] for k in data.files if k != "key"}
+            return {k: data[k] for k in data.files if k != "key"} if arrays else {}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:  # a damaged or foreign file: recompute
         log.warning("%s: unreadable cache file (%s); recomputing", path, exc)
         return None
@@ -140,7 +150,7 @@ def frame_batches(ref: SequenceRef, batch_size: int = 64, frames: np.ndarray | N
     """
     if batch_size < 1:
         raise AtLocError(f"batch size {batch_size}: must be at least 1")
-    dataset = ref.run.dataset(ref.index, progress=progress)
+    dataset = ref.dataset
     normalise = ImageNormalizer(ref.run.stats.image)
     rows = np.arange(len(dataset)) if frames is None else np.asarray(frames, dtype=np.int64)
     for start in tqdm(range(0, len(rows), batch_size), disable=not progress, desc=desc or ref.label,
@@ -235,14 +245,7 @@ def sequence_features(run: Run, seq: str | SequenceRef, overwrite: bool = False,
 def is_cached(run: Run, seq: str) -> bool:
     """Whether the forward pass of ``seq`` for the run's checkpoint is cached (so reading it costs no compute)."""
     ref = open_sequence(run, seq)
-    path = sequence_dir(ref) / "features.npz"
-    if not path.is_file():
-        return False
-    try:
-        with np.load(path, allow_pickle=False) as data:  # reads the key alone, not the arrays
-            return json.loads(str(data["key"])) == cache_key(ref, kind="features")
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        return False
+    return read_cached(sequence_dir(ref) / "features.npz", cache_key(ref, kind="features"), arrays=False) is not None
 
 
 def split_sequences(run: Run, split: str) -> list[str]:

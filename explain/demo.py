@@ -18,15 +18,15 @@ import logging
 import time
 from pathlib import Path
 
+from atloc.demo import EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
 from explain.cache import open_runs, run_cli, sequence_features, split_sequences
 
 log = logging.getLogger(__name__)
 
-MODELS = ("atloc", "atloc-basic")
-SALIENCY_SEQUENCES = ("LOOP1", "LOOP2", "PROBE_STATIC")
-ATTENTION_SEQUENCES = ("LOOP1", "LOOP2", "PROBE_STATIC", "PROBE_LIGHT")
+#: What the demo's plan counts (atloc.demo): the forward passes of EXPLAIN_SEQUENCES, the saliency of SALIENCY_SEQUENCES.
+ATTENTION_SEQUENCES = EXPLAIN_SEQUENCES
 PROFILE_SEQUENCES = ("LOOP1", "PROBE_STATIC")
 
 

@@ -62,22 +62,23 @@ def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target
                    min_area: float = MIN_AREA, progress: bool = False) -> pd.DataFrame | None:
     """Per frame of ``seq``: the distractor area and, per run, the saliency share and ratio; None without masks."""
     labels = run_labels(runs)
+    refs = [open_sequence(run, seq) for run in runs]
+    for run, ref in zip(runs[1:], refs[1:]):
+        if len(ref) != len(refs[0]):
+            raise AtLocError(f"{seq}: {len(ref)} frames in {run.dir.path}, {len(refs[0])} in {runs[0].dir.path}; "
+                             f"compare runs of one dataset")
+    notes = sequence_annotations(refs[0])  # the dataset's masks, read once (each run crops them its own way)
+    if notes is None:
+        log.info(no_annotations_message(refs[0]))
+        return None
     table = None
-    for run, label in zip(runs, labels):
-        ref = open_sequence(run, seq)
-        notes = sequence_annotations(ref)
-        if notes is None:
-            log.info(no_annotations_message(ref))
-            return None
+    for run, label, ref in zip(runs, labels, refs):
         masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)
         maps = sequence_saliency(ref, method, target, progress=progress)
         share, area = distractor_share(maps, masks)
         if table is None:
             table = pd.DataFrame({"sequence": ref.label, "frame": np.arange(len(ref)),
                                   "frame_id": ref.index.sequences[0].frame_ids, "distractor_area": area})
-        elif len(table) != len(ref):
-            raise AtLocError(f"{seq}: {len(ref)} frames in {run.dir.path}, {len(table)} in {runs[0].dir.path}; "
-                             f"compare runs of one dataset")
         table[f"share_{label}"] = share
         table[f"ratio_{label}"] = share_ratio(share, area, min_area)
     return table

@@ -115,9 +115,7 @@ def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: s
 
     ``truth`` (B, 6): normalised ground truth, needed by ``pose_error``.
     """
-    if method not in METHODS:
-        raise AtLocError(f"method {method!r} does not exist; methods: {', '.join(METHODS)}")
-    target_values(torch.zeros(1, 6), target, torch.zeros(1, 6))  # an unknown target fails before any work
+    check_choice(method, target)  # before any work
     model.eval()
     x = images.detach().float().clone().requires_grad_(True)
 
@@ -167,7 +165,7 @@ def check_choice(method: str, target: str) -> None:
 def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: np.ndarray, batch_size: int,
                               options: MethodOptions, progress: bool) -> dict[str, np.ndarray]:
     model = ref.run.model
-    truth_all = ref.run.dataset(ref.index, progress=False).targets
+    truth_all = ref.dataset.targets
     maps = []
     for chunk, _, x in frame_batches(ref, batch_size, rows, progress, desc=f"{method} {target} {ref.label}"):
         maps.append(saliency_maps(model, x, method, target, truth_all[chunk], options).half().numpy())
@@ -232,8 +230,7 @@ def overlay(images: np.ndarray, maps: np.ndarray, alpha: float = 0.6, colormap: 
 
 def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
     """The test-time crops of the given frames: (N, S, S, 3) uint8 RGB."""
-    dataset = ref.run.dataset(ref.index, progress=False)
-    return np.stack([dataset[int(i)]["image"].numpy() for i in rows])
+    return np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows])
 
 
 def write_video(path: Path, frames: np.ndarray, fps: float = 10.0) -> Path:

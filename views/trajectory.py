@@ -360,15 +360,8 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
     data = run.config.data
     shape = resized_shape(native.height, native.width, data.resize)
     view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size)
-    state: dict = {}
-
-    def dataset():
-        if "dataset" not in state:
-            state["dataset"] = run.dataset(ref.index, progress=False)
-        return state["dataset"]
-
     def images(rows: np.ndarray) -> np.ndarray:
-        ds = dataset()
+        ds = ref.dataset  # opened on first use, once
         return np.stack([ds[int(i)]["image"].numpy() for i in rows]) if len(rows) else \
             np.zeros((0, data.crop_size, data.crop_size, 3), np.uint8)
 
