@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from torch import nn
 
+from atloc.models.attention import ATTENTION_INITS
 from atloc.models.atloc import AtLoc, AtLocPlus, Features, check_image_batch
 from atloc.models.backbone import Pretrained, imagenet_weights_path
 from atloc.models.checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
@@ -17,21 +18,33 @@ MODEL_NAMES: dict[str, str] = {
 }
 
 
-def build_model(name: str, pretrained: Pretrained = "auto", dropout: float = 0.5) -> nn.Module:
+#: The models with an attention block (and so an ``attention_init``).
+ATTENTION_MODELS = ("atloc", "atloc-plus")
+
+
+def build_model(name: str, pretrained: Pretrained = "auto", dropout: float = 0.5,
+                attention_init: str = "paper") -> nn.Module:
     """Build one of ``MODEL_NAMES``.
 
     pretrained: ``"auto"`` loads ImageNet weights from the torch hub cache if
     present, otherwise random init with one warning; ``True`` requires the
     file; ``False`` never looks.
+    attention_init: ``ATTENTION_INITS`` (``atloc``, ``atloc-plus``): ``"paper"``
+    as the release, ``"identity"`` with the block's output projection zeroed.
     """
+    if attention_init not in ATTENTION_INITS:
+        raise ValueError(f"unknown attention_init {attention_init!r}; valid: {', '.join(ATTENTION_INITS)}")
+    if attention_init != "paper" and name not in ATTENTION_MODELS:
+        raise ValueError(f"attention_init {attention_init!r} applies to {', '.join(ATTENTION_MODELS)} only, "
+                         f"not {name!r}")
     if name == "atloc":
-        return AtLoc("attention", pretrained, dropout)
+        return AtLoc("attention", pretrained, dropout, attention_init=attention_init)
     if name == "atloc-basic":
         return AtLoc("none", pretrained, dropout)
     if name == "atloc-lstm":
         return AtLoc("lstm", pretrained, dropout)
     if name == "atloc-plus":
-        return AtLocPlus(pretrained, dropout)
+        return AtLocPlus(pretrained, dropout, attention_init=attention_init)
     raise ValueError(f"unknown model {name!r}; valid: {', '.join(MODEL_NAMES)}")
 
 
@@ -45,6 +58,7 @@ def model_name_of(model: nn.Module) -> str:
 
 
 __all__ = [
-    "AtLoc", "AtLocPlus", "Features", "MODEL_NAMES", "OriginalCheckpoint", "build_model", "check_image_batch",
+    "ATTENTION_INITS", "ATTENTION_MODELS", "AtLoc", "AtLocPlus", "Features", "MODEL_NAMES", "OriginalCheckpoint",
+    "build_model", "check_image_batch",
     "imagenet_weights_path", "infer_model_name", "load_original_checkpoint", "model_name_of",
 ]

@@ -7,7 +7,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from atloc.models.attention import AttentionBlock
+from atloc.models.attention import ATTENTION_INITS, AttentionBlock
 from atloc.models.backbone import Pretrained, build_resnet34, encoder_trunk
 from atloc.models.lstm import FourDirectionalLSTM
 
@@ -52,10 +52,15 @@ class AtLoc(nn.Module):
     """
 
     def __init__(self, head: str = "attention", pretrained: Pretrained = "auto", dropout: float = 0.5,
-                 feat_dim: int = FEAT_DIM):
+                 feat_dim: int = FEAT_DIM, attention_init: str = "paper"):
         super().__init__()
         if head not in ("attention", "lstm", "none"):
             raise ValueError(f"head must be 'attention', 'lstm' or 'none', got {head!r}")
+        if attention_init not in ATTENTION_INITS:
+            raise ValueError(f"attention_init must be one of {', '.join(ATTENTION_INITS)}, got {attention_init!r}")
+        if attention_init != "paper" and head != "attention":
+            raise ValueError(f"attention_init {attention_init!r} applies to the attention head only, not {head!r}")
+        self.attention_init = attention_init
         self.head = head
         resnet, self.pretrained = build_resnet34(pretrained)
         self.feature_extractor = encoder_trunk(resnet, feat_dim)
@@ -77,6 +82,8 @@ class AtLoc(nn.Module):
                 nn.init.kaiming_normal_(m.weight)
                 if m.bias is not None:
                     nn.init.zeros_(m.bias)
+        if head == "attention" and attention_init == "identity":
+            self.att.zero_output()
 
     def forward_features(self, x: torch.Tensor) -> Features:
         """(B, 3, H, W) -> Features(encoder (B, 2048), attended (B, D), attention (B, 256, 256) | None)."""
@@ -117,9 +124,11 @@ class AtLocPlus(nn.Module):
     under ``atlocplus.*``, as in the original release.
     """
 
-    def __init__(self, pretrained: Pretrained = "auto", dropout: float = 0.5, feat_dim: int = FEAT_DIM):
+    def __init__(self, pretrained: Pretrained = "auto", dropout: float = 0.5, feat_dim: int = FEAT_DIM,
+                 attention_init: str = "paper"):
         super().__init__()
-        self.atlocplus = AtLoc("attention", pretrained=pretrained, dropout=dropout, feat_dim=feat_dim)
+        self.atlocplus = AtLoc("attention", pretrained=pretrained, dropout=dropout, feat_dim=feat_dim,
+                               attention_init=attention_init)
 
     @property
     def pretrained(self) -> bool:
@@ -138,6 +147,11 @@ class AtLocPlus(nn.Module):
         f = self.atlocplus.forward_features(frames)
         att = None if f.attention is None else f.attention.reshape(*lead, *f.attention.shape[1:])
         return Features(f.encoder.reshape(*lead, -1), f.attended.reshape(*lead, -1), att)
+
+    def pose_from_features(self, attended: torch.Tensor) -> torch.Tensor:
+        """(..., D) -> (..., 6): the shared network's heads on features of any leading shape."""
+        lead = attended.shape[:-1]
+        return self.atlocplus.pose_from_features(attended.reshape(-1, attended.shape[-1])).reshape(*lead, 6)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, T, 3, H, W) -> (B, T, 6), or (B, 3, H, W) -> (B, 6)."""

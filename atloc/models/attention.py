@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
+
+
+#: How the block starts: ``paper`` as the AtLoc release (its W initialised like every layer: kaiming-normal from
+#: random init, PyTorch's default with ImageNet weights); ``identity`` as the non-local networks paper
+#: (Wang et al., CVPR 2018, §4.1): W (weight and bias) zero, so the block passes its input through unchanged.
+ATTENTION_INITS = ("paper", "identity")
 
 
 class AttentionBlock(nn.Module):
@@ -29,6 +36,11 @@ class AttentionBlock(nn.Module):
         self.phi = nn.Linear(in_channels, inner)
         self.W = nn.Linear(inner, in_channels)
 
+    def zero_output(self) -> None:
+        """Zero the output projection W (weight and bias): the block is then the identity, W(y) + x = x."""
+        nn.init.zeros_(self.W.weight)
+        nn.init.zeros_(self.W.bias)
+
     def forward_with_attention(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, C) -> attended feature (B, C), attention matrix (B, C/n, C/n) (rows sum to 1)."""
         g = self.g(x).unsqueeze(-1)  # (B, C/n, 1)
@@ -42,6 +54,9 @@ class AttentionBlock(nn.Module):
         """(B, C) -> (B, C)."""
         return self.forward_with_attention(x)[0]
 
+
+#: The per-frame summaries ``attention_statistics`` returns.
+ATTENTION_SUMMARIES = ("row_entropy", "row_max", "branch_ratio")
 
 #: ln 256: the entropy of a uniform row of the 256x256 attention (nats).
 UNIFORM_ROW_ENTROPY = math.log(256)
@@ -66,3 +81,8 @@ def attention_statistics(attention: torch.Tensor, encoder: torch.Tensor, attende
     x = encoder.double()
     branch = (attended.double() - x).norm(dim=1) / x.norm(dim=1).clamp_min(1e-12)
     return {"row_entropy": entropy, "row_max": row_max, "branch_ratio": branch}
+
+
+def mean_statistics(stats: dict[str, torch.Tensor | np.ndarray]) -> dict[str, float]:
+    """Means over frames of ``attention_statistics``'s summaries, as floats (the training diagnostics)."""
+    return {k: float(np.asarray(stats[k], dtype=np.float64).mean()) for k in ATTENTION_SUMMARIES}

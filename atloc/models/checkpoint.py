@@ -71,10 +71,14 @@ def _strip_prefix(state: dict, prefix: str = "module.") -> dict:
     return state
 
 
-def load_original_checkpoint(path: str | Path, name: str | None = None) -> OriginalCheckpoint:
+def load_original_checkpoint(path: str | Path, name: str | None = None,
+                             attention_init: str = "paper") -> OriginalCheckpoint:
     """Build the model a checkpoint of the original release holds and load its weights.
 
     name: the expected model (``MODEL_NAMES``); by default inferred from the keys.
+    attention_init: how the run that wrote the weights started its attention
+    (``ATTENTION_INITS``); the weights replace the init, so this only records
+    it on the model (``model.attention_init``) and is checked against the model.
     Raises CheckpointError naming the file when it is unreadable, holds no
     ``model_state_dict`` or does not fit the model.
     """
@@ -93,7 +97,10 @@ def load_original_checkpoint(path: str | Path, name: str | None = None) -> Origi
         raise CheckpointError(f"{path}: {exc}") from None
     if name is not None and name != found:
         raise CheckpointError(f"{path}: holds a {found!r} model, not {name!r}")
-    model = build_model(found, pretrained=False)
+    try:
+        model = build_model(found, pretrained=False, attention_init=attention_init)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as exc:

@@ -82,6 +82,9 @@ class TrainConfig:
         default="auto", metadata={"help": "auto: bf16 where the CPU/GPU runs it fast"})
     seed: int = field(default=0, metadata={"help": "seed of every random number generator"})
     dropout: float = field(default=0.5, metadata={"help": "dropout on the attended feature"})
+    attention_init: Literal["paper", "identity"] = field(default="paper", metadata={
+        "help": "atloc, atloc-plus: paper (the release's init) or identity (the attention's output projection W "
+                "zeroed, so the block starts as the identity, as in the non-local networks paper)"})
     beta: float = field(default=0.0, metadata={"help": "initial translation loss weight"})
     gamma: float = field(default=-3.0, metadata={"help": "initial rotation loss weight"})
     relative: Literal["difference", "pose"] = field(
@@ -110,6 +113,9 @@ class TrainConfig:
         _check("--beta", self.beta, _finite(self.beta), "a finite number")
         _check("--gamma", self.gamma, _finite(self.gamma), "a finite number")
         _check("--val-every", self.val_every, isinstance(self.val_every, int) and self.val_every >= 1, "at least 1")
+        if self.attention_init != "paper" and self.model not in ("atloc", "atloc-plus"):
+            raise AtLocError(f"--attention-init {self.attention_init}: applies to atloc and atloc-plus only "
+                             f"(--model {self.model} has no attention block)")
         if self.max_minutes is not None:
             _check("--max-minutes", self.max_minutes, _finite(self.max_minutes) and self.max_minutes > 0,
                    "a positive number")
