@@ -25,21 +25,49 @@ from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
 from atloc.fileio import atomic_path, write_json_atomic
+from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
 
 
-@torch.no_grad()
 def predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
             device: torch.device, progress: bool = False, desc: str = "predicting") -> np.ndarray:
     """Network outputs for every sample of ``loader``, in order. -> (N, 6) float32, normalised units."""
+    return _predict(model, loader, normalizer, precision, device, progress, desc, attention=False)[0]
+
+
+def predict_with_attention(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
+                           device: torch.device, progress: bool = False, desc: str = "predicting"
+                           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Outputs (N, 6) as ``predict`` and, from the same forward pass, the attention's per-frame summaries
+    (``attention_statistics``: row_entropy, row_max, branch_ratio, each (N,) float64).
+
+    Raises ValueError for a model without an attention block.
+    """
+    return _predict(model, loader, normalizer, precision, device, progress, desc, attention=True)
+
+
+@torch.no_grad()
+def _predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
+             device: torch.device, progress: bool, desc: str, attention: bool
+             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     was_training = model.training
     model.eval()
-    out = []
+    out, stats = [], []
     for batch in tqdm(loader, disable=not progress, desc=desc, unit="batch", leave=False):
         x = normalizer(batch["image"].to(device, non_blocking=True))
         with autocast(precision, device):
-            out.append(model(x).float().cpu())
+            if not attention:
+                out.append(model(x).float().cpu())
+                continue
+            f = model.forward_features(x)
+            if f.attention is None:
+                raise ValueError(f"{type(model).__name__} ({getattr(model, 'head', '')}) has no attention block")
+            out.append(model.pose_from_features(f.attended).float().cpu())
+        stats.append({k: v.cpu() for k, v in attention_statistics(f.attention, f.encoder, f.attended).items()})
     model.train(was_training)
-    return torch.cat(out).numpy() if out else np.zeros((0, 6), np.float32)
+    outputs = torch.cat(out).numpy() if out else np.zeros((0, 6), np.float32)
+    summaries = {k: torch.cat([s[k] for s in stats]).numpy() for k in ATTENTION_SUMMARIES} if stats else \
+        {k: np.zeros(0) for k in ATTENTION_SUMMARIES} if attention else {}
+    return outputs, summaries
 
 
 @dataclass

@@ -19,15 +19,16 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+from torch.utils.data import DataLoader, DistributedSampler, RandomSampler, Subset
 from tqdm import tqdm
 
 from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast, resolve_precision
 from atloc.errors import AtLocError
-from atloc.evaluate import FramePoses, predict, summarize_errors
+from atloc.evaluate import FramePoses, predict, predict_with_attention, summarize_errors
 from atloc.losses import LossTerms, build_criterion
-from atloc.models import build_model
+from atloc.models import ATTENTION_MODELS, build_model
+from atloc.models.attention import mean_statistics
 from atloc.runs.checkpoint import inference_payload, load_checkpoint, save_checkpoint
 from atloc.runs.config import TrainConfig
 from atloc.runs.data import (compute_run_stats, eval_loader, image_store, make_dataset, resolve_dataset,
@@ -36,6 +37,9 @@ from atloc.runs.layout import RunDir, RunStats
 from atloc.train.distributed import DistEnv, init_distributed, shutdown
 
 log = logging.getLogger(__name__)
+
+#: Without validation frames, the attention diagnostics are read on this many training frames (test-time crop).
+DIAGNOSTIC_FRAMES = 128
 
 
 class TrainingError(AtLocError):
@@ -148,7 +152,8 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     steps_per_epoch = max(1, len(train_set) // (per_rank_batch * env.world_size))
 
     pretrained = {"auto": "auto", "on": True, "off": False}[cfg.pretrained]
-    model = build_model(cfg.model, pretrained=pretrained, dropout=cfg.dropout).to(device)
+    model = build_model(cfg.model, pretrained=pretrained, dropout=cfg.dropout,
+                        attention_init=cfg.attention_init).to(device)
     model = model.to(memory_format=torch.channels_last)
     criterion = build_criterion(cfg.model, beta=cfg.beta, gamma=cfg.gamma,
                                 **({"relative": cfg.relative, "t_std": stats.pose.t_std} if tuples else {}))
@@ -183,6 +188,20 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
         log.info("training %s on %d frames (validation: %s, %d frames) with %s, %d process(es), %s", cfg.model,
                  len(train_set), validation_source(cfg), len(val_set) if val_set is not None else 0, precision,
                  env.world_size, device)
+
+    # the attention diagnostics: on the validation frames at each validation, else every epoch on a fixed
+    # spread of training frames (the demo and the studies hold none out)
+    diagnostics = None
+    if env.is_main and cfg.model in ATTENTION_MODELS and val_set is None:
+        plain = make_dataset(train_index, train_store, stats, cfg.data, train=False)
+        rows = np.unique(np.linspace(0, len(plain) - 1, min(DIAGNOSTIC_FRAMES, len(plain))).round().astype(int))
+        diagnostics = (eval_loader(Subset(plain, rows.tolist()), per_rank_batch, cfg.data.workers),
+                       f"{len(rows)} training frames")
+    elif env.is_main and cfg.model in ATTENTION_MODELS:
+        diagnostics = (eval_loader(val_set, per_rank_batch, cfg.data.workers), "validation")
+    attention_start = None
+    if diagnostics is not None and start_epoch == 0:  # step 0: how the init starts
+        attention_start = _attention_row(model, *diagnostics, normalizer, precision, device)[1]
 
     row: dict = {}
     for epoch in range(start_epoch, cfg.optim.epochs):
@@ -239,12 +258,19 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
         if out_of_time and not last_epoch:
             row["stopped"] = "max_minutes"
         if env.is_main:
+            if attention_start is not None:
+                row["attention_start"], attention_start = attention_start, None
             if validate:
-                outputs = predict(model, eval_loader(val_set, per_rank_batch, cfg.data.workers), normalizer,
-                                  precision, device)
+                if diagnostics is not None:
+                    outputs, row["attention"] = _attention_row(model, *diagnostics, normalizer, precision, device)
+                else:
+                    outputs = predict(model, eval_loader(val_set, per_rank_batch, cfg.data.workers), normalizer,
+                                      precision, device)
                 poses = FramePoses.from_outputs(outputs, val_index, stats.pose)
                 row["val"] = {**summarize_errors(poses.t_error_m, poses.r_error_deg),
                               "source": validation_source(cfg)}
+            elif diagnostics is not None and val_set is None:
+                row["attention"] = _attention_row(model, *diagnostics, normalizer, precision, device)[1]
             row["wall_s"] = time.perf_counter() - start_wall
             improved = validate and row["val"]["median_t_m"] < best
             if improved:
@@ -267,10 +293,20 @@ def _train(cfg: TrainConfig, env: DistEnv) -> dict:
     return row
 
 
+def _attention_row(model: nn.Module, loader: DataLoader, source: str, normalizer: ImageNormalizer, precision: str,
+                   device: torch.device) -> tuple[np.ndarray, dict]:
+    """Outputs of ``loader``'s frames and the metrics row's ``attention`` entry (mean summaries over them)."""
+    outputs, stats = predict_with_attention(model, loader, normalizer, precision, device)
+    return outputs, {**mean_statistics(stats), "frames": len(outputs), "source": source}
+
+
 def _summary_line(row: dict, epochs: int) -> str:
     s = (f"epoch {row['epoch']}/{epochs}  loss {row['loss']:.4f}  t {row['t_abs']:.4f}  q {row['q_abs']:.4f}  "
          f"beta {row['beta']:.2f} gamma {row['gamma']:.2f}  {row['images_per_s']:.0f} img/s  {row['epoch_s']:.0f} s")
     if "val" in row:
         v = row["val"]
         s += f"  val median {v['median_t_m']:.2f} m {v['median_r_deg']:.1f}°  mean {v['mean_t_m']:.2f} m"
+    if "attention" in row:
+        a = row["attention"]
+        s += f"  attention entropy {a['row_entropy']:.2f} row max {a['row_max']:.3f} |W(y)|/|x| {a['branch_ratio']:.3f}"
     return s
