@@ -13,7 +13,8 @@ import streamlit as st
 
 from app.runs import OpenedRun
 from atloc.errors import AtLocError
-from explain import attention, embeddings, feature_distance, neighbours, saliency
+from atloc.models.attention import UNIFORM_ROW_ENTROPY
+from explain import attention, curves, embeddings, feature_distance, neighbours, saliency
 from explain.annotations import sequence_annotations
 from explain.cache import is_cached, known_sequences, open_sequence, run_labels, sequence_features, split_sequences
 from explain.distractors import distractor_share
@@ -59,10 +60,9 @@ def runs_view(folder: Path, names: list[str]) -> None:
     """Paper-style tables across runs and sequences (from ``atloc eval``'s metrics.json) and training curves."""
     st.header("Runs")
     st.caption("How accurate is each run, per sequence, against always predicting the training mean?")
-    rows, curves = [], []
+    rows = []
     for name in names:
-        run_dir = Path(folder) / name
-        metrics = run_dir / "metrics.json"
+        metrics = Path(folder) / name / "metrics.json"
         if metrics.is_file():
             data = json.loads(metrics.read_text())
             for seq, m in {**data.get("sequences", {}), "overall": data.get("overall", {})}.items():
@@ -71,26 +71,40 @@ def runs_view(folder: Path, names: list[str]) -> None:
                                  "median t (m)": m["median_t_m"], "median R (deg)": m["median_r_deg"],
                                  "mean t (m)": m["mean_t_m"], "mean R (deg)": m["mean_r_deg"],
                                  "baseline median t (m)": m.get("baseline_median_t_m")})
-        log = run_dir / "metrics.jsonl"
-        if log.is_file():
-            for line in log.read_text().splitlines():
-                r = json.loads(line)
-                curves.append({"run": name, "epoch": r.get("epoch"), "loss": r.get("loss"),
-                               "val median t (m)": r.get("val_median_t_m")})
     if rows:
         st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
     else:
         st.info("No run has been evaluated yet: `atloc eval RUN` writes the numbers this table shows.")
-    if curves:
-        frame = pd.DataFrame(curves)
-        st.subheader("Training curves")
-        chart = alt.Chart(frame).mark_line(point=True).encode(x="epoch:Q", y=alt.Y("loss:Q", title="training loss"),
-                                                             color="run:N", tooltip=["run", "epoch", "loss"])
-        st.altair_chart(chart, width="stretch")
-        if frame["val median t (m)"].notna().any():
-            val = frame.dropna(subset=["val median t (m)"])
-            st.altair_chart(alt.Chart(val).mark_line(point=True).encode(
-                x="epoch:Q", y="val median t (m):Q", color="run:N"), width="stretch")
+    frame = curves.training_curves({name: Path(folder) / name for name in names})
+    if frame.empty:
+        return
+    st.subheader("Training curves")
+
+    def chart(column: str, title: str, data: pd.DataFrame, rule: float | None = None):
+        part = data.dropna(subset=[column])
+        lines = alt.Chart(part).mark_line(point=True).encode(
+            x="epoch:Q", y=alt.Y(f"{column}:Q", title=title), color="run:N", tooltip=["run", "epoch", column])
+        if rule is not None:
+            lines += alt.Chart(pd.DataFrame({"y": [rule]})).mark_rule(strokeDash=[4, 4]).encode(y="y:Q")
+        st.altair_chart(lines, width="stretch")
+
+    left, right = st.columns(2)
+    with left:
+        chart("loss", "training loss", frame)
+    if frame["val_median_t_m"].notna().any():
+        with right:
+            chart("val_median_t_m", "validation median position error (m)", frame)
+    if frame["row_entropy"].notna().any():
+        st.caption("Attention diagnostics (epoch 0: as initialised). A uniform row has entropy ln 256 = "
+                   f"{UNIFORM_ROW_ENTROPY:.2f} nats (dashed), a one-hot row 0; |W(y)| / |x| is how much the "
+                   "block changes the feature.")
+        cols = st.columns(3)
+        for col, (column, title, rule) in zip(cols, (
+                ("row_entropy", "mean row entropy (nats)", UNIFORM_ROW_ENTROPY),
+                ("row_max", "mean largest weight per row", None),
+                ("branch_ratio", "|W(y)| / |x|", None))):
+            with col:
+                chart(column, title, frame, rule)
 
 
 # ---------------------------------------------------------------------------------------------- Frames

@@ -35,7 +35,9 @@ def test_runs_view_opens_on_the_demo_runs_with_tables_and_curves(app_test):
     table = at.dataframe[0].value
     assert set(table["run"]) == {"demo/atloc", "demo/atloc-basic"}
     assert {"LOOP1", "LOOP2", "overall"} <= set(table["sequence"])
-    assert "vega_lite_chart" in _types(at)  # the training curves
+    # the training curves: loss, validation error and the three attention diagnostics
+    assert _types(at).count("vega_lite_chart") == 5
+    assert any("Attention diagnostics" in c.value for c in at.caption)
     assert at.sidebar.selectbox(key="run").value == "demo/atloc"
     assert at.sidebar.selectbox(key="run2").value == "demo/atloc-basic"
 
