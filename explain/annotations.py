@@ -23,7 +23,7 @@ from explain.cache import SequenceRef
 log = logging.getLogger(__name__)
 
 #: Per-frame annotation values the analyses tabulate (those a scene has).
-FRAME_COLUMNS = ("distractor_fraction", "distractor_count", "light_level", "glare_strength", "daylight")
+FRAME_COLUMNS = ("distractor_fraction", "distractor_count", "light_level", "exposure", "glare_strength", "daylight")
 
 
 @dataclass

@@ -214,29 +214,40 @@ def route_position(points: np.ndarray, path: np.ndarray, closed: bool | None = N
 # ---------------------------------------------------------------- the numbers
 
 
-def retrieval_errors(query: np.ndarray, reference: np.ndarray, t_query: np.ndarray, q_query: np.ndarray,
-                     t_reference: np.ndarray, q_reference: np.ndarray, query_groups: np.ndarray | None = None,
-                     reference_groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Localisation by feature retrieval: each query frame takes the pose of the reference frame nearest in feature.
+def nearest_reference(query: np.ndarray, reference: np.ndarray, k: int = 1, query_groups: np.ndarray | None = None,
+                      reference_groups: np.ndarray | None = None) -> np.ndarray:
+    """For each query feature, the ``k`` reference features nearest to it (L2), nearest first.
 
-    query (N, D), reference (M, D) features; poses t (., 3) metres and q (., 4).
-    With groups (N,), (M,) (e.g. sequence ids), a query frame is matched
-    only to reference frames of other groups (pass the same set twice with
-    its sequences as groups: a frame never finds itself or its own sequence).
-    Returns (index into the reference (N,), position error m (N,), rotation error deg (N,)).
+    query (N, D), reference (M, D). With groups (N,), (M,) (e.g. sequence
+    ids), a query frame is matched only to reference frames of other groups
+    (pass the same set twice with its sequences as groups: a frame never
+    finds itself or its own sequence). Returns indices into the reference (N, k).
     """
     query, reference = np.asarray(query), np.asarray(reference)
-    index = np.empty(len(query), dtype=np.int64)
+    index = np.empty((len(query), k), dtype=np.int64)
     if query_groups is None or reference_groups is None:
         blocks = [(np.arange(len(query)), np.arange(len(reference)))]
     else:
         blocks = [(np.flatnonzero(query_groups == g), np.flatnonzero(reference_groups != g))
                   for g in np.unique(query_groups)]
     for rows, candidates in blocks:
-        if len(candidates) == 0:
-            raise AtLocError("retrieval: no reference frame outside the query's own sequence")
-        nn = NearestNeighbors(n_neighbors=1).fit(reference[candidates])
-        index[rows] = candidates[nn.kneighbors(query[rows], return_distance=False)[:, 0]]
+        if len(candidates) < k:
+            raise AtLocError(f"retrieval: {len(candidates)} reference frames outside the query's own sequence, "
+                             f"fewer than k = {k}")
+        nn = NearestNeighbors(n_neighbors=k).fit(reference[candidates])
+        index[rows] = candidates[nn.kneighbors(query[rows], return_distance=False)]
+    return index
+
+
+def retrieval_errors(query: np.ndarray, reference: np.ndarray, t_query: np.ndarray, q_query: np.ndarray,
+                     t_reference: np.ndarray, q_reference: np.ndarray, query_groups: np.ndarray | None = None,
+                     reference_groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Localisation by feature retrieval: each query frame takes the pose of the reference frame nearest in feature.
+
+    Features and groups as ``nearest_reference``; poses t (., 3) metres and q (., 4).
+    Returns (index into the reference (N,), position error m (N,), rotation error deg (N,)).
+    """
+    index = nearest_reference(query, reference, 1, query_groups, reference_groups)[:, 0]
     t_error = np.linalg.norm(np.asarray(t_query) - np.asarray(t_reference)[index], axis=1)
     r_error = rotation_error_deg(np.asarray(q_query, dtype=np.float64), np.asarray(q_reference, np.float64)[index])
     return index, t_error, np.asarray(r_error)
