@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo import MODELS, TARGET_RATIO, TEST_SEQUENCES, DemoConfig, ensure_scenes
+from atloc.demo import MODELS, TARGET_RATIO, TEST_SEQUENCES, DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
 from atloc.fileio import atomic_path, write_json_atomic
@@ -29,7 +29,6 @@ from atloc.runs import RunDir
 def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: list[str],
          precision: str = "auto") -> dict:
     from atloc.device import cpu_model
-    from atloc.train.loop import train
 
     ensure_scenes(DemoConfig(data=data, indoor=False))
     rows = []
@@ -40,11 +39,8 @@ def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: lis
                 cfg = train_config(demo, model, epochs=e)
                 cfg.out = out / f"{model}-e{e}-s{seed}"
                 run = RunDir(cfg.out)
+                ensure_trained(cfg)
                 log_rows = run.read_metrics_log()
-                if not (log_rows and log_rows[-1]["epoch"] >= e):
-                    cfg.resume = run.last.is_file()
-                    train(cfg)
-                    log_rows = run.read_metrics_log()
                 metrics = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
                                        progress=False)
                 o = metrics["overall"]

@@ -100,6 +100,24 @@ def _trained(run: RunDir) -> TrainConfig | None:
     return cfg if rows and (rows[-1]["epoch"] >= cfg.optim.epochs or "stopped" in rows[-1]) else None
 
 
+def ensure_trained(cfg: TrainConfig, progress: bool | None = None) -> bool:
+    """Train ``cfg`` into ``cfg.out`` unless that run already finished; an interrupted run is resumed with its
+    own configuration. Returns whether anything was trained (the demo and the studies reuse finished runs)."""
+    from atloc.train.loop import train
+
+    run = RunDir(cfg.out)
+    if _trained(run) is not None:
+        log.info("%s: already trained", run.path)
+        return False
+    if run.last.is_file():
+        cfg = TrainConfig.load(run.config)
+        cfg.resume = True
+    if progress is not None:
+        cfg.progress = progress
+    train(cfg)
+    return True
+
+
 #: What the explain step passes forward per model besides the test frames (train split and the probes), and
 #: the sequences whose saliency it computes.
 EXPLAIN_SEQUENCES = ["LOOP1", "LOOP2", "PROBE_STATIC", "PROBE_LIGHT"]
@@ -148,7 +166,6 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     ``out`` and returns what it wrote by analysis (``explain.demo.build``).
     """
     from atloc.device import cpu_model, cpu_speed_flags
-    from atloc.train.loop import train
 
     cfg.validate()
     start = time.perf_counter()
@@ -164,16 +181,8 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     results, trained = {}, {}
     for model, run in runs.items():
         t0 = time.perf_counter()
-        done = _trained(run)
-        if done is not None:
-            log.info("%s: already trained in %s, re-evaluating", model, run.path)
-        else:
-            if run.last.is_file():  # interrupted: continue with the run's own config
-                tcfg = TrainConfig.load(run.config)
-                tcfg.resume, tcfg.progress = True, cfg.progress
-            else:
-                tcfg = train_config(cfg, model, epochs=plan.epochs, precision=plan.precision)
-            train(tcfg)
+        if _trained(run) is None:
+            ensure_trained(train_config(cfg, model, epochs=plan.epochs, precision=plan.precision), cfg.progress)
         timings[f"{model}_train_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         results[model] = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
