@@ -103,8 +103,7 @@ def bin_errors(values: np.ndarray, errors: dict[str, dict[str, np.ndarray]], con
     """
     values = np.asarray(values, np.float64)
     edges = bin_edges(values, condition)
-    which = np.digitize(values, edges) - 1  # bin k holds edges[k] <= v < edges[k + 1]
-    which[~np.isfinite(values)] = -1
+    which = np.digitize(values, edges) - 1  # bin k holds edges[k] <= v < edges[k + 1]; NaN lands past the last
     rows = []
     for k in range(len(edges) - 1):
         in_bin = which == k

@@ -57,6 +57,17 @@ MUTATIONS = {
     "video-no-bgr": ("explain/saliency.py", "writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))", "writer.write(frame)", "tests/explain/test_saliency.py -k video"),
     # (the digest and the target are in a cache file's path and in its key: removing either alone changes nothing)
     "saliency-path-no-target": ("explain/saliency.py", 'path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"', 'path = sequence_dir(ref) / f"saliency_{method}.npz"', "tests/explain/test_saliency.py -k cached"),
+    # issue 13: the attention's init, the training diagnostics, robustness bins, retrieval, curves
+    "identity-init-ignored": ("atloc/models/atloc.py", "            self.att.zero_output()\n", "            pass\n", "tests/atloc/test_attention_init.py"),
+    "identity-keeps-weight": ("atloc/models/attention.py", "        nn.init.zeros_(self.W.weight)\n", "", "tests/atloc/test_attention_init.py -k exactly"),
+    "open-run-forgets-init": ("atloc/runs/open.py", ", attention_init=cfg.attention_init)", ")", "tests/atloc/train/test_attention_diagnostics.py -k resumed"),
+    "diagnostics-wrong-branch": ("atloc/evaluate.py", "attention_statistics(f.attention, f.encoder, f.attended).items()", "attention_statistics(f.attention, f.attended, f.attended).items()", "tests/atloc/train/test_attention_diagnostics.py"),
+    "diagnostics-start-every-epoch": ("atloc/train/loop.py", 'row["attention_start"], attention_start = attention_start, None', 'row["attention_start"] = attention_start', "tests/atloc/train/test_attention_diagnostics.py -k validation_rows"),
+    "robustness-right-closed": ("explain/robustness.py", "which = np.digitize(values, edges) - 1", "which = np.digitize(values, edges, right=True) - 1", "tests/explain/test_robustness.py -k toy"),
+    "speed-per-frame": ("explain/robustness.py", "        step = np.divide(step, dt, out=np.full_like(step, np.nan), where=dt > 0)\n", "", "tests/explain/test_robustness.py -k speed"),
+    "knn-first-only": ("explain/retrieval.py", "t = np.asarray(t_reference, np.float64)[index].mean(axis=1)", "t = np.asarray(t_reference, np.float64)[index][:, 0]", "tests/explain/test_retrieval.py -k knn_pose"),
+    "nn1-against-prediction": ("explain/retrieval.py", '"nn1_t_m": np.linalg.norm(f.t_true - train.t_true[nn1], axis=1)', '"nn1_t_m": np.linalg.norm(f.t_pred - train.t_true[nn1], axis=1)', "tests/explain/test_retrieval.py -k frame_table"),
+    "curves-no-start": ("explain/curves.py", '        if "attention_start" in r:', '        if False:', "tests/explain/test_curves.py"),
     "features-no-attention-stats": ("explain/cache.py", "            stats = attention_statistics(f.attention, f.encoder, f.attended)", "            stats = attention_statistics(f.attention, f.encoder, f.encoder)", "tests/explain/test_cache.py -k forward_pass"),
     "share-whole-map": ("explain/distractors.py", "    on = (maps * masks).sum(axis=(1, 2))", "    on = maps.sum(axis=(1, 2)) * masks.mean(axis=(1, 2))", "tests/explain/test_distractors_and_attention.py -k share"),
     "crop-masks-uncropped": ("explain/annotations.py", "            out[i] = m[top:top + crop, left:left + crop]", "            out[i] = cv2.resize(m, (crop, crop), interpolation=cv2.INTER_AREA)", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
