@@ -66,7 +66,7 @@ from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.data.undistort import CameraModel
 from atloc.errors import DatasetError, first_line
-from atloc.geometry import euler_zyx_to_matrix, make_pose
+from atloc.data.rigid import euler_zyx_to_matrix, make_pose
 
 log = logging.getLogger(__name__)
 

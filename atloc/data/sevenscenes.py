@@ -30,7 +30,7 @@ from atloc.data.aliases import SEVENSCENES_SPLITS, resolve_sequences
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.errors import DatasetError
-from atloc.geometry import rotation_deviation
+from atloc.data.rigid import rotation_deviation
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 ROTATION_ATOL = 1e-3
