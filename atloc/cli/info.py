@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 
-from atloc.device import environment_info
-
 
 def run(args: argparse.Namespace) -> int:
+    from atloc.device import environment_info
+
     info = environment_info(measure=not args.no_measure)
     if args.json:
         print(json.dumps(info, indent=2))

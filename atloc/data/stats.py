@@ -15,12 +15,12 @@ keeps all three axes (altitude std 1.4 m against 111 m northing).
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from atloc.data.index import DatasetIndex
 from atloc.errors import DatasetError
@@ -74,7 +74,9 @@ class PoseStats:
         return t * std + mean
 
     def _like(self, t: Any) -> tuple[Any, Any]:
-        if isinstance(t, torch.Tensor):
+        # torch is imported by whoever made a tensor; reading pose files (atloc data) never needs it
+        torch = sys.modules.get("torch")
+        if torch is not None and isinstance(t, torch.Tensor):
             dtype = t.dtype if t.is_floating_point() else torch.float32
             return (torch.as_tensor(self.t_mean, dtype=dtype, device=t.device),
                     torch.as_tensor(self.t_std, dtype=dtype, device=t.device))

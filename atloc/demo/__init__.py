@@ -35,7 +35,6 @@ from typing import Literal, Optional
 from atloc.demo.plan import BUDGET_MINUTES, DemoPlan, plan_demo
 from atloc.demo.recipe import RECIPE, train_config
 from atloc.errors import AtLocError
-from atloc.evaluate import evaluate_run, format_table
 from atloc.fileio import write_json_atomic
 from atloc.runs.config import TrainConfig
 from atloc.runs.layout import RunDir
@@ -166,6 +165,7 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     ``out`` and returns what it wrote by analysis (``explain.demo.build``).
     """
     from atloc.device import cpu_model, cpu_speed_flags
+    from atloc.evaluate import evaluate_run, format_table
 
     cfg.validate()
     start = time.perf_counter()

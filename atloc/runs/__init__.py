@@ -11,8 +11,20 @@ all of them use these modules, so reading a run never pulls in the trainer.
 - ``atloc.runs.open``: ``open_run``
 """
 
-from atloc.runs.config import DataConfig, OptimConfig, TrainConfig
-from atloc.runs.layout import RunDir, RunStats
-from atloc.runs.open import Run, open_run
 
-__all__ = ["DataConfig", "OptimConfig", "Run", "RunDir", "RunStats", "TrainConfig", "open_run"]
+from __future__ import annotations
+
+import importlib
+
+#: Public name -> the module defining it; imported on first use, so ``atloc.runs.config`` (which the CLI's
+#: parsers read) does not pull torch in through ``atloc.runs.open``.
+_EXPORTS = {"DataConfig": "config", "OptimConfig": "config", "TrainConfig": "config", "RunDir": "layout",
+            "RunStats": "layout", "Run": "open", "open_run": "open"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"atloc.runs.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'atloc.runs' has no attribute {name!r}")

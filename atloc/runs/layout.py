@@ -21,12 +21,16 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from atloc.data.stats import PoseStats
-from atloc.data.transforms import ImageStats
 from atloc.errors import AtLocError
 from atloc.fileio import write_json_atomic
+
+if TYPE_CHECKING:  # the statistics' modules import torch; the CLI's parsers read this module without it
+    from atloc.data.stats import PoseStats
+    from atloc.data.transforms import ImageStats
 
 
 class RunDir:
@@ -94,6 +98,9 @@ class RunStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RunStats":
+        from atloc.data.stats import PoseStats
+        from atloc.data.transforms import ImageStats
+
         return cls(d["kind"], PoseStats.from_dict(d["pose"]), ImageStats.from_dict(d["image"]),
                    np.asarray(d["train_mean_m"], dtype=np.float64))
 
