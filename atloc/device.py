@@ -3,13 +3,19 @@
 bf16 autocast is fast on CPUs with AMX or AVX512-BF16 (measured on this
 project's build machine, a Xeon with AMX: ResNet34 training at 256x256 about
 3.4x faster than fp32) and on CUDA GPUs of compute capability 8.0 and newer.
-Elsewhere bf16 is emulated and slower than fp32.
+Elsewhere bf16 is emulated and slower than fp32 (6x on an AVX2-only EPYC).
+Flag names do not settle it (a hypervisor may hide or fake them), so on the
+CPU ``--precision auto`` times a small ResNet34 forward pass in both precisions
+once per machine (CPU, flags, threads, torch version), caches the result in
+``<cache>/precision.json`` and logs the choice.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import json
+import logging
 import platform
 import time
 from pathlib import Path
@@ -18,6 +24,13 @@ from typing import Literal
 import torch
 
 Precision = Literal["auto", "bf16", "fp32"]
+
+log = logging.getLogger(__name__)
+
+#: ``auto`` picks bf16 on the CPU only when the timed convolution runs at least this much faster in it.
+BF16_MIN_SPEEDUP = 1.2
+#: Where the timing is cached, under the atloc cache folder.
+PRECISION_CACHE = "precision.json"
 
 
 @functools.lru_cache(maxsize=1)
@@ -71,7 +84,7 @@ def default_device() -> torch.device:
 
 
 def bf16_is_fast(device: torch.device | str) -> bool:
-    """Whether bf16 autocast beats fp32 on ``device`` (from hardware features, no timing)."""
+    """Whether bf16 autocast should beat fp32 on ``device`` from its hardware features alone (no timing)."""
     device = torch.device(device)
     if device.type == "cuda":
         return torch.cuda.is_available() and torch.cuda.get_device_capability(device)[0] >= 8
@@ -81,12 +94,74 @@ def bf16_is_fast(device: torch.device | str) -> bool:
 
 
 def resolve_precision(precision: Precision, device: torch.device | str) -> Literal["bf16", "fp32"]:
-    """``auto`` -> bf16 where it runs fast on ``device``, else fp32."""
+    """``auto`` -> bf16 where it runs fast on ``device`` (CPU: by measurement, ``cpu_precision_timing``), else fp32."""
     if precision == "auto":
+        device = torch.device(device)
+        if device.type == "cpu":
+            return "bf16" if cpu_precision_timing()["speedup"] >= BF16_MIN_SPEEDUP else "fp32"
         return "bf16" if bf16_is_fast(device) else "fp32"
     if precision not in ("bf16", "fp32"):
         raise ValueError(f"precision must be auto, bf16 or fp32, got {precision!r}")
     return precision
+
+
+def time_resnet(dtype: torch.dtype, repeats: int = 3) -> float:
+    """Median seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on the CPU,
+    under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. About 1 s in all on 2 cores."""
+    import statistics
+
+    from torchvision.models import resnet34
+
+    torch.manual_seed(0)
+    net = resnet34(weights=None).eval().to(memory_format=torch.channels_last)
+    x = torch.randn(8, 3, 64, 64).contiguous(memory_format=torch.channels_last)
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if dtype == torch.bfloat16 else contextlib.nullcontext()
+    times = []
+    with torch.inference_mode(), ctx:
+        for i in range(repeats + 1):  # one warm-up: oneDNN picks and builds its kernels
+            t0 = time.perf_counter()
+            net(x)
+            if i >= 1:
+                times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _timing_key() -> dict:
+    return {"cpu": cpu_model(), "flags": cpu_speed_flags(), "threads": torch.get_num_threads(),
+            "torch": torch.__version__}
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_precision_timing(cache_dir: Path | None = None) -> dict:
+    """fp32 and bf16 times of ``time_resnet`` on this machine and their ratio, measured once and cached.
+
+    Returns {"fp32_ms", "bf16_ms", "speedup", "choice", "measured", "key"}. The cache
+    (``<cache>/precision.json``) is reused while its key (CPU, flags, threads,
+    torch version) matches; a damaged or stale file is measured again.
+    """
+    from atloc.fileio import default_cache_dir, write_json_atomic
+
+    path = Path(cache_dir if cache_dir is not None else default_cache_dir()) / PRECISION_CACHE
+    key = _timing_key()
+    try:
+        found = json.loads(path.read_text())
+        if found.get("key") == key and found.get("speedup", 0) > 0:
+            log.debug("precision auto: %s from %s", found["choice"], path)
+            return found
+    except (OSError, ValueError, AttributeError):
+        pass
+    fp32, bf16 = time_resnet(torch.float32), time_resnet(torch.bfloat16)
+    speedup = fp32 / bf16
+    choice = "bf16" if speedup >= BF16_MIN_SPEEDUP else "fp32"
+    result = {"fp32_ms": round(fp32 * 1e3, 3), "bf16_ms": round(bf16 * 1e3, 3), "speedup": round(speedup, 3),
+              "choice": choice, "measured": time.strftime("%Y-%m-%d %H:%M:%S"), "key": key}
+    try:
+        write_json_atomic(path, result)
+    except OSError as exc:  # a read-only cache folder: the choice still holds for this process
+        log.debug("precision auto: cannot cache the timing in %s (%s)", path, exc)
+    log.info("precision auto: %s (a ResNet34 forward pass takes %.1f ms in fp32, %.1f ms in bf16 on %s: %.2fx; "
+             "bf16 needs %.1fx)", choice, fp32 * 1e3, bf16 * 1e3, cpu_model(), speedup, BF16_MIN_SPEEDUP)
+    return result
 
 
 def autocast(precision: Literal["bf16", "fp32"], device: torch.device | str):
@@ -133,10 +208,13 @@ def environment_info(measure: bool = True) -> dict:
         "cuda_available": torch.cuda.is_available(),
         "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
         "default_device": str(default_device()),
-        "precision_auto": resolve_precision("auto", default_device()),
+        "precision_auto": resolve_precision("auto", default_device()) if measure else "not measured",
         "imagenet_weights": str(weights) if weights.is_file() else f"absent (expected {weights})",
     }
     if measure:
+        timing = cpu_precision_timing()
+        info["conv_ms"] = {"fp32": timing["fp32_ms"], "bf16": timing["bf16_ms"], "bf16_speedup": timing["speedup"],
+                           "measured": timing["measured"]}
         fp32, bf16 = time_matmul(torch.float32), time_matmul(torch.bfloat16)
         info["matmul_1024_ms"] = {"fp32": round(fp32 * 1e3, 2), "bf16": round(bf16 * 1e3, 2),
                                   "bf16_speedup": round(fp32 / bf16, 2)}

@@ -45,3 +45,10 @@ def file_digest(path: str | Path, length: int = 16) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()[:length]
+
+
+def default_cache_dir() -> Path:
+    """``$ATLOC_CACHE_DIR``, else ``$XDG_CACHE_HOME/atloc`` (``~/.cache/atloc``): image stores, machine timings."""
+    if os.environ.get("ATLOC_CACHE_DIR"):
+        return Path(os.environ["ATLOC_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "atloc"

@@ -7,12 +7,20 @@ run copy it first (``copy_run``).
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 from atloc.runs.config import TrainConfig
+
+
+def pytest_configure(config):
+    """Caches the code writes by default (image stores, the precision timing) go to a folder of this session,
+    never the user's ~/.cache; test subprocesses inherit it."""
+    os.environ.setdefault("ATLOC_CACHE_DIR", tempfile.mkdtemp(prefix="atloc-test-cache-"))
 
 
 @pytest.fixture(scope="session")

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from atloc.data.index import DatasetIndex
 from atloc.errors import DatasetError, first_line
-from atloc.fileio import atomic_path, write_json_atomic
+from atloc.fileio import atomic_path, default_cache_dir, write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -38,13 +38,6 @@ log = logging.getLogger(__name__)
 STORE_VERSION = 1
 
 ImageLoader = Callable[[Path], np.ndarray]
-
-
-def default_cache_dir() -> Path:
-    """``$ATLOC_CACHE_DIR``, else ``$XDG_CACHE_HOME/atloc`` (``~/.cache/atloc``)."""
-    if os.environ.get("ATLOC_CACHE_DIR"):
-        return Path(os.environ["ATLOC_CACHE_DIR"])
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "atloc"
 
 
 def image_loader(kind: str, camera_models: Path | None = None) -> ImageLoader:
