@@ -89,3 +89,32 @@ def test_table_shows_labels_and_numbers():
     m["sequences"]["seq-b"]["label"] = "LOOP9 (seq-b)"
     table = format_table(m, "title")
     assert "LOOP9 (seq-b)" in table and "5.00 m" in table and "90.00°" in table and "101.00 m" in table
+
+
+#: How far the bf16 fast path's outputs may move from fp32's, as a share of the largest output, and how much the
+#: median position error may change. bf16 keeps 8 significant bits through ResNet34 (the heads run in fp32).
+#: Measured on the attention study's AtLoc (seed 0, LOOP1+LOOP2): 2.9% and 0.8% (docs/benchmarks.md).
+BF16_OUTPUT_TOLERANCE = 0.05
+BF16_MEDIAN_TOLERANCE = 0.03
+
+
+def test_the_bf16_fast_path_agrees_with_fp32(trained_basic_run):
+    """``atloc eval``'s fast path (channels-last, bf16 autocast) against plain fp32 on the same frames."""
+    import torch
+
+    from atloc.data.transforms import ImageNormalizer
+    from atloc.evaluate import predict
+    from atloc.runs import open_run
+    from atloc.runs.data import eval_loader
+
+    run = open_run(trained_basic_run)
+    index = run.index("test", ["LOOP1", "LOOP2"])
+    loader = eval_loader(run.dataset(index, progress=False), 32, 0)
+    normalizer = ImageNormalizer(run.stats.image)
+    fp32 = predict(run.model, loader, normalizer, "fp32", torch.device("cpu"))
+    fast = predict(run.model.to(memory_format=torch.channels_last), loader, normalizer, "bf16", torch.device("cpu"))
+    assert np.abs(fast - fp32).max() <= BF16_OUTPUT_TOLERANCE * np.abs(fp32).max()
+    assert 0 < np.abs(fast - fp32).max()  # it did run in bf16
+    a = np.median(FramePoses.from_outputs(fp32, index, run.stats.pose).t_error_m)
+    b = np.median(FramePoses.from_outputs(fast, index, run.stats.pose).t_error_m)
+    assert abs(a - b) <= BF16_MEDIAN_TOLERANCE * a
