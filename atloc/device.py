@@ -105,11 +105,10 @@ def resolve_precision(precision: Precision, device: torch.device | str) -> Liter
     return precision
 
 
-def time_resnet(dtype: torch.dtype, repeats: int = 3) -> float:
-    """Median seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on the CPU,
-    under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. About 1 s in all on 2 cores."""
-    import statistics
-
+def time_resnet(dtype: torch.dtype, repeats: int = 5) -> float:
+    """Best-of-``repeats`` seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on
+    the CPU, under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. The best, not the
+    median: on a shared machine other work only ever adds time. About 0.5 s on 2 cores."""
     from torchvision.models import resnet34
 
     torch.manual_seed(0)
@@ -123,11 +122,15 @@ def time_resnet(dtype: torch.dtype, repeats: int = 3) -> float:
             net(x)
             if i >= 1:
                 times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return min(times)
+
+
+#: Names what ``time_resnet`` measures; a cache written by another probe is measured again.
+TIMING_PROBE = "resnet34 forward, batch 8, 64x64, channels-last, best of 5"
 
 
 def _timing_key() -> dict:
-    return {"cpu": cpu_model(), "flags": cpu_speed_flags(), "threads": torch.get_num_threads(),
+    return {"probe": TIMING_PROBE, "cpu": cpu_model(), "flags": cpu_speed_flags(), "threads": torch.get_num_threads(),
             "torch": torch.__version__}
 
 
@@ -136,8 +139,8 @@ def cpu_precision_timing(cache_dir: Path | None = None) -> dict:
     """fp32 and bf16 times of ``time_resnet`` on this machine and their ratio, measured once and cached.
 
     Returns {"fp32_ms", "bf16_ms", "speedup", "choice", "measured", "key"}. The cache
-    (``<cache>/precision.json``) is reused while its key (CPU, flags, threads,
-    torch version) matches; a damaged or stale file is measured again.
+    (``<cache>/precision.json``) is reused while its key (the probe, CPU, flags,
+    threads, torch version) matches; a damaged or stale file is measured again.
     """
     from atloc.fileio import default_cache_dir, write_json_atomic
 
@@ -213,8 +216,8 @@ def environment_info(measure: bool = True) -> dict:
     }
     if measure:
         timing = cpu_precision_timing()
-        info["conv_ms"] = {"fp32": timing["fp32_ms"], "bf16": timing["bf16_ms"], "bf16_speedup": timing["speedup"],
-                           "measured": timing["measured"]}
+        info["resnet34_forward_ms"] = {"fp32": timing["fp32_ms"], "bf16": timing["bf16_ms"],
+                                       "bf16_speedup": timing["speedup"], "measured": timing["measured"]}
         fp32, bf16 = time_matmul(torch.float32), time_matmul(torch.bfloat16)
         info["matmul_1024_ms"] = {"fp32": round(fp32 * 1e3, 2), "bf16": round(bf16 * 1e3, 2),
                                   "bf16_speedup": round(fp32 / bf16, 2)}

@@ -61,18 +61,19 @@ def make_frames(folder: Path, n: int) -> DatasetIndex:
 class BaselineDataset(Dataset):
     """Decode + resize + crop (+ torchvision ColorJitter) per sample, as the original loader."""
 
-    def __init__(self, paths: list[Path], jitter: bool):
-        self.paths = paths
+    def __init__(self, paths: list[Path], jitter: bool, size: int = CROP):
+        self.paths, self.size = paths, size
         self.jitter = T.ColorJitter(0.7, 0.7, 0.7, 0.5) if jitter else None
 
     def __len__(self) -> int:
         return len(self.paths)
 
     def __getitem__(self, i: int):
-        image = resize_short_side(load_rgb(self.paths[i]), 256)
-        r = np.random.randint(0, image.shape[0] - CROP + 1)
-        c = np.random.randint(0, image.shape[1] - CROP + 1)
-        x = torch.from_numpy(np.ascontiguousarray(image[r:r + CROP, c:c + CROP])).permute(2, 0, 1)
+        size = self.size
+        image = resize_short_side(load_rgb(self.paths[i]), size)
+        r = np.random.randint(0, image.shape[0] - size + 1)
+        c = np.random.randint(0, image.shape[1] - size + 1)
+        x = torch.from_numpy(np.ascontiguousarray(image[r:r + size, c:c + size])).permute(2, 0, 1)
         if self.jitter is not None:
             x = self.jitter(x)
         return {"image": x.float() / 255}

@@ -18,7 +18,7 @@ def fake_timing(monkeypatch, tmp_path):
     calls: list[torch.dtype] = []
     times: dict[torch.dtype, float] = {}
 
-    def fake(dtype, repeats=3):
+    def fake(dtype, repeats=5):
         calls.append(dtype)
         return times[dtype]
 
