@@ -211,7 +211,10 @@ def environment_info(measure: bool = True) -> dict:
         "cuda_available": torch.cuda.is_available(),
         "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
         "default_device": str(default_device()),
-        "precision_auto": resolve_precision("auto", default_device()) if measure else "not measured",
+        # --no-measure: what the flags suggest; auto itself decides by the timing (measured once, then cached)
+        "precision_auto": resolve_precision("auto", default_device()) if measure else
+        ("bf16" if bf16_is_fast(default_device()) else "fp32"),
+        "precision_auto_basis": "timed ResNet34 forward pass" if measure else "CPU flags only (--no-measure)",
         "imagenet_weights": str(weights) if weights.is_file() else f"absent (expected {weights})",
     }
     if measure:

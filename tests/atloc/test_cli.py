@@ -57,12 +57,12 @@ def test_console_script_runs():
 
 
 def test_atloc_error_is_one_line_without_traceback(monkeypatch, capsys):
-    from atloc.cli import info
+    from atloc import device
     from atloc.errors import AtLocError
 
     def boom(measure):
         raise AtLocError("/some/file: broken")
-    monkeypatch.setattr(info, "environment_info", boom)
+    monkeypatch.setattr(device, "environment_info", boom)  # (atloc info imports it when it runs)
     assert main(["info"]) == 2
     err = capsys.readouterr().err
     assert err == "atloc info: error: /some/file: broken\n"
