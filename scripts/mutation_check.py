@@ -68,6 +68,8 @@ MUTATIONS = {
     "knn-first-only": ("explain/retrieval.py", "t = np.asarray(t_reference, np.float64)[index].mean(axis=1)", "t = np.asarray(t_reference, np.float64)[index][:, 0]", "tests/explain/test_retrieval.py -k knn_pose"),
     "nn1-against-prediction": ("explain/retrieval.py", '"nn1_t_m": np.linalg.norm(f.t_true - train.t_true[nn1], axis=1)', '"nn1_t_m": np.linalg.norm(f.t_pred - train.t_true[nn1], axis=1)', "tests/explain/test_retrieval.py -k frame_table"),
     "curves-no-start": ("explain/curves.py", '        if "attention_start" in r:', '        if False:', "tests/explain/test_curves.py"),
+    "train-no-lock": ("atloc/train/loop.py", "held.enter_context(run_lock(run.path)), ", "", "tests/faults/test_run_lock.py -k second_trainer"),
+    "lock-not-exclusive": ("atloc/runs/lock.py", "fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)", "fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)", "tests/faults/test_run_lock.py -k exclusive"),
     "features-no-attention-stats": ("explain/cache.py", "            stats = attention_statistics(f.attention, f.encoder, f.attended)", "            stats = attention_statistics(f.attention, f.encoder, f.encoder)", "tests/explain/test_cache.py -k forward_pass"),
     "share-whole-map": ("explain/distractors.py", "    on = (maps * masks).sum(axis=(1, 2))", "    on = maps.sum(axis=(1, 2)) * masks.mean(axis=(1, 2))", "tests/explain/test_distractors_and_attention.py -k share"),
     "crop-masks-uncropped": ("explain/annotations.py", "            out[i] = m[top:top + crop, left:left + crop]", "            out[i] = cv2.resize(m, (crop, crop), interpolation=cv2.INTER_AREA)", "tests/explain/test_distractors_and_attention.py -k crop_masks"),

@@ -10,6 +10,7 @@ A run directory holds everything about one trained model (DESIGN §5)::
     metrics.json           from ``atloc eval``: per sequence and overall
     predictions/<seq>.csv  from ``atloc eval``: per frame
     trajectory_<seq>.png   from ``atloc eval``
+    .lock                  held by the trainer writing the run (``atloc.runs.lock``)
 
 File names of a sequence with an alias carry both (``LOOP1_2014-06-23-15-41-25``).
 """

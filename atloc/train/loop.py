@@ -10,6 +10,7 @@ and checks it).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -34,6 +35,7 @@ from atloc.runs.config import TrainConfig
 from atloc.runs.data import (compute_run_stats, eval_loader, image_store, make_dataset, resolve_dataset,
                              training_and_validation, validation_source)
 from atloc.runs.layout import RunDir, RunStats
+from atloc.runs.lock import run_lock
 from atloc.train.distributed import DistEnv, init_distributed, shutdown
 
 log = logging.getLogger(__name__)
@@ -89,10 +91,15 @@ def _check_new_run(run: RunDir, cfg: TrainConfig) -> None:
 
 
 def train(cfg: TrainConfig) -> dict:
-    """Train ``cfg.model`` into the run directory ``cfg.out``; returns the last epoch's metrics row."""
+    """Train ``cfg.model`` into the run directory ``cfg.out``; returns the last epoch's metrics row.
+
+    Rank 0 holds the run's lock (``atloc.runs.lock``) from before anything is written to the end: a second
+    trainer into the same folder is refused with the lock's holder named.
+    """
     env = init_distributed()
     try:
-        return _train(cfg, env)
+        with contextlib.ExitStack() as held:
+            return _train(cfg, env, held)
     finally:
         shutdown(env)
 
@@ -113,12 +120,12 @@ def _resolved(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def _train(cfg: TrainConfig, env: DistEnv) -> dict:
+def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
     run = RunDir(cfg.out)
     start_wall = time.perf_counter()
     # every check that can fail on bad input runs before anything is written
     cfg.validate()
-    env.on_main(lambda: (run.ensure_writable(), _check_new_run(run, cfg)))
+    env.on_main(lambda: (run.ensure_writable(), held.enter_context(run_lock(run.path)), _check_new_run(run, cfg)))
     cfg = env.broadcast_object(env.on_main(_resolved, cfg))
     device = env.device
     precision = resolve_precision(cfg.precision, device)
