@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from atloc.errors import AtLocError
-from atloc.fileio import write_json_atomic
+from atloc.fileio import write_json_atomic, write_text_atomic
 
 if TYPE_CHECKING:  # the statistics' modules import torch; the CLI's parsers read this module without it
     from atloc.data.stats import PoseStats
@@ -73,9 +73,35 @@ class RunDir:
             raise AtLocError(f"{self.path}: run directory is not writable ({exc.strerror})") from None
 
     def read_metrics_log(self) -> list[dict]:
+        """The rows of metrics.jsonl; a last line cut short by a killed writer is left out."""
         if not self.metrics_log.is_file():
             return []
-        return [json.loads(line) for line in self.metrics_log.read_text().splitlines() if line.strip()]
+        lines = [line for line in self.metrics_log.read_text().splitlines() if line.strip()]
+        rows = []
+        for i, line in enumerate(lines):
+            try:
+                rows.append(json.loads(line))
+            except ValueError:
+                if i == len(lines) - 1:
+                    break
+                raise AtLocError(f"{self.metrics_log}: line {i + 1} is not JSON") from None
+        return rows
+
+    def keep_metrics_through(self, epoch: int, last_row: dict | None = None) -> None:
+        """Make metrics.jsonl hold exactly the rows of epochs 1..``epoch``, what a resume from the checkpoint of
+        ``epoch`` continues from (rewritten atomically, only when it differs).
+
+        A trainer killed after writing last.pt but before logging its row leaves that row out (``last_row``,
+        which last.pt holds, puts it back); one killed while logging leaves a torn last line (dropped).
+        """
+        rows = self.read_metrics_log()
+        kept = [r for r in rows if r.get("epoch", 0) <= epoch]
+        if last_row is not None and last_row.get("epoch") == epoch and (not kept or kept[-1].get("epoch") != epoch):
+            kept.append(last_row)
+        text = "".join(json.dumps(r) + "\n" for r in kept)
+        current = self.metrics_log.read_text() if self.metrics_log.is_file() else ""
+        if text != current:
+            write_text_atomic(self.metrics_log, text)
 
     def append_metrics(self, row: dict) -> None:
         with self.metrics_log.open("a") as fh:

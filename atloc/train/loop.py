@@ -82,6 +82,14 @@ def _loss_weights(criterion: nn.Module) -> dict[str, float]:
     return {name: float(p.detach()) for name, p in criterion.named_parameters()}
 
 
+def _remove_partial_checkpoints(run: RunDir) -> None:
+    """Temporary checkpoint files a killed trainer left (``atomic_path``'s ``.<name>.<pid>.tmp.pt``); the lock
+    says no other trainer is writing them."""
+    for tmp in run.checkpoints.glob(".*.tmp.pt") if run.checkpoints.is_dir() else []:
+        log.info("removing %s, left by a killed trainer", tmp)
+        tmp.unlink(missing_ok=True)
+
+
 def _check_new_run(run: RunDir, cfg: TrainConfig) -> None:
     if cfg.resume:
         if not run.last.is_file():
@@ -125,7 +133,8 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
     start_wall = time.perf_counter()
     # every check that can fail on bad input runs before anything is written
     cfg.validate()
-    env.on_main(lambda: (run.ensure_writable(), held.enter_context(run_lock(run.path)), _check_new_run(run, cfg)))
+    env.on_main(lambda: (run.ensure_writable(), held.enter_context(run_lock(run.path)), _check_new_run(run, cfg),
+                         _remove_partial_checkpoints(run)))
     cfg = env.broadcast_object(env.on_main(_resolved, cfg))
     device = env.device
     precision = resolve_precision(cfg.precision, device)
@@ -185,6 +194,7 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
         scheduler.load_state_dict(ck["scheduler_state_dict"])
         start_epoch, best = ck["epoch"] + 1, ck["best_median_t_m"]
         if env.is_main:
+            run.keep_metrics_through(start_epoch, ck.get("metrics_row"))
             log.info("resuming %s from epoch %d", run.path, start_epoch)
 
     step_module = TrainStep(model, criterion, precision, device)
@@ -287,9 +297,13 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
                        "optim_state_dict": optimizer.state_dict(), "scheduler_state_dict": scheduler.state_dict(),
                        "best_median_t_m": best, "config": cfg.to_dict(),
                        "stats": stats.to_dict()}
-            save_checkpoint(run.last, payload)
+            # best.pt, then last.pt (holding this epoch's row), then the row: after a kill between any two, a
+            # resume from last.pt re-trains what last.pt lacks (deterministically, so best.pt comes out the same)
+            # and logs the row last.pt holds if metrics.jsonl lacks it
+            payload["metrics_row"] = row
             if improved:
                 save_checkpoint(run.best, inference_payload(payload))
+            save_checkpoint(run.last, payload)
             run.append_metrics(row)
             log.info(_summary_line(row, cfg.optim.epochs))
         env.barrier()
