@@ -19,9 +19,9 @@ from atloc.runs import RunDir
 from tests.atloc.train.test_train import RESUME_ATOL
 from tests.conftest import tiny_args
 
-#: Kills per run in CI; ``ATLOC_FAULT_KILLS=50`` runs more by hand (README).
+#: Kills per run in CI; ``ATLOC_FAULT_KILLS=20 ATLOC_FAULT_EPOCHS=12`` runs more by hand (README).
 KILLS = int(os.environ.get("ATLOC_FAULT_KILLS", "5"))
-FLAGS = ["--epochs", "5", "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "11"]
+FLAGS = ["--epochs", os.environ.get("ATLOC_FAULT_EPOCHS", "5"), "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "11"]
 
 
 def _visible_state_is_whole(run: RunDir) -> int:
@@ -62,13 +62,15 @@ def test_random_kills_then_resume_match_an_uninterrupted_run(tiny_street, cache_
         progress.append(_visible_state_is_whole(killed))
     finish = subprocess.run(again if killed.last.is_file() else first, env=env, capture_output=True, text=True)
     assert finish.returncode == 0, finish.stderr[-2000:]
+    print(f"{kills} kills, epochs done after each: {progress}")
     assert kills >= 1 and progress == sorted(progress)  # killed at least once; never went backwards
     a, b = torch.load(full.last, weights_only=True), torch.load(killed.last, weights_only=True)
-    assert a["epoch"] == b["epoch"] == 4
+    epochs = int(FLAGS[1])
+    assert a["epoch"] == b["epoch"] == epochs - 1
     for k, v in a["model_state_dict"].items():
         torch.testing.assert_close(b["model_state_dict"][k], v, atol=RESUME_ATOL, rtol=0, msg=k)
     la, lb = full.read_metrics_log(), killed.read_metrics_log()
-    assert [r["epoch"] for r in lb] == [1, 2, 3, 4, 5]
+    assert [r["epoch"] for r in lb] == list(range(1, epochs + 1))
     for ra, rb in zip(la, lb):
         assert rb["loss"] == pytest.approx(ra["loss"], rel=1e-5)
         assert rb["val"]["median_t_m"] == pytest.approx(ra["val"]["median_t_m"], rel=1e-4)
