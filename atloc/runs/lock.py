@@ -2,9 +2,10 @@
 
 The lock is an ``flock`` on the file, so the kernel releases it when the
 process ends however it ends (a SIGKILL included) and a killed run can be
-resumed at once. The file also records who holds it (pid, host, start time):
-a second trainer is refused with that in the message, and a file left by a
-process that is gone is reported as a stale lock taken over.
+resumed at once. The file records who holds it (pid, host, start time): a
+second trainer is refused with that in the message; a clean exit removes the
+file, and one left by a process that is gone is reported as a stale lock
+taken over.
 """
 
 from __future__ import annotations
@@ -48,20 +49,42 @@ def _alive(pid: int) -> bool:
     return True
 
 
-@contextlib.contextmanager
-def run_lock(run_dir: Path, what: str = "atloc train") -> Iterator[Path]:
-    """Hold ``run_dir/.lock`` for the block; RunLockedError naming the lock and its holder when taken."""
-    path = Path(run_dir) / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
+def _open_locked(path: Path) -> int:
+    """A descriptor of ``path`` holding its exclusive flock; RunLockedError naming the holder when taken.
+
+    The file is removed when released, so after taking the lock this checks it still is the file at
+    ``path`` (a releaser may have unlinked it between our open and our flock) and tries again if not.
+    """
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _holder(os.pread(fd, 4096, 0).decode(errors="replace"))
+            os.close(fd)
             who = (f"pid {holder.get('pid')} on {holder.get('host')}, {holder.get('what')} since "
                    f"{holder.get('started')}") if holder else "another process"
             raise RunLockedError(f"{path}: run directory in use by {who}; wait for it to finish or train into "
                                  f"another --out") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path, what: str = "atloc train") -> Iterator[Path]:
+    """Hold ``run_dir/.lock`` for the block; RunLockedError naming the lock and its holder when taken.
+
+    The file is removed on release (a clean exit leaves the run as it was); a process killed while holding
+    it leaves it with its pid, which the next holder reports as a stale lock taken over.
+    """
+    path = Path(run_dir) / LOCK_NAME
+    fd = _open_locked(path)
+    try:
         previous = _holder(os.pread(fd, 4096, 0).decode(errors="replace"))
         if previous.get("pid") and (previous.get("host") != socket.gethostname() or not _alive(previous["pid"])):
             log.warning("%s: stale lock of pid %s (%s, since %s) taken over: that process is gone", path,
@@ -73,7 +96,7 @@ def run_lock(run_dir: Path, what: str = "atloc train") -> Iterator[Path]:
         try:
             yield path
         finally:
-            os.ftruncate(fd, 0)  # released: an empty lock file names no holder
+            path.unlink(missing_ok=True)  # while still held: a newcomer then finds no file, or its own new one
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)

@@ -32,10 +32,11 @@ def test_a_second_trainer_is_refused_and_changes_nothing(trained_run, copy_run, 
     assert len(err) == 1 and str(run / LOCK_NAME) in err[0] and f"pid {os.getpid()}" in err[0]
     assert holder["pid"] == os.getpid() and holder["what"] == "atloc train"
     assert _snapshot(run) == before
-    # released: the same command now runs
-    assert (run / LOCK_NAME).read_text() == ""
+    # released and removed: the run is as it was, and the lock can be taken again
+    assert not (run / LOCK_NAME).exists()
     with run_lock(run):
         pass
+    assert not (run / LOCK_NAME).exists()
 
 
 def test_the_lock_is_exclusive_within_one_process_too(tmp_path):
