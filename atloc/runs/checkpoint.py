@@ -32,9 +32,20 @@ INFERENCE_KEYS = ("epoch", "model_name", "model_state_dict", "criterion_state_di
 
 
 def save_checkpoint(path: Path, payload: dict) -> None:
-    """Write ``payload`` to ``path`` through a temporary file and a rename: never a half-written file."""
-    with atomic_path(path) as tmp:
-        torch.save({"format": FORMAT, **payload}, tmp)
+    """Write ``payload`` to ``path`` through a temporary file and a rename: never a half-written file.
+
+    A write that fails part-way (a full disk, a file-size limit) raises CheckpointError naming the file;
+    the temporary file is removed and the previous checkpoint at ``path`` is left as it was.
+    """
+    try:
+        with atomic_path(path) as tmp:
+            torch.save({"format": FORMAT, **payload}, tmp)
+    except (OSError, RuntimeError) as exc:  # torch's zip writer reports a failed write as RuntimeError
+        from atloc.errors import first_line
+
+        kept = "the previous one is intact" if Path(path).is_file() else "no earlier one"
+        raise CheckpointError(f"{path}: cannot write the checkpoint ({first_line(exc)}); {kept}; free space and "
+                              f"run again with --resume") from None
 
 
 def inference_payload(payload: dict) -> dict:
