@@ -65,9 +65,9 @@ def _predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, 
         stats.append({k: v.cpu() for k, v in attention_statistics(f.attention, f.encoder, f.attended).items()})
     model.train(was_training)
     outputs = torch.cat(out).numpy() if out else np.zeros((0, 6), np.float32)
-    summaries = {k: torch.cat([s[k] for s in stats]).numpy() for k in ATTENTION_SUMMARIES} if stats else \
-        {k: np.zeros(0) for k in ATTENTION_SUMMARIES} if attention else {}
-    return outputs, summaries
+    if not attention:
+        return outputs, {}
+    return outputs, {k: torch.cat([s[k] for s in stats]).numpy() if stats else np.zeros(0) for k in ATTENTION_SUMMARIES}
 
 
 @dataclass

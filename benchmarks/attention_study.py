@@ -34,6 +34,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from atloc.demo import TEST_SEQUENCES, DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.runs.config import TrainConfig
@@ -88,16 +90,12 @@ DARK_EXPOSURE, BRIGHT_EXPOSURE = 0.8, 1.2
 
 
 def _median_where(values, errors, lo: float, hi: float) -> tuple[float, int]:
-    import numpy as np
-
     pick = (values >= lo) & (values < hi)
     return (float(np.median(errors[pick])) if pick.any() else float("nan")), int(pick.sum())
 
 
 def measure_run(path: Path) -> dict:
     """Every number of the study for one trained run (``last.pt``); explain's caches make a rerun cheap."""
-    import numpy as np
-
     from atloc.evaluate import evaluate_run
     from atloc.runs import RunDir, open_run
     from explain import distractors, feature_distance, retrieval, robustness
@@ -158,7 +156,6 @@ def init_statistics(run_path: Path, seeds: list[int], frames: int = 64) -> dict[
     ``imagenet-style`` is the release's init with ImageNet weights as far as it can be had here: the
     attention keeps PyTorch's default Linear init while the encoder is random (kaiming) rather than ImageNet.
     """
-    import numpy as np
     import torch
 
     from atloc.models import build_model
@@ -207,8 +204,6 @@ TABLE = {
 
 def summarise(rows: list[dict], arms: tuple[Arm, ...]) -> dict[str, dict[str, dict[str, float]]]:
     """Arm -> key -> mean, std (ddof 1), values over seeds."""
-    import numpy as np
-
     out = {}
     for arm in arms:
         mine = [r for r in rows if r["arm"] == arm.name]
@@ -236,7 +231,6 @@ def markdown_table(summary: dict, arms: tuple[Arm, ...]) -> str:
 
 def plot(path: Path, rows: list[dict], arms: tuple[Arm, ...]) -> None:
     """Per arm: each seed's LOOP1+2 median error, 1-NN retrieval error and saliency ratio (points), mean (bar)."""
-    import numpy as np
     from matplotlib.figure import Figure
 
     from atloc.fileio import atomic_path

@@ -159,9 +159,10 @@ def frame_table(runs: list[Run], seqs: list[str]) -> tuple[pd.DataFrame, list[st
             for k in ANNOTATED:
                 if k in notes.values:
                     part[k] = notes.values[k].astype(np.float64)
-        if reference is None:
+        if reference is None:  # the first training lap's ground truth, from its pose files (no forward pass)
             train = split_sequences(runs[0], "train")
-            reference = sequence_features(runs[0], train[0]).t_true if train else first.t_true
+            reference = runs[0].index("test", train[:1], require_images=False).poses[:, :3, 3] if train \
+                else first.t_true
         part["route_position_m"], _ = route_position(first.t_true, reference, is_loop(reference))
         part["speed"], units["speed"] = frame_speed(ref, first.t_true)
         for label, f in zip(labels, feats):

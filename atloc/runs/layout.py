@@ -74,9 +74,10 @@ class RunDir:
 
     def read_metrics_log(self) -> list[dict]:
         """The rows of metrics.jsonl; a last line cut short by a killed writer is left out."""
-        if not self.metrics_log.is_file():
-            return []
-        lines = [line for line in self.metrics_log.read_text().splitlines() if line.strip()]
+        return self._metrics_rows(self.metrics_log.read_text() if self.metrics_log.is_file() else "")
+
+    def _metrics_rows(self, text: str) -> list[dict]:
+        lines = [line for line in text.splitlines() if line.strip()]
         rows = []
         for i, line in enumerate(lines):
             try:
@@ -94,12 +95,11 @@ class RunDir:
         A trainer killed after writing last.pt but before logging its row leaves that row out (``last_row``,
         which last.pt holds, puts it back); one killed while logging leaves a torn last line (dropped).
         """
-        rows = self.read_metrics_log()
-        kept = [r for r in rows if r.get("epoch", 0) <= epoch]
+        current = self.metrics_log.read_text() if self.metrics_log.is_file() else ""
+        kept = [r for r in self._metrics_rows(current) if r.get("epoch", 0) <= epoch]
         if last_row is not None and last_row.get("epoch") == epoch and (not kept or kept[-1].get("epoch") != epoch):
             kept.append(last_row)
         text = "".join(json.dumps(r) + "\n" for r in kept)
-        current = self.metrics_log.read_text() if self.metrics_log.is_file() else ""
         if text != current:
             write_text_atomic(self.metrics_log, text)
 
