@@ -34,3 +34,10 @@ def first_line(exc: BaseException) -> str:
     """The first line of an exception's message, or its type name when the message is empty."""
     lines = str(exc).strip().splitlines()
     return lines[0] if lines else type(exc).__name__
+
+
+def os_error_line(exc: OSError) -> str:
+    """An OSError as one line naming its file(s): ``/runs/x/out.png: Permission denied``."""
+    what = exc.strerror or first_line(exc)
+    names = [str(n) for n in (exc.filename, exc.filename2) if n is not None]
+    return f"{' -> '.join(names)}: {what}" if names else what

@@ -22,6 +22,7 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
@@ -160,7 +161,7 @@ def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = Non
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.attention", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.attention", description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--frames", type=int, nargs="+", default=None,
@@ -170,6 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.frames, a.checkpoint, a.root, a.out, a.overwrite), build_parser(),
+                   argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.frames, a.checkpoint, a.root, a.out, a.overwrite),
-                             build_parser()))
+    raise SystemExit(cli())

@@ -27,10 +27,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from atloc.cli import OneLineErrorParser, UsageError
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.transforms import ImageNormalizer
-from atloc.errors import AtLocError, DatasetError
+from atloc.errors import AtLocError, DatasetError, os_error_line
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
@@ -308,21 +309,34 @@ def add_run_arguments(parser: argparse.ArgumentParser, many: bool = False) -> No
 
 def run_cli(entry: Callable[[argparse.Namespace], object], parser: argparse.ArgumentParser,
             argv: list[str] | None = None) -> int:
-    """Parse, run, and turn an AtLocError into its one line on stderr with exit status 2."""
+    """Parse and run; bad input (a refused flag, an AtLocError, an OSError) is one line on stderr, exit status 2.
+
+    ``parser`` should be a ``OneLineErrorParser`` (argparse's own errors print the usage too).
+    """
     import sys
 
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         entry(args)
     except AtLocError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"{parser.prog}: error: {os_error_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.cache", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.cache", description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the split's)")
     parser.add_argument("--split", default="test", choices=["train", "test"])
@@ -332,6 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.split, a.checkpoint, a.root, a.overwrite, a.batch_size,
+                                  a.progress), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.split, a.checkpoint, a.root, a.overwrite, a.batch_size,
-                                            a.progress), build_parser()))
+    raise SystemExit(cli())

@@ -18,6 +18,7 @@ import logging
 import time
 from pathlib import Path
 
+from atloc.cli import OneLineErrorParser
 from atloc.demo import EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
@@ -72,11 +73,16 @@ def main(out: Path = Path("runs/demo"), progress: bool = True) -> dict[str, list
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.demo", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="the demo's folder (atloc demo --out)")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.out, a.progress), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.out, a.progress), build_parser()))
+    raise SystemExit(cli())

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.runs import Run
@@ -157,7 +158,7 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.distractors", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.distractors", description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
@@ -169,6 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.checkpoint, a.root, a.out,
+                                  a.min_area, a.progress), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.checkpoint, a.root, a.out,
-                                            a.min_area, a.progress), build_parser()))
+    raise SystemExit(cli())

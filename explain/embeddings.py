@@ -46,6 +46,7 @@ from sklearn.manifold import TSNE, trustworthiness
 from sklearn.neighbors import NearestNeighbors
 from tqdm import tqdm
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.geometry import rotation_error_deg
@@ -631,7 +632,7 @@ def main(run: list[Path] | None = None, split: str = "test", method: list[str] |
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.embeddings", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.embeddings", description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--split", default="test", help="test or train")
     parser.add_argument("--method", nargs="+", default=list(METHODS), help="tsne and/or umap (default both)")

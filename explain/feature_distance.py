@@ -34,6 +34,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # the Agg canvas, attached per figure: no pyplot
 from matplotlib.figure import Figure
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run
@@ -375,7 +376,7 @@ def main(seq: str, runs: list[Path] | None = None, start: int = 0, feature: str 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.feature_distance", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.feature_distance", description=__doc__.splitlines()[0])
     parser.add_argument("--seq", required=True, help="sequence folder or alias (LOOP1, PROBE_STATIC, PROBE_LIGHT, ...)")
     add_run_arguments(parser, many=True)
     parser.add_argument("--start", type=int, default=0, help="the frame (row in the sequence) to measure from")

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from sklearn.neighbors import NearestNeighbors
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run, open_run
@@ -57,7 +58,7 @@ def main(run: Path, seq: str, frame: int, k: int = 5, feature: str = "attended",
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.neighbours", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.neighbours", description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", required=True, help="sequence or alias")
     parser.add_argument("--frame", type=int, required=True, help="frame (row in the sequence)")
@@ -66,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.frame, a.k, a.feature, a.checkpoint, a.root), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.frame, a.k, a.feature, a.checkpoint, a.root),
-                             build_parser()))
+    raise SystemExit(cli())

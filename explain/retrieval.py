@@ -34,6 +34,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.fileio import atomic_path, write_json_atomic
@@ -199,7 +200,7 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, k: int = 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.retrieval", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.retrieval", description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--k", type=int, default=DEFAULT_K, help="training frames the k-NN pose averages")
@@ -208,6 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.k, a.feature, a.checkpoint, a.root, a.out), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.k, a.feature, a.checkpoint, a.root, a.out),
-                             build_parser()))
+    raise SystemExit(cli())

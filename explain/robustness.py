@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
@@ -247,12 +248,17 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, checkpoin
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.robustness", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m explain.robustness", description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default FIRST_RUN/explain/robustness)")
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.checkpoint, a.root, a.out), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.checkpoint, a.root, a.out), build_parser()))
+    raise SystemExit(cli())

@@ -39,6 +39,7 @@ from matplotlib import colormaps
 from torch import nn
 from tqdm import tqdm
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.cache import (SequenceRef, add_run_arguments, cache_key, check_frames, frame_batches, open_sequence,
@@ -282,9 +283,9 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m explain.saliency", description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="targets:\n" + "\n".join(f"  {k:11s} {v}" for k, v in TARGET_HELP.items()))
+    parser = OneLineErrorParser(prog="python -m explain.saliency", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="targets:\n" + "\n".join(f"  {k:11s} {v}" for k, v in TARGET_HELP.items()))
     add_run_arguments(parser)
     parser.add_argument("--seq", default=None, help="sequence or alias (default: the test split's first)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
@@ -299,6 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.frames, a.checkpoint, a.root, a.out,
+                                  a.batch_size, a.video, a.pngs, a.overwrite, a.progress), build_parser(), argv)
+
+
 if __name__ == "__main__":
-    raise SystemExit(run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.frames, a.checkpoint, a.root, a.out,
-                                            a.batch_size, a.video, a.pngs, a.overwrite, a.progress), build_parser()))
+    raise SystemExit(cli())

@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from views import frames as fr
@@ -358,12 +359,17 @@ def main_from_args(args: argparse.Namespace) -> list[Path]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m views.rerun_view", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m views.rerun_view", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return parser
 
 
-if __name__ == "__main__":
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
     from explain.cache import run_cli
 
-    raise SystemExit(run_cli(main_from_args, build_parser()))
+    return run_cli(main_from_args, build_parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from atloc.cli import OneLineErrorParser
 from atloc.errors import AtLocError
 from views import frames as fr
 from views.trajectory import ErrorScale, SequenceView, same_frames, strided_rows
@@ -457,12 +458,17 @@ def main_from_args(args: argparse.Namespace) -> ViserScene:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m views.viser_view", description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m views.viser_view", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return parser
 
 
-if __name__ == "__main__":
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
     from explain.cache import run_cli
 
-    raise SystemExit(run_cli(main_from_args, build_parser()))
+    return run_cli(main_from_args, build_parser(), argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())

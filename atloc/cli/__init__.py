@@ -6,8 +6,9 @@ callable taking the parsed namespace and returning an exit code. The modules
 mirror a ``main()`` in the library one to one, hloc-style, so everything the
 CLI does is callable from Python too.
 
-Errors caused by bad input (``AtLocError``, and flags argparse refuses)
-are printed as one line and exit with status 2, without a traceback.
+Errors caused by bad input (``AtLocError``, flags argparse refuses, and an
+``OSError`` such as a folder that cannot be written) are printed as one line
+and exit with status 2, without a traceback (``-v`` logs it).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import logging
 import sys
 
 from atloc import __version__
-from atloc.errors import AtLocError
+from atloc.errors import AtLocError, os_error_line
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
 SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "view")
@@ -67,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except AtLocError as exc:
         print(f"atloc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path the user gave that cannot be read or written
+        logging.getLogger("atloc").debug("details", exc_info=True)
+        print(f"atloc {args.command}: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"atloc {args.command}: interrupted", file=sys.stderr)

@@ -15,7 +15,7 @@ from atloc.data.synth.annotations import load_annotations
 from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.annotations import sequence_annotations
-from explain.cache import open_sequence, run_cli, sequence_features
+from explain.cache import open_sequence, sequence_features
 
 
 def test_share_of_a_map_on_the_mask_is_one_and_of_a_uniform_map_the_area():
@@ -51,9 +51,7 @@ def test_crop_masks_follow_the_test_time_geometry(atloc_run):
 
 
 def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, capsys):
-    code = run_cli(lambda a: dis.main(a.run, a.seq, a.method, a.target, a.checkpoint, a.root, a.out, a.min_area,
-                                      a.progress), dis.build_parser(),
-                   ["--run", str(atloc_run), "--run", str(basic_run), "--no-progress"])
+    code = dis.cli(["--run", str(atloc_run), "--run", str(basic_run), "--no-progress"])
     assert code == 0, capsys.readouterr().err
     folder = atloc_run / "explain" / "distractors"
     summary = pd.read_csv(folder / "summary_gradxinput_t_norm.csv")
@@ -112,8 +110,7 @@ def test_statistics_of_known_matrices():
 
 
 def test_attention_of_a_model_without_it_is_one_line(basic_run, capsys):
-    code = run_cli(lambda a: att.main(a.run, a.seq, a.frames, a.checkpoint, a.root, a.out), att.build_parser(),
-                   ["--run", str(basic_run)])
+    code = att.cli(["--run", str(basic_run)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "has no attention block" in err
 

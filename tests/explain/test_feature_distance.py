@@ -65,7 +65,7 @@ def error_line(capsys) -> str:
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith("error: ")
+    assert lines[0].startswith("python -m explain.feature_distance: error: ")
     return lines[0]
 
 

@@ -11,7 +11,7 @@ from torch import nn
 import explain.saliency as sal
 from atloc.errors import AtLocError
 from atloc.runs import open_run
-from explain.cache import open_sequence, run_cli, sequence_dir
+from explain.cache import open_sequence, sequence_dir
 
 
 class LinearPose(nn.Module):
@@ -140,9 +140,7 @@ def test_sequence_maps_are_cached_per_method_target_and_frames(atloc_run, monkey
 
 
 def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, capsys):
-    code = run_cli(lambda a: sal.main(a.run, a.seq, a.method, a.target, a.frames, a.checkpoint, a.root, a.out,
-                                      a.batch_size, a.video, a.pngs, a.overwrite, a.progress),
-                   sal.build_parser(), ["--run", str(atloc_run), "--no-progress", "--pngs", "3"])
+    code = sal.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "3"])
     out = capsys.readouterr().out
     assert code == 0
     folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/gradxinput_t_norm"))
@@ -159,9 +157,7 @@ def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, caps
     (["--frames", "0", "999"], "frame 999 is out of range"),
 ])
 def test_bad_choices_are_one_line_errors(atloc_run, capsys, args, message):
-    code = run_cli(lambda a: sal.main(a.run, a.seq, a.method, a.target, a.frames, a.checkpoint, a.root, a.out,
-                                      a.batch_size, a.video, a.pngs, a.overwrite, a.progress),
-                   sal.build_parser(), ["--run", str(atloc_run), "--no-progress", *args])
+    code = sal.cli(["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
 
