@@ -79,12 +79,32 @@ def trained_basic_run(tiny_street, cache_dir, tmp_path_factory) -> Path:
     return out
 
 
+def link_copy(run: Path, dst: Path, ignore=None) -> Path:
+    """A private copy of run folder ``run`` at ``dst`` that a test may change.
+
+    Checkpoints (``*.pt``) are hard links to the original's (a copy would be
+    ~400 MB per run): the code never writes into a checkpoint, it replaces one
+    by rename, so the original stays as it was; a test that changes a
+    checkpoint must do the same (``atloc.fileio.atomic_path``). Everything
+    else is copied. ``ignore``: as for ``shutil.copytree``.
+    """
+    def copy(src: str, target: str) -> str:
+        if src.endswith(".pt"):
+            try:
+                os.link(src, target)
+                return target
+            except OSError:  # another file system
+                pass
+        return shutil.copy2(src, target)
+
+    shutil.copytree(run, dst, copy_function=copy, ignore=ignore)
+    return dst
+
+
 @pytest.fixture
 def copy_run(tmp_path):
-    """``copy_run(run) -> Path``: a private copy of a session run that a test may change."""
+    """``copy_run(run) -> Path``: a private copy of a session run that a test may change (``link_copy``)."""
     def copy(run: Path) -> Path:
-        dst = tmp_path / f"copy-{run.name}"
-        shutil.copytree(run, dst)
-        return dst
+        return link_copy(run, tmp_path / f"copy-{run.name}")
 
     return copy

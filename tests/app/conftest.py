@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
+
+from tests.conftest import link_copy
 
 APP = Path(__file__).resolve().parents[2] / "app" / "main.py"
 
@@ -18,7 +19,7 @@ def app_runs(trained_run, trained_basic_run, tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("app-runs")
     for src, name in ((trained_run, "atloc"), (trained_basic_run, "atloc-basic")):
         dst = folder / "demo" / name
-        shutil.copytree(src, dst)
+        link_copy(src, dst)
         evaluate_run(dst, sequences=["LOOP1", "LOOP2"], workers=0, progress=False)
     return folder
 

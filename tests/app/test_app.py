@@ -9,6 +9,8 @@ import pytest
 from app.runs import default_runs_folder, find_runs, open_app_run, resolve_run
 from atloc.errors import AtLocError
 
+from tests.conftest import link_copy
+
 
 def _types(at) -> list[str]:
     out = []
@@ -67,7 +69,7 @@ def test_a_view_computes_what_is_missing_through_explain_and_caches_it(app_test,
     from explain.cache import is_cached, split_sequences
 
     folder = tmp_path / "runs"
-    shutil.copytree(app_runs, folder, ignore=shutil.ignore_patterns("explain"))
+    link_copy(app_runs, folder, ignore=shutil.ignore_patterns("explain"))
     run = open_run(folder / "demo" / "atloc")
     assert not any(is_cached(run, s) for s in split_sequences(run, "train"))
     at = app_test(folder)
@@ -136,7 +138,7 @@ def test_no_runs_says_how_to_make_one(app_test, tmp_path):
 
 def test_a_broken_run_shows_its_error_and_the_rest_works(app_test, app_runs, tmp_path):
     folder = tmp_path / "runs"
-    shutil.copytree(app_runs, folder)
+    link_copy(app_runs, folder)
     for ck in (folder / "demo" / "atloc-basic" / "checkpoints").iterdir():
         ck.unlink()
     at = app_test(folder)

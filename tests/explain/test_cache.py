@@ -8,6 +8,7 @@ import torch
 
 import explain.cache as cache
 from atloc.errors import AtLocError
+from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
 from atloc.runs import open_run
 
@@ -55,7 +56,8 @@ def test_cache_is_reused_and_recomputed_when_the_checkpoint_changes(atloc_run, m
     # the same file re-saved with other weights: a new digest, so computed again, and other features
     ck = torch.load(run.checkpoint_path, weights_only=True)
     ck["model_state_dict"] = {k: (v + 0.05 if v.is_floating_point() else v) for k, v in ck["model_state_dict"].items()}
-    torch.save(ck, run.checkpoint_path)
+    with atomic_path(run.checkpoint_path) as tmp:  # replaced, as training does: the copy's file is a hard link
+        torch.save(ck, tmp)
     changed = cache.sequence_features(open_run(atloc_run, "last"), "LOOP1")
     assert len(calls) == 2
     assert not np.allclose(changed.encoder, first.encoder)
@@ -103,9 +105,7 @@ def test_unknown_sequence_and_frames_name_what_exists(atloc_run):
 
 
 def test_cli_caches_the_test_split(atloc_run, capsys):
-    assert cache.run_cli(lambda a: cache.main(a.run, a.seq, a.split, a.checkpoint, a.root, a.overwrite,
-                                              a.batch_size, a.progress),
-                         cache.build_parser(), ["--run", str(atloc_run), "--no-progress"]) == 0
+    assert cache.cli(["--run", str(atloc_run), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "LOOP1" in out and "LOOP2" in out and out.count("features.npz") == 2
 
@@ -113,8 +113,7 @@ def test_cli_caches_the_test_split(atloc_run, capsys):
 def test_a_run_without_checkpoint_is_one_line(atloc_run, capsys):
     for ck in (atloc_run / "checkpoints").iterdir():
         ck.unlink()
-    code = cache.run_cli(lambda a: cache.main(a.run, a.seq, a.split, a.checkpoint, a.root), cache.build_parser(),
-                         ["--run", str(atloc_run)])
+    code = cache.cli(["--run", str(atloc_run)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "no such checkpoint" in err
 

@@ -2,21 +2,21 @@
 
 from __future__ import annotations
 
-import shutil
 
 import pytest
 
 import explain.demo as demo
 from atloc.errors import AtLocError
-from explain.cache import run_cli
+
+from tests.conftest import link_copy
 
 
 @pytest.mark.slow
 def test_build_writes_every_analysis_and_reuses_its_caches(trained_run, trained_basic_run, tmp_path, monkeypatch,
                                                            capsys):
     out = tmp_path / "demo"
-    shutil.copytree(trained_run, out / "atloc")
-    shutil.copytree(trained_basic_run, out / "atloc-basic")
+    link_copy(trained_run, out / "atloc")
+    link_copy(trained_basic_run, out / "atloc-basic")
     built = demo.build(out, progress=False)
     assert set(built) == {"saliency (atloc)", "saliency (atloc-basic)", "saliency on distractors", "attention",
                           "feature distance", "embeddings"}
@@ -35,5 +35,5 @@ def test_build_writes_every_analysis_and_reuses_its_caches(trained_run, trained_
 def test_build_without_the_runs_says_how_to_make_them(tmp_path, capsys):
     with pytest.raises(AtLocError, match="run `atloc demo --out"):
         demo.build(tmp_path / "nothing")
-    assert run_cli(lambda a: demo.main(a.out, a.progress), demo.build_parser(), ["--out", str(tmp_path)]) == 2
+    assert demo.cli(["--out", str(tmp_path)]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1

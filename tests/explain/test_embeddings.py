@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 
 import numpy as np
@@ -16,6 +15,8 @@ from atloc.errors import AtLocError
 from atloc.geometry import euler_zyx_to_matrix, matrix_to_quat
 from atloc.runs import open_run
 from explain import embeddings as emb
+
+from tests.conftest import link_copy
 
 # ---------------------------------------------------------------- pure functions, known answers
 
@@ -193,17 +194,12 @@ def test_metrics_table_puts_runs_side_by_side():
 
 @pytest.fixture(scope="module")
 def runs(trained_run, trained_basic_run, tmp_path_factory):
-    """Private copies of the session's two runs (hard links: nothing is copied, caches land in the copies)."""
+    """Private copies of the session's two runs (``link_copy``: caches land in the copies)."""
     root = tmp_path_factory.mktemp("emb-runs")
     out = []
     for src in (trained_run, trained_basic_run):
         dst = root / src.name
-        try:
-            shutil.copytree(src, dst, copy_function=os.link)
-        except OSError:
-            shutil.rmtree(dst, ignore_errors=True)
-            shutil.copytree(src, dst)
-        out.append(dst)
+        out.append(link_copy(src, dst))
     return out
 
 
@@ -308,7 +304,7 @@ def test_cli_with_only_runs_writes_figure_table_and_metrics(runs, capsys):
 def test_bad_names_exit_2_with_one_line(runs, capsys, args, says):
     assert emb.cli(["--run", str(runs[0]), *args]) == 2
     err = capsys.readouterr().err
-    assert err.strip().splitlines() == [f"error: {says}"]
+    assert err.strip().splitlines() == [f"python -m explain.embeddings: error: {says}"]
 
 
 def test_no_run_and_no_demo_is_one_line(tmp_path, monkeypatch, capsys):

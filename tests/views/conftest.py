@@ -3,14 +3,13 @@
 ``views_runs`` holds ``atloc`` (LOOP1 and LOOP2 evaluated, features and
 gradient x input saliency of LOOP1 cached) and ``atloc-basic`` (LOOP1 and
 LOOP2 evaluated) side by side in one folder, as ``atloc demo`` leaves them.
-Their checkpoints are links to the session runs' (read only); everything the
+Their checkpoints are hard links to the session runs' (``link_copy``); everything the
 tests write goes into the copies.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import socket
 from pathlib import Path
 
@@ -18,23 +17,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from tests.conftest import link_copy
+
 os.environ["RERUN_ANALYTICS"] = "off"  # never phone home from tests
 
 REAL_LOOP = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "robotcar" / "loop"
 REAL_SEQ = "2014-06-26-08-53-56"
-
-
-def link_copy(run: Path, dst: Path) -> Path:
-    """A writable copy of a run whose checkpoints folder links to the original's."""
-    dst.mkdir(parents=True)
-    for item in run.iterdir():
-        if item.name == "checkpoints":
-            (dst / "checkpoints").symlink_to(item.absolute(), target_is_directory=True)
-        elif item.is_dir():
-            shutil.copytree(item, dst / item.name)
-        else:
-            shutil.copy2(item, dst / item.name)
-    return dst
 
 
 @pytest.fixture(scope="session")

@@ -138,7 +138,7 @@ def test_a_port_in_use_is_named(views_runs, capsys):
 def test_bad_runs_and_sequences_fail_before_a_server_starts(views_runs, tmp_path, capsys):
     port = free_port()
     empty = tmp_path / "no-predictions"
-    from tests.views.conftest import link_copy
+    from tests.conftest import link_copy
     import shutil
 
     link_copy(views_runs["atloc"], empty)
