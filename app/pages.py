@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 from pathlib import Path
 
 import altair as alt
@@ -14,6 +13,7 @@ import streamlit as st
 from app.runs import OpenedRun
 from atloc.errors import AtLocError
 from atloc.models.attention import UNIFORM_ROW_ENTROPY
+from atloc.runs import RunDir
 from explain import attention, curves, embeddings, feature_distance, neighbours, saliency
 from explain.annotations import sequence_annotations
 from explain.cache import is_cached, known_sequences, open_sequence, run_labels, sequence_features, split_sequences
@@ -62,9 +62,12 @@ def runs_view(folder: Path, names: list[str]) -> None:
     st.caption("How accurate is each run, per sequence, against always predicting the training mean?")
     rows = []
     for name in names:
-        metrics = Path(folder) / name / "metrics.json"
-        if metrics.is_file():
-            data = json.loads(metrics.read_text())
+        try:
+            data = RunDir(Path(folder) / name).read_eval_metrics()
+        except AtLocError as exc:  # one damaged run: its line, the others' numbers
+            st.error(str(exc))
+            continue
+        if data:
             for seq, m in {**data.get("sequences", {}), "overall": data.get("overall", {})}.items():
                 if m.get("frames"):
                     rows.append({"run": name, "sequence": m.get("alias") or seq, "frames": m["frames"],
@@ -75,7 +78,7 @@ def runs_view(folder: Path, names: list[str]) -> None:
         st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch")
     else:
         st.info("No run has been evaluated yet: `atloc eval RUN` writes the numbers this table shows.")
-    frame = curves.training_curves({name: Path(folder) / name for name in names})
+    frame = curves.training_curves({name: Path(folder) / name for name in names}, on_error=st.error)
     if frame.empty:
         return
     st.subheader("Training curves")

@@ -10,11 +10,13 @@ curves show where the attention started from.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from atloc.errors import AtLocError
 from atloc.models.attention import ATTENTION_SUMMARIES
 from atloc.runs import RunDir
 
@@ -36,11 +38,21 @@ def curve_rows(rows: list[dict]) -> pd.DataFrame:
     return frame.astype({c: np.float64 for c in CURVE_COLUMNS})
 
 
-def training_curves(run_dirs: dict[str, Path]) -> pd.DataFrame:
-    """Label -> run folder, to the curves of all of them (a ``run`` column first); runs without a log are skipped."""
+def training_curves(run_dirs: dict[str, Path], on_error: Callable[[str], object] | None = None) -> pd.DataFrame:
+    """Label -> run folder, to the curves of all of them (a ``run`` column first); runs without a log are skipped.
+
+    ``on_error``: called with the one-line message of a run whose log is damaged, which is then skipped
+    (default: the AtLocError is raised).
+    """
     parts = []
     for label, path in run_dirs.items():
-        rows = RunDir(Path(path)).read_metrics_log()
+        try:
+            rows = RunDir(Path(path)).read_metrics_log()
+        except AtLocError as exc:
+            if on_error is None:
+                raise
+            on_error(str(exc))
+            continue
         if rows:
             frame = curve_rows(rows)
             frame.insert(0, "run", label)

@@ -337,12 +337,9 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
 
 def _check_metrics_checkpoint(opened) -> None:
     """Warn when the run's metrics say its predictions came from another checkpoint than the one opened."""
-    import json
-
-    path = opened.dir.metrics
     try:
-        written = json.loads(path.read_text()).get("checkpoint")
-    except (OSError, ValueError):
+        written = (opened.dir.read_eval_metrics() or {}).get("checkpoint")
+    except AtLocError:
         return
     if written and Path(written).name != opened.checkpoint_path.name:
         log.warning("%s: the predictions were written from %s, the explain outputs are read for %s",

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import pickle
 import re
+import warnings
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,16 +55,22 @@ def read_torch_file(path: Path, what: str = "a torch checkpoint") -> object:
     failure becomes ``<path>: cannot read as <what> (<first line of the cause>)``.
     """
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # a foreign pickle's protocol warning: the error below says it all
+            warnings.filterwarnings("ignore", message="Detected pickle protocol")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         text = str(exc)
+        if "Unsupported operand" in text:  # not a pickle torch.save wrote (raw pickle, other bytes)
+            raise CheckpointError(f"{path}: cannot read as {what} (not a file torch.save wrote)") from None
         if "Weights only load failed" in text:
             found = re.search(r"(?:unsupported|Unsupported) (?:GLOBAL|global:?) ?(?:GLOBAL )?([\w.]+)", text)
             detail = f" ({found.group(1)})" if found else ""
             raise CheckpointError(f"{path}: not loaded: holds Python objects beyond tensors{detail}") from None
         raise CheckpointError(f"{path}: cannot read as {what} ({first_line(exc)})") from None
     except Exception as exc:
-        raise CheckpointError(f"{path}: cannot read as {what} ({first_line(exc)})") from None
+        # torch.save writes a zip (a pickle in older releases); other bytes fail with KeyError(101), EOFError...
+        cause = first_line(exc) if zipfile.is_zipfile(path) else "not a file torch.save wrote"
+        raise CheckpointError(f"{path}: cannot read as {what} ({cause})") from None
 
 
 def _strip_prefix(state: dict, prefix: str = "module.") -> dict:

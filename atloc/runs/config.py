@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import typing
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Literal, Optional
@@ -169,20 +170,48 @@ def _jsonable(value):
     return value
 
 
+def _value_problem(value, hint) -> str | None:
+    """Why ``value`` (read from JSON) cannot be a field of type ``hint``; None when it can."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is typing.Union:  # Optional[X]
+        return None if value is None else _value_problem(value, next(a for a in args if a is not type(None)))
+    if typing.get_origin(hint) is typing.Literal:
+        return None if value in args else f"must be one of {', '.join(map(str, args))}"
+    if typing.get_origin(hint) is list:
+        ok = isinstance(value, list) and all(_value_problem(v, args[0]) is None for v in value)
+        return None if ok else "must be a list of names"
+    want = {bool: ((bool,), "true or false"), int: ((int,), "an integer"), float: ((int, float), "a number"),
+            str: ((str,), "a string"), Path: ((str,), "a path")}.get(hint)
+    if want is None:
+        return None
+    if isinstance(value, bool) and hint is not bool or not isinstance(value, want[0]):
+        return f"must be {want[1]}"
+    return None
+
+
 def _from_dict(cls, d: dict):
+    if not isinstance(d, dict):
+        raise TypeError(f"{cls.__name__} is {type(d).__name__}, not an object")
     known = {f.name: f for f in fields(cls)}
     unknown = set(d) - set(known)
     if unknown:
         raise KeyError(f"unknown keys {sorted(unknown)}")
+    hints = typing.get_type_hints(cls)
     kwargs = {}
     defaults = cls()
     if "schema" in known and "schema" not in d:
         kwargs["schema"] = 1  # written before the schema field existed
+    if "schema" in d and isinstance(d["schema"], int) and d["schema"] > SCHEMA:
+        raise ValueError(f"schema {d['schema']} is newer than this atloc reads ({SCHEMA}); upgrade atloc")
     for name, value in d.items():
         default = getattr(defaults, name)
         if is_dataclass(default):
             kwargs[name] = _from_dict(type(default), value)
-        elif value is not None and ("Path" in str(known[name].type)):
+            continue
+        problem = _value_problem(value, hints[name])
+        if problem:
+            raise ValueError(f"{name} {value!r}: {problem}")
+        if value is not None and ("Path" in str(known[name].type)):
             kwargs[name] = Path(value)
         else:
             kwargs[name] = value

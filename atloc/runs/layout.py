@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from atloc.errors import AtLocError
+from atloc.errors import AtLocError, first_line
 from atloc.fileio import write_json_atomic, write_text_atomic
 
 if TYPE_CHECKING:  # the statistics' modules import torch; the CLI's parsers read this module without it
@@ -71,6 +71,21 @@ class RunDir:
             probe.unlink()
         except OSError as exc:
             raise AtLocError(f"{self.path}: run directory is not writable ({exc.strerror})") from None
+
+    def read_eval_metrics(self) -> dict | None:
+        """``metrics.json`` (what ``atloc eval`` wrote), or None before any evaluation; AtLocError naming a
+        damaged file."""
+        if not self.metrics.is_file():
+            return None
+        try:
+            data = json.loads(self.metrics.read_text())
+        except ValueError as exc:
+            raise AtLocError(f"{self.metrics}: not JSON ({first_line(exc)}); write it again with "
+                             f"`atloc eval {self.path}`") from None
+        if not isinstance(data, dict) or not isinstance(data.get("sequences", {}), dict):
+            raise AtLocError(f"{self.metrics}: not the metrics `atloc eval` writes; write it again with "
+                             f"`atloc eval {self.path}`")
+        return data
 
     def read_metrics_log(self) -> list[dict]:
         """The rows of metrics.jsonl; a last line cut short by a killed writer is left out."""

@@ -150,6 +150,21 @@ def test_a_broken_run_shows_its_error_and_the_rest_works(app_test, app_runs, tmp
     assert list(at.dataframe[0].value.index) == ["atloc"]  # the working run alone
 
 
+@pytest.mark.parametrize("damaged, says", [("metrics.json", "not JSON"), ("metrics.jsonl", "line 1 is not JSON")])
+def test_a_run_with_damaged_numbers_shows_one_line_and_the_others_draw(app_test, app_runs, tmp_path, damaged, says):
+    folder = link_copy(app_runs, tmp_path / "runs")
+    target = folder / "demo" / "atloc-basic" / damaged
+    target.write_text("{damaged\n" + target.read_text())
+    before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.suffix != ".pt"}
+    at = app_test(folder)
+    assert not at.exception, [e.value for e in at.exception]
+    assert [e.value for e in at.error] == [next(e.value for e in at.error if str(target) in e.value)]
+    assert says in at.error[0].value
+    table = at.dataframe[0].value
+    assert "demo/atloc" in set(table["run"])
+    assert {p: p.read_bytes() for p in before} == before  # the app changed nothing it read
+
+
 def test_run_names_stay_inside_the_runs_folder(app_runs, tmp_path):
     assert find_runs(app_runs) == ["demo/atloc", "demo/atloc-basic"]
     assert resolve_run(app_runs, "demo/atloc") == (app_runs / "demo" / "atloc").resolve()

@@ -7,13 +7,14 @@ documented in ``docs/synthetic.md``; ``load_annotations`` unpacks the masks.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.light import FrameLight
-from atloc.errors import DatasetError
+from atloc.errors import DatasetError, first_line
 from atloc.fileio import atomic_path
 
 #: Keys every annotation file holds (more may follow in later versions).
@@ -68,12 +69,22 @@ def load_annotations(seq_dir: str | Path) -> dict[str, np.ndarray]:
     path = Path(seq_dir) / ANNOTATIONS_FILE
     if not path.is_file():
         raise DatasetError("no annotations file (only generated datasets have one)", path)
-    with np.load(path) as data:
-        out = {k: data[k] for k in data.files}
+    if not zipfile.is_zipfile(path):
+        raise DatasetError("not an annotations file (not an .npz archive)", path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            out = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated, overwritten, not an .npz
+        raise DatasetError(f"not a readable annotations file ({first_line(exc)})", path) from None
     missing = [k for k in REQUIRED_KEYS if k not in out]
     if missing:
         raise DatasetError(f"annotations lack keys {missing}", path)
     h, w = (int(x) for x in out["mask_shape"])
     n = len(out["frame_ids"])
-    out["distractor_mask"] = np.unpackbits(out["distractor_mask"], axis=1, count=h * w).reshape(n, h, w).astype(bool)
+    try:
+        masks = np.unpackbits(out["distractor_mask"], axis=1, count=h * w).reshape(n, h, w)
+    except ValueError:
+        raise DatasetError(f"distractor_mask {out['distractor_mask'].shape} does not hold {n} masks of "
+                           f"{h}x{w}", path) from None
+    out["distractor_mask"] = masks.astype(bool)
     return out
