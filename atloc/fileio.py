@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import hashlib
 import json
 import os
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,16 +17,56 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds, else delete it.
 
     The temporary name keeps ``path``'s suffix, so writers that infer the
-    format from it (``np.savez``, ``savefig``) behave as for ``path``.
+    format from it (``np.savez``, ``savefig``) behave as for ``path``. It also
+    names this host and process (``.<stem>.<host>-<pid>.tmp<suffix>``): two
+    processes writing the same file each write their own and the last rename
+    wins, and the temporaries a killed writer left are removed by the next
+    writer of that file (``remove_dead_temporaries``).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    remove_dead_temporaries(path)
+    tmp = path.with_name(f".{path.stem}.{_HOST}-{os.getpid()}.tmp{path.suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+_HOST = socket.gethostname().replace("/", "_") or "localhost"
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def remove_dead_temporaries(path: str | Path) -> list[Path]:
+    """Delete the temporaries of ``path`` that ``atomic_path`` left in a process of this host that is gone.
+
+    A writer killed mid-write (SIGKILL, power loss) never reaches its
+    ``finally``; its half-written temporary is invisible to readers (they
+    open ``path`` only) but can be large (an image store). Temporaries of
+    live processes and of other hosts (a shared cache folder) are kept.
+    Returns what was removed.
+    """
+    path = Path(path)
+    head, tail = f".{path.stem}.", f".tmp{path.suffix}"
+    removed = []
+    for tmp in path.parent.glob(f"{glob.escape(head)}*{glob.escape(tail)}"):
+        tag = tmp.name[len(head):len(tmp.name) - len(tail)]
+        host, _, pid = tag.rpartition("-")
+        if not pid.isdigit() or (host or _HOST) != _HOST or _process_alive(int(pid)):
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:

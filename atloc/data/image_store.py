@@ -10,7 +10,9 @@ The file name is a hash of everything the content depends on: the image
 paths with their sizes and modification times, the resize, the image
 loader and a format version. A changed dataset therefore gets a new key and
 is never served stale. Files are written to a temporary name and renamed, so
-an interrupted build leaves no half-written store behind. Building decodes
+an interrupted build leaves no half-written store behind (and the next build
+removes a killed builder's temporary); two processes building the same store
+each write their own and both end with the whole file. Building decodes
 every image, so a corrupt PNG fails here, at dataset construction.
 """
 
@@ -129,20 +131,22 @@ class ImageStore:
         key = store_key(paths, short_side, loader_name)
         cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         path = cache_dir / f"{index.kind}-{index.scene}-{index.split}-{short_side}-{key}.npy"
+        meta = {"kind": index.kind, "root": str(index.root), "scene": index.scene, "split": index.split,
+                "short_side": short_side, "frames": len(paths), "loader": loader_name, "version": STORE_VERSION}
         if path.is_file():
             try:
                 store = cls(path)
                 if len(store) == len(paths) and store.images.ndim == 4:
                     log.debug("image store hit: %s", path)
+                    if not store.meta:  # the builder was killed between the store and its description
+                        store.meta = {**meta, "shape": list(store.images.shape)}
+                        write_json_atomic(path.with_suffix(".json"), store.meta)
                     return store
                 problem = f"holds {len(store)} images, the index has {len(paths)}"
             except (ValueError, OSError, EOFError) as exc:  # truncated, overwritten, not a .npy
                 problem = f"unreadable ({first_line(exc)})"
             log.warning("image store %s is damaged (%s): rebuilding it", path, problem)
-        build_store(path, paths, short_side, loader, threads=threads, progress=progress,
-                    meta={"kind": index.kind, "root": str(index.root), "scene": index.scene,
-                          "split": index.split, "short_side": short_side, "frames": len(paths),
-                          "loader": loader_name, "version": STORE_VERSION})
+        build_store(path, paths, short_side, loader, threads=threads, progress=progress, meta=meta)
         return cls(path)
 
 

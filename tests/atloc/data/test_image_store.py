@@ -68,6 +68,16 @@ def test_second_open_is_a_cache_hit(tmp_path):
     assert len(calls) == n and a.path == b.path
 
 
+def test_a_store_whose_description_was_lost_gets_it_back(tmp_path):
+    """A builder killed between renaming the store and writing its .json: the next open writes the .json."""
+    index = make_index(tmp_path)
+    first = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    meta = first.meta
+    first.path.with_suffix(".json").unlink()
+    again = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    assert again.meta == meta and again.meta["shape"] == [9, 24, 32, 3]
+
+
 def test_a_changed_image_is_never_served_stale(tmp_path):
     index = make_index(tmp_path)
     a = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
