@@ -22,7 +22,7 @@ import streamlit as st
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `streamlit run app/main.py` from a checkout
 
 from app import pages  # noqa: E402
-from app.runs import default_runs_folder, find_runs, open_app_run  # noqa: E402
+from app.runs import default_runs_folder, find_runs, open_app_run, reachable_from_other_machines  # noqa: E402
 
 VIEWS = {"Runs": pages.runs_view, "Frames": pages.frames_view, "Feature distance": pages.feature_distance_view,
          "Embeddings": pages.embeddings_view, "Trajectories": pages.trajectories_view}
@@ -34,6 +34,11 @@ def main() -> None:
     names = find_runs(folder)
     st.sidebar.title("AtLoc workbench")
     st.sidebar.caption(f"runs folder: {folder.resolve()}")
+    address = st.get_option("server.address")
+    if reachable_from_other_machines(address):
+        st.sidebar.warning(f"Served on {address or 'every network interface'}: other machines can read these runs. "
+                           "Start the app from the repository (its .streamlit/config.toml binds 127.0.0.1) or pass "
+                           "--server.address 127.0.0.1.")
     if not names:
         st.title("No runs yet")
         st.markdown(f"There is no run under `{folder.resolve()}`. Make the demo's two runs with\n\n"

@@ -28,6 +28,12 @@ def default_runs_folder(argv: list[str], environ: dict | os._Environ = os.enviro
     return Path(environ.get("ATLOC_APP_RUNS", "runs"))
 
 
+def reachable_from_other_machines(address: str | None) -> bool:
+    """Whether a server bound to ``address`` (streamlit's ``server.address``) answers other machines; unset
+    binds every interface."""
+    return not address or not (address == "localhost" or address == "::1" or address.startswith("127."))
+
+
 def find_runs(folder: Path) -> list[str]:
     """Names (paths relative to ``folder``, with /) of the run directories under it (config.json + stats.json)."""
     folder = Path(folder)

@@ -1,0 +1,95 @@
+"""Servers answer on this machine only unless told otherwise: the app as the README starts it, Rerun's web
+viewer behind ``views.rerun_view --serve`` (viser: tests/views/test_viser_view.py; the app's viser scene:
+tests/app/test_app.py)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import psutil
+import pytest
+
+from app.runs import reachable_from_other_machines
+
+from tests.views.conftest import free_port
+
+REPO = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.slow
+
+
+def _listening(pid: int) -> set[tuple[str, int]]:
+    """(address, port) of every listening TCP socket of a process and its children."""
+    procs = [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]
+    out = set()
+    for p in procs:
+        try:
+            out |= {(c.laddr.ip, c.laddr.port) for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN}
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _answers(url: str, timeout: float = 90) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as r:
+                return r.status == 200
+        except OSError:
+            time.sleep(0.5)
+    return False
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_the_app_started_as_the_readme_says_listens_on_127_0_0_1_only(tmp_path):
+    """``streamlit run app/main.py`` from the repository, no address flag: its .streamlit/config.toml binds
+    127.0.0.1 (streamlit alone would listen on every interface)."""
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "streamlit", "run", "app/main.py", "--server.headless", "true",
+                             "--server.port", str(port), "--", "--runs", str(tmp_path)],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert _answers(f"http://127.0.0.1:{port}/_stcore/health")
+        assert {a for a, p in _listening(proc.pid) if p == port} == {"127.0.0.1"}
+    finally:
+        _stop(proc)
+
+
+@pytest.mark.parametrize("address, reachable", [
+    (None, True), ("", True), ("0.0.0.0", True), ("::", True), ("192.168.1.7", True),
+    ("127.0.0.1", False), ("127.0.1.1", False), ("localhost", False), ("::1", False),
+])
+def test_the_app_warns_when_other_machines_can_reach_it(address, reachable):
+    assert reachable_from_other_machines(address) is reachable
+
+
+def test_rerun_serve_binds_127_0_0_1(evaluated_run, tmp_path):
+    port, web_port = free_port(), free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "views.rerun_view", "--run", str(evaluated_run), "--seq", "LOOP1",
+                             "--save", str(tmp_path / "loop1.rrd"), "--serve", "--port", str(port), "--web-port",
+                             str(web_port), "--no-progress"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "RERUN_ANALYTICS": "off"})
+    try:
+        assert _answers(f"http://127.0.0.1:{web_port}/")
+        sockets = _listening(proc.pid)
+        assert {p for _, p in sockets} >= {port, web_port}
+        assert {a for a, _ in sockets} == {"127.0.0.1"}, sockets
+    finally:
+        _stop(proc)
