@@ -106,6 +106,25 @@ MUTATIONS = {
     "app-run-escape": ("app/runs.py", "    if path != base and base not in path.parents:", "    if False:", "tests/app/test_app.py -k inside"),
     "app-broken-run-crashes": ("app/runs.py", "    except AtLocError as exc:\n        return OpenedRun(name, None, str(exc))", "    except ZeroDivisionError as exc:\n        return OpenedRun(name, None, str(exc))", "tests/app/test_app.py -k broken"),
     "app-viser-public": ("app/trajectories.py", 'host="127.0.0.1", port=0', 'host="0.0.0.0", port=0', "tests/app/test_app.py -k trajectories"),
+    # issue 15: bad input, caches under kills and two writers
+    "config-no-type-check": ("atloc/runs/config.py", '        if problem:\n            raise ValueError(f"{name} {value!r}: {problem}")\n', "", "tests/faults/test_bad_inputs.py -k wrong_type"),
+    "config-newer-schema-read": ("atloc/runs/config.py", "d[\"schema\"] > SCHEMA:", "d[\"schema\"] > 10 ** 6:", "tests/faults/test_bad_inputs.py -k newer"),
+    "cli-oserror-traceback": ("atloc/cli/__init__.py", "    except OSError as exc:  # a path the user gave", "    except ZeroDivisionError as exc:  # a path the user gave", "tests/faults/test_bad_inputs.py -k folder_is_a_file"),
+    "explain-cli-argparse-usage": ("explain/cache.py", "    except UsageError as exc:\n        print(exc, file=sys.stderr)\n        return 2\n", "    except ZeroDivisionError:\n        pass\n", "tests/faults/test_bad_inputs.py -k not_an_integer"),
+    "annotations-pickle-message": ("atloc/data/synth/annotations.py", "    if not zipfile.is_zipfile(path):", "    if False:", "tests/faults/test_bad_inputs.py -k annotations"),
+    "checkpoint-protocol-warning": ("atloc/models/checkpoint.py", '            warnings.filterwarnings("ignore", message="Detected pickle protocol")\n', "", "tests/faults/test_bad_inputs.py -k plain_pickle"),
+    "eval-clears-metrics-first": ("atloc/evaluate.py", "    run_dir.ensure_writable()\n", "    run_dir.ensure_writable()\n    run_dir.metrics.unlink(missing_ok=True)\n", "tests/faults/test_bad_inputs.py -k image_truncated"),
+    "app-metrics-crash": ("app/pages.py", "        except AtLocError as exc:  # one damaged run: its line, the others' numbers", "        except ZeroDivisionError as exc:", "tests/app/test_app.py -k damaged"),
+    "atomic-shared-temp": ("atloc/fileio.py", 'tmp = path.with_name(f".{path.stem}.{_HOST}-{os.getpid()}.tmp{path.suffix}")', 'tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")', "tests/faults/test_cache_writers.py tests/atloc/test_fileio.py"),
+    "atomic-no-sweep": ("atloc/fileio.py", "    remove_dead_temporaries(path)\n    tmp =", "    tmp =", "tests/faults/test_cache_writers.py -k killed"),
+    "sweep-live-writers": ("atloc/fileio.py", "(host or _HOST) != _HOST or _process_alive(int(pid))", "(host or _HOST) != _HOST", "tests/atloc/test_fileio.py"),
+    "store-meta-not-restored": ("atloc/data/image_store.py", "                    if not store.meta:", "                    if False:", "tests/atloc/data/test_image_store.py -k description"),
+    "robustness-out-in-cwd": ("explain/robustness.py", 'out = Path(out) if out is not None else opened[0].dir.path / "explain" / "robustness"', 'out = Path(out) if out is not None else Path("robustness")', "tests/faults/test_outputs_stay_in_the_run.py"),
+    "saliency-writes-into-data": ("explain/saliency.py", 'opened.dir.path / "explain" / "saliency" / ref.stem / f"{method}_{target}"', 'opened.data_root / "saliency" / ref.stem / f"{method}_{target}"', "tests/faults/test_outputs_stay_in_the_run.py"),
+    "streamlit-config-public": (".streamlit/config.toml", 'address = "127.0.0.1"', 'address = "0.0.0.0"', "tests/faults/test_servers.py -k readme"),
+    "rerun-serve-public": ("views/rerun_view.py", 'cmd = [rerun_command(), "--serve-web", "--bind", host,', 'cmd = [rerun_command(), "--serve-web", "--bind", "0.0.0.0",', "tests/faults/test_servers.py -k rerun"),
+    "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True)', 'return torch.load(path, map_location="cpu", weights_only=False)', "tests/faults/test_checkpoint_safety.py"),
+    "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

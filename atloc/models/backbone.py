@@ -18,7 +18,7 @@ import torch
 from torch import nn
 from torchvision.models import ResNet, ResNet34_Weights, resnet34
 
-from atloc.errors import AtLocError
+from atloc.errors import AtLocError, first_line
 
 log = logging.getLogger(__name__)
 
@@ -63,11 +63,13 @@ def build_resnet34(pretrained: Pretrained = "auto") -> tuple[ResNet, bool]:
     path = _resolve_pretrained(pretrained)
     net = resnet34(weights=None)
     if path is not None:
+        from atloc.models.checkpoint import read_torch_file
+
+        state = read_torch_file(path, "ResNet34 ImageNet weights")  # weights only: a pickle's code never runs
         try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
             net.load_state_dict(state)
-        except Exception as exc:  # a truncated download, another architecture
-            raise AtLocError(f"{path}: cannot load as ResNet34 ImageNet weights ({exc})") from None
+        except Exception as exc:  # another architecture
+            raise AtLocError(f"{path}: cannot load as ResNet34 ImageNet weights ({first_line(exc)})") from None
         log.info("ResNet34 encoder initialised from %s", path)
     return net, path is not None
 
