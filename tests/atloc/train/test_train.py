@@ -151,18 +151,23 @@ def test_the_best_score_survives_a_resume(trained_run, copy_run):
 
 
 @pytest.mark.slow
-def test_the_same_seed_gives_the_same_weights_another_seed_others(tiny_street, cache_dir, tmp_path, monkeypatch):
+def test_the_same_seed_gives_the_same_weights_and_metrics_another_seed_others(tiny_street, cache_dir, tmp_path, monkeypatch):
     drawn = record_training_samples(monkeypatch.setattr)
+
+    timing = {"images_per_s", "epoch_s", "wall_s"}
 
     def run(name, seed):
         drawn.clear()
         train(tiny_config(tiny_street, tmp_path / name, cache_dir, epochs=1, seed=seed))
-        return torch.load(RunDir(tmp_path / name).last, weights_only=True)["model_state_dict"], list(drawn)
+        rows = [{k: v for k, v in r.items() if k not in timing} for r in RunDir(tmp_path / name).read_metrics_log()]
+        return torch.load(RunDir(tmp_path / name).last, weights_only=True)["model_state_dict"], list(drawn), rows
 
-    (a, order_a), (b, order_b), (c, order_c) = run("a", 0), run("b", 0), run("c", 1)
+    (a, order_a, rows_a), (b, order_b, rows_b), (c, order_c, rows_c) = run("a", 0), run("b", 0), run("c", 1)
     for k in a:
         torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
     assert order_a == order_b
+    # the same metrics to the last digit: loss terms, loss weights, validation errors, attention diagnostics
+    assert rows_a == rows_b and rows_a != rows_c and "val" in rows_a[0] and "attention" in rows_a[0]
     assert max((a[k].float() - c[k].float()).abs().max().item() for k in a) > 1e-3
     # the seed drives the data order too, not only the initial weights
     assert len(order_a) == len(order_c) > 0 and order_a != order_c
