@@ -40,6 +40,7 @@ import logging
 import math
 import os
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -255,12 +256,37 @@ def serve_web(paths: list[Path], host: str, port: int, web_port: int) -> int:
 
     url = f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{port}/proxy', safe='')}"
     print(f"serving {len(paths)} recording(s): open {url} (Ctrl-C stops)", flush=True)
-    proc = subprocess.Popen(cmd)
+    # `rerun` is a wrapper that starts the viewer binary as its own child: in a session of its own, stopping
+    # the group stops both (terminating the wrapper alone left the server running, busy, for good)
+    proc = subprocess.Popen(cmd, start_new_session=True)
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a supervisor's SIGTERM stops it as Ctrl-C does
     try:
         return proc.wait()
     except KeyboardInterrupt:
-        proc.terminate()
-        return proc.wait()
+        return stop_process_group(proc)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if proc.poll() is None:
+            stop_process_group(proc)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def stop_process_group(proc: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGTERM to ``proc``'s process group (started with ``start_new_session``), SIGKILL after ``timeout``;
+    returns its exit status."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:  # the whole group is gone already
+            break
+        try:
+            return proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            continue
+    return proc.wait()
 
 
 # ---------------------------------------------------------------- main

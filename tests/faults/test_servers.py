@@ -79,17 +79,31 @@ def test_the_app_warns_when_other_machines_can_reach_it(address, reachable):
     assert reachable_from_other_machines(address) is reachable
 
 
-def test_rerun_serve_binds_127_0_0_1(evaluated_run, tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_rerun_serve_binds_127_0_0_1_and_stops_whole(evaluated_run, tmp_path, stop):
+    """``views.rerun_view --serve`` listens on 127.0.0.1 only, and Ctrl-C or a SIGTERM stops the viewer it
+    started too (``rerun`` is a wrapper around the viewer binary: stopping the wrapper alone left a busy server)."""
     port, web_port = free_port(), free_port()
     proc = subprocess.Popen([sys.executable, "-m", "views.rerun_view", "--run", str(evaluated_run), "--seq", "LOOP1",
                              "--save", str(tmp_path / "loop1.rrd"), "--serve", "--port", str(port), "--web-port",
                              str(web_port), "--no-progress"],
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env={**os.environ, "RERUN_ANALYTICS": "off"})
+    descendants = []
     try:
         assert _answers(f"http://127.0.0.1:{web_port}/")
         sockets = _listening(proc.pid)
+        descendants = psutil.Process(proc.pid).children(recursive=True)
         assert {p for _, p in sockets} >= {port, web_port}
         assert {a for a, _ in sockets} == {"127.0.0.1"}, sockets
+        proc.send_signal(stop)
+        proc.wait(timeout=30)
+        gone, alive = psutil.wait_procs(descendants, timeout=15)
+        assert alive == [], f"still running after {stop.name}: {[p.cmdline() for p in alive]}"
     finally:
+        for child in descendants:  # never leave a server behind, whatever failed
+            try:
+                child.kill()
+            except psutil.NoSuchProcess:
+                pass
         _stop(proc)
