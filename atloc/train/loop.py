@@ -90,6 +90,17 @@ def _remove_partial_checkpoints(run: RunDir) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def _training_precision(cfg: TrainConfig, device: torch.device, env: DistEnv, resumed_row: dict | None) -> str:
+    """bf16 or fp32 for this run: a resumed ``auto`` run keeps the precision it trained with (a new measurement
+    on a busier machine could choose the other and the resumed epochs would not match); otherwise
+    ``resolve_precision``, decided on rank 0 for every rank."""
+    recorded = (resumed_row or {}).get("precision")
+    if cfg.precision == "auto" and recorded in ("bf16", "fp32"):
+        log.info("precision auto: %s, as the run trained so far", recorded)
+        return recorded
+    return env.broadcast_object(env.on_main(resolve_precision, cfg.precision, device))
+
+
 def _check_new_run(run: RunDir, cfg: TrainConfig) -> None:
     if cfg.resume:
         if not run.last.is_file():
@@ -137,7 +148,6 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
                          _remove_partial_checkpoints(run)))
     cfg = env.broadcast_object(env.on_main(_resolved, cfg))
     device = env.device
-    precision = resolve_precision(cfg.precision, device)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
 
@@ -196,6 +206,7 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
         if env.is_main:
             run.keep_metrics_through(start_epoch, ck.get("metrics_row"))
             log.info("resuming %s from epoch %d", run.path, start_epoch)
+    precision = _training_precision(cfg, device, env, ck.get("metrics_row") if cfg.resume else None)
 
     step_module = TrainStep(model, criterion, precision, device)
     wrapped = DistributedDataParallel(step_module) if env.enabled else step_module

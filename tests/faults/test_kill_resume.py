@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from atloc.cli import main
+from atloc.device import resolve_precision
 from atloc.runs import RunDir
 from tests.atloc.train.test_train import RESUME_ATOL
 from tests.conftest import tiny_args
@@ -42,10 +43,13 @@ def _visible_state_is_whole(run: RunDir) -> int:
 @pytest.mark.slow
 def test_random_kills_then_resume_match_an_uninterrupted_run(tiny_street, cache_dir, tmp_path):
     full, killed = RunDir(tmp_path / "full"), RunDir(tmp_path / "killed")
-    assert main(tiny_args(tiny_street, full.path, cache_dir, *FLAGS)) == 0
+    # the precision this machine's `auto` chose, for both runs: a restart from scratch (every kill before the
+    # first checkpoint) measures again, and under load it may choose the other and train other weights
+    flags = [*FLAGS, "--precision", resolve_precision("auto", "cpu")]
+    assert main(tiny_args(tiny_street, full.path, cache_dir, *flags)) == 0
     rng = random.Random(int(os.environ.get("ATLOC_FAULT_SEED", "0")))
     env = {**os.environ, "OMP_NUM_THREADS": str(torch.get_num_threads())}
-    first = [sys.executable, "-m", "atloc", *tiny_args(tiny_street, killed.path, cache_dir, *FLAGS)]
+    first = [sys.executable, "-m", "atloc", *tiny_args(tiny_street, killed.path, cache_dir, *flags)]
     again = [sys.executable, "-m", "atloc", "train", "--out", str(killed.path), "--resume", "--no-progress"]
     kills, progress = 0, []
     while kills < KILLS:
