@@ -22,6 +22,7 @@ import streamlit as st
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # `streamlit run app/main.py` from a checkout
 
 from app import pages  # noqa: E402
+from atloc.errors import AtLocError  # noqa: E402
 from app.runs import default_runs_folder, find_runs, open_app_run, reachable_from_other_machines  # noqa: E402
 
 VIEWS = {"Runs": pages.runs_view, "Frames": pages.frames_view, "Feature distance": pages.feature_distance_view,
@@ -30,7 +31,11 @@ VIEWS = {"Runs": pages.runs_view, "Frames": pages.frames_view, "Feature distance
 
 def main() -> None:
     st.set_page_config(page_title="AtLoc workbench", layout="wide")
-    folder = default_runs_folder(sys.argv[1:])
+    try:
+        folder = default_runs_folder(sys.argv[1:])
+    except AtLocError as exc:  # `-- --runs` without a folder
+        st.error(str(exc))
+        return
     names = find_runs(folder)
     st.sidebar.title("AtLoc workbench")
     st.sidebar.caption(f"runs folder: {folder.resolve()}")

@@ -124,6 +124,8 @@ MUTATIONS = {
     "streamlit-config-public": (".streamlit/config.toml", 'address = "127.0.0.1"', 'address = "0.0.0.0"', "tests/faults/test_servers.py -k readme"),
     "rerun-serve-public": ("views/rerun_view.py", 'cmd = [rerun_command(), "--serve-web", "--bind", host,', 'cmd = [rerun_command(), "--serve-web", "--bind", "0.0.0.0",', "tests/faults/test_servers.py -k rerun"),
     "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True)', 'return torch.load(path, map_location="cpu", weights_only=False)', "tests/faults/test_checkpoint_safety.py"),
+    "resume-remeasures-precision": ("atloc/train/loop.py", '    if cfg.precision == "auto" and recorded in ("bf16", "fp32"):', '    if False:', "tests/atloc/train/test_train.py -k keeps_the_precision"),
+    "rerun-serve-stops-wrapper-only": ("views/rerun_view.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n    previous", "    proc = subprocess.Popen(cmd)\n    previous", "tests/faults/test_servers.py -k rerun"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
 }
 

@@ -165,6 +165,12 @@ def test_a_run_with_damaged_numbers_shows_one_line_and_the_others_draw(app_test,
     assert {p: p.read_bytes() for p in before} == before  # the app changed nothing it read
 
 
+def test_runs_flag_without_a_folder_is_one_line(app_test, monkeypatch):
+    monkeypatch.setattr("sys.argv", ["app/main.py", "--runs"])
+    at = app_test()
+    assert not at.exception and [e.value for e in at.error] == ["--runs needs a folder"]
+
+
 def test_run_names_stay_inside_the_runs_folder(app_runs, tmp_path):
     assert find_runs(app_runs) == ["demo/atloc", "demo/atloc-basic"]
     assert resolve_run(app_runs, "demo/atloc") == (app_runs / "demo" / "atloc").resolve()

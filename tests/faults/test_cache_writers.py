@@ -59,6 +59,7 @@ import numpy as np
 real_savez = np.savez
 
 def slow_savez(file, *args, **kwargs):
+    print("writing", flush=True)
     buffer = io.BytesIO()
     real_savez(buffer, *args, **kwargs)
     data = buffer.getvalue()
@@ -179,10 +180,14 @@ def _visible_cache_is_whole(run: Path, reference: dict[str, np.ndarray]) -> int:
 def test_explain_caching_killed_anywhere_leaves_no_partial_file(world, reference_features):
     rng = random.Random(int(os.environ.get("ATLOC_FAULT_SEED", "0")) + 1)
     landed = 0
-    for _ in range(KILLS):
+    for k in range(KILLS):
         proc = _start(CACHE_WRITER, world.run, 0.1)
         _wait_ready(proc)
-        time.sleep(rng.uniform(0.2, 1.6))  # the forward pass, then ten chunks 0.1 s apart
+        if k % 3 == 2:  # anywhere in the forward pass (how long it takes depends on the machine)
+            time.sleep(rng.uniform(0.0, 1.0))
+        else:  # inside the write: ten chunks 0.1 s apart
+            assert proc.stdout.readline().strip() == "writing", proc.stderr.read()
+            time.sleep(rng.uniform(0.0, 1.0))
         landed += bool(_temporaries(world.run / "explain"))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -195,7 +200,7 @@ def test_explain_caching_killed_anywhere_leaves_no_partial_file(world, reference
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     assert _visible_cache_is_whole(world.run, reference_features) == 1
-    assert Path(out.strip()).is_file()
+    assert Path(out.splitlines()[-1]).is_file()
     assert _temporaries(world.run / "explain") == [], "the killed writers' temporaries were not removed"
 
 
@@ -207,7 +212,7 @@ def test_two_processes_caching_the_same_sequence_both_end_with_it(world, referen
     for proc in procs:
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, err
-        outs.append(out.strip())
+        outs.append(out.splitlines()[-1])
     assert outs[0] == outs[1]
     assert _visible_cache_is_whole(world.run, reference_features) == 1
     assert _temporaries(world.run / "explain") == []
