@@ -17,10 +17,20 @@ import pytest
 from atloc.runs.config import TrainConfig
 
 
+_SESSION_CACHE: list[str] = []
+
+
 def pytest_configure(config):
     """Caches the code writes by default (image stores, the precision timing) go to a folder of this session,
-    never the user's ~/.cache; test subprocesses inherit it."""
-    os.environ.setdefault("ATLOC_CACHE_DIR", tempfile.mkdtemp(prefix="atloc-test-cache-"))
+    never the user's ~/.cache; test subprocesses inherit it. Removed when the session ends."""
+    if "ATLOC_CACHE_DIR" not in os.environ:
+        _SESSION_CACHE.append(tempfile.mkdtemp(prefix="atloc-test-cache-"))
+        os.environ["ATLOC_CACHE_DIR"] = _SESSION_CACHE[0]
+
+
+def pytest_unconfigure(config):
+    for folder in _SESSION_CACHE:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
