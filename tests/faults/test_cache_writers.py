@@ -28,6 +28,7 @@ from atloc.data.readers import open_index
 
 pytestmark = pytest.mark.slow
 
+#: Kills per writer in CI; ``ATLOC_FAULT_KILLS=20`` runs more by hand (README).
 KILLS = int(os.environ.get("ATLOC_FAULT_KILLS", "5"))
 
 STORE_WRITER = r"""
@@ -92,8 +93,10 @@ def _wait_ready(proc: subprocess.Popen) -> None:
     assert line.strip() == "ready", (line, proc.stderr.read() if proc.poll() is not None else "")
 
 
-def _temporaries(folder: Path) -> list[Path]:
-    return [p for p in folder.rglob(".*.tmp*")] if folder.is_dir() else []
+def _temporaries(folder: Path, pid: int | None = None) -> list[Path]:
+    """atomic_path's temporaries under ``folder`` (of process ``pid`` only, when given)."""
+    found = list(folder.rglob(".*.tmp*")) if folder.is_dir() else []
+    return [p for p in found if pid is None or f"-{pid}.tmp" in p.name]
 
 
 def _digest(images: np.ndarray) -> str:
@@ -122,11 +125,12 @@ def test_a_store_build_killed_anywhere_leaves_no_partial_store(tiny_street, tmp_
         proc = _start(STORE_WRITER, tiny_street, cache, delay)
         _wait_ready(proc)
         time.sleep(rng.uniform(0, frames * delay))
-        landed += bool(_temporaries(cache))
+        landed += bool(_temporaries(cache, proc.pid))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         _visible_stores_are_whole(cache, reference_store)
         (cache / reference_store[0]).unlink(missing_ok=True)  # so the next writer builds again
+    print(f"image store: {KILLS} kills, {landed} inside the write")
     assert landed >= 1, "no kill landed while the store was being written; lengthen the delay"
     proc = _start(STORE_WRITER, tiny_street, cache, 0.0)
     _wait_ready(proc)
@@ -188,12 +192,13 @@ def test_explain_caching_killed_anywhere_leaves_no_partial_file(world, reference
         else:  # inside the write: ten chunks 0.1 s apart
             assert proc.stdout.readline().strip() == "writing", proc.stderr.read()
             time.sleep(rng.uniform(0.0, 1.0))
-        landed += bool(_temporaries(world.run / "explain"))
+        landed += bool(_temporaries(world.run / "explain", proc.pid))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         if _visible_cache_is_whole(world.run, reference_features):
             for path in (world.run / "explain").rglob("[!.]*.npz"):
                 path.unlink()  # the next writer must write again
+    print(f"explain cache: {KILLS} kills, {landed} inside the write")
     assert landed >= 1, "no kill landed while the cache file was being written; lengthen the pauses"
     proc = _start(CACHE_WRITER, world.run, 0.0)
     _wait_ready(proc)
