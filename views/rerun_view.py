@@ -40,7 +40,6 @@ import logging
 import math
 import os
 import shutil
-import signal
 import subprocess
 from pathlib import Path
 
@@ -49,8 +48,10 @@ import numpy as np
 from tqdm import tqdm
 
 from atloc.cli import OneLineErrorParser
+from atloc.cli.dataclass_args import tcp_port
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
+from atloc.subprocesses import run_until_stopped
 from views import frames as fr
 from views.trajectory import SequenceView
 
@@ -256,37 +257,9 @@ def serve_web(paths: list[Path], host: str, port: int, web_port: int) -> int:
 
     url = f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{port}/proxy', safe='')}"
     print(f"serving {len(paths)} recording(s): open {url} (Ctrl-C stops)", flush=True)
-    # `rerun` is a wrapper that starts the viewer binary as its own child: in a session of its own, stopping
-    # the group stops both (terminating the wrapper alone left the server running, busy, for good)
-    proc = subprocess.Popen(cmd, start_new_session=True)
-    previous = signal.signal(signal.SIGTERM, _interrupt)  # a supervisor's SIGTERM stops it as Ctrl-C does
-    try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        return stop_process_group(proc)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        if proc.poll() is None:
-            stop_process_group(proc)
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
-def stop_process_group(proc: subprocess.Popen, timeout: float = 10.0) -> int:
-    """SIGTERM to ``proc``'s process group (started with ``start_new_session``), SIGKILL after ``timeout``;
-    returns its exit status."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:  # the whole group is gone already
-            break
-        try:
-            return proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            continue
-    return proc.wait()
+    # `rerun` is a wrapper that starts the viewer binary as its child: stopping the wrapper alone left the
+    # server running, busy, for good; run_until_stopped stops both
+    return run_until_stopped(cmd)
 
 
 # ---------------------------------------------------------------- main
@@ -374,8 +347,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-every", type=int, default=None, metavar="K",
                         help=f"log every K-th image (default: at most {MAX_IMAGES} per sequence)")
     parser.add_argument("--host", default="127.0.0.1", help="address --serve binds (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=9876, help="gRPC port of --serve")
-    parser.add_argument("--web-port", type=int, default=9090, help="HTTP port of --serve's web viewer")
+    parser.add_argument("--port", type=tcp_port, default=9876, help="gRPC port of --serve")
+    parser.add_argument("--web-port", type=tcp_port, default=9090, help="HTTP port of --serve's web viewer")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
 
 

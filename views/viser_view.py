@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from atloc.cli import OneLineErrorParser
+from atloc.cli.dataclass_args import tcp_port
 from atloc.errors import AtLocError
 from views import frames as fr
 from views.trajectory import ErrorScale, SequenceView, same_frames, strided_rows
@@ -444,7 +445,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--root", type=Path, default=None, help="the dataset's folder (with --dataset)")
     parser.add_argument("--scene", default=None, help="scene folder under --root (default: the only one)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8080, help="port to listen on (default 8080)")
+    parser.add_argument("--port", type=tcp_port, default=8080, help="port to listen on (default 8080)")
     parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
     parser.add_argument("--compare", type=Path, default=None, metavar="RUN",
                         help="show this run's prediction beside the first from the start")

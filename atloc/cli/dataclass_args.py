@@ -83,6 +83,14 @@ def dataclass_from_args(cls: type, args: argparse.Namespace, base: Any = None) -
     return obj
 
 
+def tcp_port(text: str) -> int:
+    """argparse type: a TCP port, 0..65535 (0: any free port)."""
+    value = _bounded_int(text, 0)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"{value} is not a TCP port (0..65535)")
+    return value
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     return _bounded_int(text, 1)

@@ -10,16 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from atloc.cli.dataclass_args import positive_int
+from atloc.cli.dataclass_args import positive_int, tcp_port
 
 DATASETS = ("robotcar", "7scenes")
-
-
-def _port(text: str) -> int:
-    value = int(text)
-    if not 0 <= value < 65536:
-        raise argparse.ArgumentTypeError(f"{value} is not a TCP port (0..65535)")
-    return value
 
 
 def _rerun(args: argparse.Namespace) -> int:
@@ -73,8 +66,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--image-every", type=positive_int, default=None, metavar="K",
                    help="log every K-th image (default: at most 1000 per sequence)")
     p.add_argument("--host", default="127.0.0.1", help="address --serve binds (default 127.0.0.1)")
-    p.add_argument("--port", type=_port, default=9876, help="gRPC port of --serve (default 9876)")
-    p.add_argument("--web-port", type=_port, default=9090, help="HTTP port of --serve's web viewer (default 9090)")
+    p.add_argument("--port", type=tcp_port, default=9876, help="gRPC port of --serve (default 9876)")
+    p.add_argument("--web-port", type=tcp_port, default=9090, help="HTTP port of --serve's web viewer (default 9090)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar")
     p.set_defaults(func=_rerun)
 
@@ -88,7 +81,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seq", default=None, help="sequence or alias (default: the run's first with predictions)")
     _ground_truth_flags(p)
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--port", type=_port, default=8080, help="port to listen on (default 8080)")
+    p.add_argument("--port", type=tcp_port, default=8080, help="port to listen on (default 8080)")
     p.add_argument("--compare", type=Path, default=None, metavar="RUN",
                    help="show this run's prediction beside the first from the start")
     p.add_argument("--cameras", type=int, default=100, help="ground-truth frustums along the path (default 100)")
