@@ -1,1 +1,1 @@
-"""The Streamlit app (``streamlit run app/main.py``): a thin UI over ``explain``."""
+"""The Streamlit app (``atloc app``, or ``streamlit run app/main.py``): a thin UI over ``explain``."""

@@ -1,4 +1,4 @@
-"""The AtLoc workbench app: ``streamlit run app/main.py [-- --runs DIR]``.
+"""The AtLoc workbench app: ``atloc app [--runs DIR]`` (or ``streamlit run app/main.py [-- --runs DIR]``).
 
 A thin layer over ``explain`` (and the viewers): every number and figure is
 computed there, cached in the runs, and only shown here. Views:

@@ -100,7 +100,7 @@ MUTATIONS = {
     "viser-compare-is-self": ("views/viser_view.py", "                other = self.load(source, view.name)", "                other = view", "tests/views/test_viser_view.py -k second_run"),
     "up-sign-flipped": ("views/frames.py", "    mean_up = -poses[:, :3, 1].mean(axis=0)", "    mean_up = poses[:, :3, 1].mean(axis=0)", "tests/views/test_frames.py -k up_is"),
     "serve-port-unchecked": ("views/rerun_view.py", "        check_port(host, port, \"--port\")\n", "", "tests/views/test_rerun_view.py -k bad_input"),
-    "cli-imports-views-eagerly": ("atloc/cli/view.py", "from atloc.cli.dataclass_args import positive_int\n", "from atloc.cli.dataclass_args import positive_int\nimport views.rerun_view  # noqa\n", "tests/views/test_cli.py -k inside_cli"),
+    "cli-imports-views-eagerly": ("atloc/cli/view.py", "from atloc.cli.dataclass_args import positive_int, tcp_port\n", "from atloc.cli.dataclass_args import positive_int, tcp_port\nimport views.rerun_view  # noqa\n", "tests/views/test_cli.py -k inside_cli"),
     "demo-no-views": ("atloc/cli/demo.py", "    built.update(build_demo_views(out, progress))\n", "", "tests/atloc/demo/test_demo.py"),
     # the app
     "app-run-escape": ("app/runs.py", "    if path != base and base not in path.parents:", "    if False:", "tests/app/test_app.py -k inside"),
@@ -125,7 +125,7 @@ MUTATIONS = {
     "rerun-serve-public": ("views/rerun_view.py", 'cmd = [rerun_command(), "--serve-web", "--bind", host,', 'cmd = [rerun_command(), "--serve-web", "--bind", "0.0.0.0",', "tests/faults/test_servers.py -k rerun"),
     "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True)', 'return torch.load(path, map_location="cpu", weights_only=False)', "tests/faults/test_checkpoint_safety.py"),
     "resume-remeasures-precision": ("atloc/train/loop.py", '    if cfg.precision == "auto" and recorded in ("bf16", "fp32"):', '    if False:', "tests/atloc/train/test_train.py -k keeps_the_precision"),
-    "rerun-serve-stops-wrapper-only": ("views/rerun_view.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n    previous", "    proc = subprocess.Popen(cmd)\n    previous", "tests/faults/test_servers.py -k rerun"),
+    "serve-stops-wrapper-only": ("atloc/subprocesses.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n", "    proc = subprocess.Popen(cmd)\n", "tests/faults/test_servers.py -k rerun"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
 }
 

@@ -22,7 +22,7 @@ from atloc import __version__
 from atloc.errors import AtLocError, os_error_line
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
-SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "view")
+SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "view", "app")
 
 
 class UsageError(Exception):

@@ -487,6 +487,27 @@ def viewer_port_in_use(w):
                 (f"port {port}", "in use"), cleanup=holder.close)
 
 
+@bad_input("viewers")
+def app_port_in_use(w):
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", 0))
+    holder.listen()
+    port = holder.getsockname()[1]
+    return Case("atloc", ["app", "--runs", str(w.root), "--port", str(port), "--no-browser"],
+                (f"port {port}", "--port"), cleanup=holder.close)
+
+
+@bad_input("viewers")
+def app_port_out_of_range(w):
+    return Case("atloc", ["app", "--runs", str(w.root), "--port", "70000"], ("70000", "--port"))
+
+
+@bad_input("viewers")
+def viewer_port_out_of_range(w):
+    return Case("views.rerun_view", ["--run", str(w.run), "--seq", "LOOP1", "--serve", "--port", "70000"],
+                ("70000", "--port"))
+
+
 # ------------------------------------------------------------------------------ the tests
 
 def run_entry(entry: str, argv: list[str]) -> int:

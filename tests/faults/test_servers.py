@@ -1,4 +1,5 @@
-"""Servers answer on this machine only unless told otherwise: the app as the README starts it, Rerun's web
+"""Servers answer on this machine only unless told otherwise: the app as the README starts it (``atloc app``,
+``streamlit run app/main.py`` from the repository), Rerun's web
 viewer behind ``views.rerun_view --serve`` (viser: tests/views/test_viser_view.py; the app's viser scene:
 tests/app/test_app.py)."""
 
@@ -68,6 +69,29 @@ def test_the_app_started_as_the_readme_says_listens_on_127_0_0_1_only(tmp_path):
         assert _answers(f"http://127.0.0.1:{port}/_stcore/health")
         assert {a for a, p in _listening(proc.pid) if p == port} == {"127.0.0.1"}
     finally:
+        _stop(proc)
+
+
+def test_atloc_app_from_any_folder_listens_on_127_0_0_1_and_stops_whole(tmp_path):
+    """``atloc app`` passes the address itself (no config file where it is started) and SIGTERM stops streamlit."""
+    port = free_port()
+    proc = subprocess.Popen(["atloc", "app", "--runs", str(tmp_path), "--port", str(port), "--no-browser"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    descendants = []
+    try:
+        assert _answers(f"http://127.0.0.1:{port}/_stcore/health")
+        descendants = psutil.Process(proc.pid).children(recursive=True)
+        assert {a for a, p in _listening(proc.pid) if p == port} == {"127.0.0.1"}
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        gone, alive = psutil.wait_procs(descendants, timeout=15)
+        assert alive == [], [p.cmdline() for p in alive]
+    finally:
+        for child in descendants:
+            try:
+                child.kill()
+            except psutil.NoSuchProcess:
+                pass
         _stop(proc)
 
 
