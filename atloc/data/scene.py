@@ -84,8 +84,8 @@ def wanted_sequences(
         return [(name, None, None) for name in sequences]
     if split_path.is_file():
         return [(name, split_path, ln) for name, ln in read_split(split_path)]
-    if published is not None:
-        return [(name, None, None) for name in published]
+    if published is not None:  # named by the split file's absence: a missing folder says so
+        return [(name, split_path, None) for name in published]
     raise DatasetError(f"split file not found (and {no_published})", split_path)
 
 
@@ -101,7 +101,8 @@ def sequence_dirs(
     ``folders`` are the wanted names resolved to folder names (aliases looked
     up). A folder named twice is an error; so is a missing one, with the
     message ``named_missing`` on the split file line that names it, or
-    ``missing`` on the folder when ``--seq`` or a published split named it.
+    ``missing`` on the folder when ``--seq`` or a published split named it
+    (then saying that the split file was absent).
     Both messages are format strings that may use ``{shown}`` (the name,
     with its folder in brackets when that differs) and ``{scene_dir}``.
     A generator, so a reader that reads each folder as it comes reports a
@@ -114,7 +115,8 @@ def sequence_dirs(
             raise DatasetError(f"sequence {shown} listed twice", src, line)
         seen.add(folder)
         if not (scene_dir / folder).is_dir():
-            if src is not None:
+            if src is not None and line is not None:
                 raise DatasetError(named_missing.format(shown=shown, scene_dir=scene_dir), src, line)
-            raise DatasetError(missing.format(shown=shown, scene_dir=scene_dir), scene_dir / folder)
+            why = f" (there is no {src.name}, so the published split was read, and it names it)" if src else ""
+            raise DatasetError(missing.format(shown=shown, scene_dir=scene_dir) + why, scene_dir / folder)
         yield scene_dir / folder

@@ -232,6 +232,13 @@ def split_file_names_a_missing_folder(w):
 
 
 @bad_input("7-Scenes reader")
+def split_file_absent_and_the_published_split_names_a_missing_folder(w):
+    chess = _chess(w)  # sequences 1 to 3; chess's published training split is 1, 2, 4 and 6
+    (chess / "TrainSplit.txt").unlink()
+    return Case("atloc", _inspect(w), (str(chess / "seq-04"), "no TrainSplit.txt", "published split"))
+
+
+@bad_input("7-Scenes reader")
 def sequence_without_frames(w):
     seq = _chess(w) / "seq-02"
     for f in seq.iterdir():
