@@ -100,7 +100,7 @@ MUTATIONS = {
     "viser-compare-is-self": ("views/viser_view.py", "                other = self.load(source, view.name)", "                other = view", "tests/views/test_viser_view.py -k second_run"),
     "up-sign-flipped": ("views/frames.py", "    mean_up = -poses[:, :3, 1].mean(axis=0)", "    mean_up = poses[:, :3, 1].mean(axis=0)", "tests/views/test_frames.py -k up_is"),
     "serve-port-unchecked": ("views/rerun_view.py", "        check_port(host, port, \"--port\")\n", "", "tests/views/test_rerun_view.py -k bad_input"),
-    "cli-imports-views-eagerly": ("atloc/cli/view.py", "from atloc.cli.dataclass_args import positive_int, tcp_port\n", "from atloc.cli.dataclass_args import positive_int, tcp_port\nimport views.rerun_view  # noqa\n", "tests/views/test_cli.py -k inside_cli"),
+    "cli-imports-views-eagerly": ("atloc/cli/view.py", "import argparse\n\n\ndef _rerun", "import argparse\n\nimport views.rerun_view  # noqa\n\n\ndef _rerun", "tests/views/test_cli.py -k inside_cli"),
     "demo-no-views": ("atloc/cli/demo.py", "    built.update(build_demo_views(out, progress))\n", "", "tests/atloc/demo/test_demo.py"),
     # the app
     "app-run-escape": ("app/runs.py", "    if path != base and base not in path.parents:", "    if False:", "tests/app/test_app.py -k inside"),

@@ -48,18 +48,16 @@ import numpy as np
 from tqdm import tqdm
 
 from atloc.cli import OneLineErrorParser
-from atloc.cli.dataclass_args import tcp_port
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.subprocesses import run_until_stopped
 from views import frames as fr
+from views.flags import MAX_IMAGES, add_rerun_arguments
 from views.trajectory import SequenceView
 
 log = logging.getLogger(__name__)
 
 APP_ID = "atloc-view"
-#: Default cap on the images logged per sequence (``image_every`` is chosen to stay under it).
-MAX_IMAGES = 1000
 TRUTH_COLOR = (40, 200, 80)
 PRED_CAMERA_COLOR = (255, 140, 0)
 ERROR_COLOR = (230, 40, 40)
@@ -329,29 +327,6 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
     return written
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The flags of ``main``, one to one (``atloc view rerun``, in atloc/cli/view.py, takes the run positionally)."""
-    parser.add_argument("--run", type=Path, default=None, help="run directory (atloc train / atloc demo)")
-    parser.add_argument("--seq", nargs="+", default=None, metavar="NAME",
-                        help="sequences or aliases (default: every sequence the run has predictions for)")
-    out = parser.add_mutually_exclusive_group()
-    out.add_argument("--spawn", action="store_true", help="also open the native Rerun viewer on the files")
-    out.add_argument("--serve", action="store_true", help="also serve them to a browser (rerun --serve-web)")
-    parser.add_argument("--save", type=Path, default=None, metavar="FILE.rrd",
-                        help="the file to write (default RUN/views/<seq>.rrd)")
-    parser.add_argument("--dataset", choices=["robotcar", "7scenes"], default=None,
-                        help="ground truth alone from a dataset on disk (with --root, --seq)")
-    parser.add_argument("--root", type=Path, default=None, help="the dataset's folder (with --dataset)")
-    parser.add_argument("--scene", default=None, help="scene folder under --root (default: the only one)")
-    parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
-    parser.add_argument("--image-every", type=int, default=None, metavar="K",
-                        help=f"log every K-th image (default: at most {MAX_IMAGES} per sequence)")
-    parser.add_argument("--host", default="127.0.0.1", help="address --serve binds (default 127.0.0.1)")
-    parser.add_argument("--port", type=tcp_port, default=9876, help="gRPC port of --serve")
-    parser.add_argument("--web-port", type=tcp_port, default=9090, help="HTTP port of --serve's web viewer")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
-
-
 def main_from_args(args: argparse.Namespace) -> list[Path]:
     return main(args.run, args.seq, args.save, args.spawn, args.serve, args.dataset, args.root, args.scene,
                 args.checkpoint, args.image_every, args.host, args.port, args.web_port, args.progress)
@@ -359,7 +334,7 @@ def main_from_args(args: argparse.Namespace) -> list[Path]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrorParser(prog="python -m views.rerun_view", description=__doc__.splitlines()[0])
-    add_arguments(parser)
+    add_rerun_arguments(parser)
     return parser
 
 

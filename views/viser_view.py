@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from atloc.cli import OneLineErrorParser
-from atloc.cli.dataclass_args import tcp_port
 from atloc.errors import AtLocError
 from views import frames as fr
+from views.flags import DEFAULT_CAMERAS, add_viser_arguments
 from views.trajectory import ErrorScale, SequenceView, same_frames, strided_rows
 
 log = logging.getLogger(__name__)
@@ -47,8 +47,6 @@ CAMERA_COLOR = (110, 110, 110)
 PRED_COLOR = (255, 140, 0)
 COMPARE_COLOR = (150, 60, 220)
 ERROR_COLOR = (230, 40, 40)
-#: Ground-truth frustums drawn along the path by default.
-DEFAULT_CAMERAS = 100
 THUMBNAIL_SIDE = 96
 
 
@@ -435,24 +433,6 @@ def main(runs: list[Path] | None = None, seq: str | None = None, dataset: str | 
     return scene_
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The flags of ``main``, one to one (``atloc view viser``, in atloc/cli/view.py, takes the runs positionally)."""
-    parser.add_argument("--run", dest="runs", type=Path, action="append", default=None,
-                        help="a run directory; repeat to offer several")
-    parser.add_argument("--seq", default=None, help="sequence or alias (default: the run's first with predictions)")
-    parser.add_argument("--dataset", choices=["robotcar", "7scenes"], default=None,
-                        help="ground truth alone from a dataset on disk (with --root, --seq)")
-    parser.add_argument("--root", type=Path, default=None, help="the dataset's folder (with --dataset)")
-    parser.add_argument("--scene", default=None, help="scene folder under --root (default: the only one)")
-    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    parser.add_argument("--port", type=tcp_port, default=8080, help="port to listen on (default 8080)")
-    parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
-    parser.add_argument("--compare", type=Path, default=None, metavar="RUN",
-                        help="show this run's prediction beside the first from the start")
-    parser.add_argument("--cameras", type=int, default=DEFAULT_CAMERAS,
-                        help=f"ground-truth frustums along the path (default {DEFAULT_CAMERAS})")
-
-
 def main_from_args(args: argparse.Namespace) -> ViserScene:
     return main(args.runs or None, args.seq, args.dataset, args.root, args.scene, args.host, args.port,
                 args.checkpoint, args.compare, args.cameras)
@@ -460,7 +440,7 @@ def main_from_args(args: argparse.Namespace) -> ViserScene:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrorParser(prog="python -m views.viser_view", description=__doc__.splitlines()[0])
-    add_arguments(parser)
+    add_viser_arguments(parser)
     return parser
 
 
