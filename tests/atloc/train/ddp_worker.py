@@ -5,10 +5,11 @@ torchrun would set and calls ``atloc.train.loop.train``. Faults:
 
 - ``fast_clock``: this rank's clock runs 10,000 times fast (so it alone
   believes ``--max-minutes`` has passed);
-- ``nan_at_step``: this rank's loss is NaN at that training step (1-based).
+- ``nan_at_step``: this rank's loss is NaN at that training step (1-based);
+- ``bf16_speedup``: what this rank measures for ``--precision auto``.
 
 Every rank reports (``rank<N>.json``) how training ended, the training
-samples its loader drew, and a checksum of its weights at each step, so a
+samples its loader drew, the precision its steps ran in, and a checksum of its weights at each step, so a
 test can check that the ranks split the data and stay in sync.
 """
 
@@ -52,16 +53,22 @@ def run(rank: int, world: int, port: int, cfg_dict: dict, faults: dict, result_d
 
     mine = faults.get(str(rank), {})
     checksums: list[float] = []
+    precisions: set[str] = set()
     step_forward = loop.TrainStep.forward
 
     def recording_forward(self, x, y):
         checksums.append(float(sum(p.detach().double().sum() for p in self.model.parameters())))
+        precisions.add(self.precision)
         return step_forward(self, x, y)
 
     loop.TrainStep.forward = recording_forward
     if mine.get("fast_clock"):
         start = time.perf_counter()
         loop.time = types.SimpleNamespace(perf_counter=lambda: start + (time.perf_counter() - start) * 10_000)
+    if mine.get("bf16_speedup"):  # what this rank would measure for --precision auto
+        import atloc.device
+
+        atloc.device.cpu_precision_timing = lambda: {"speedup": mine["bf16_speedup"]}
     if mine.get("nan_at_step"):
         calls = {"n": 0}
         original = loop.TrainStep.forward
@@ -79,5 +86,5 @@ def run(rank: int, world: int, port: int, cfg_dict: dict, faults: dict, result_d
         outcome.update(status="done", last_epoch=row.get("epoch"), stopped=row.get("stopped"))
     except AtLocError as exc:
         outcome.update(status="error", error=str(exc))
-    outcome.update(samples=seen, checksums=checksums)
+    outcome.update(samples=seen, checksums=checksums, precisions=sorted(precisions))
     Path(result_dir, f"rank{rank}.json").write_text(json.dumps(outcome))

@@ -73,6 +73,15 @@ def test_rank_zero_clock_stops_both(tiny_street, cache_dir, tmp_path):
     assert [r["epoch"] for r in RunDir(cfg.out).read_metrics_log()] == [1]
 
 
+def test_rank_zero_decides_the_precision(tiny_street, cache_dir, tmp_path):
+    """--precision auto measured on each rank could differ under load; rank 0's choice holds for both."""
+    cfg = tiny_config(tiny_street, tmp_path / "ddp", cache_dir, epochs=1, precision="auto")
+    a, b = run_two(cfg, tmp_path, {"0": {"bf16_speedup": 3.0}, "1": {"bf16_speedup": 0.5}})
+    assert a["status"] == b["status"] == "done"
+    assert a["precisions"] == b["precisions"] == ["bf16"]
+    assert RunDir(cfg.out).read_metrics_log()[0]["precision"] == "bf16"
+
+
 def test_a_non_finite_loss_on_one_rank_stops_every_rank(tiny_street, cache_dir, tmp_path):
     cfg = tiny_config(tiny_street, tmp_path / "ddp", cache_dir, epochs=2)
     a, b = run_two(cfg, tmp_path, {"1": {"nan_at_step": 2}})
