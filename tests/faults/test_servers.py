@@ -58,6 +58,24 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+def _stop_and_check_all_gone(proc: subprocess.Popen, stop: signal.Signals, descendants: list) -> None:
+    """Send ``stop`` to ``proc``: it must exit, and every process it had started must be gone too."""
+    proc.send_signal(stop)
+    proc.wait(timeout=30)
+    gone, alive = psutil.wait_procs(descendants, timeout=15)
+    assert alive == [], f"still running after {stop.name}: {[p.cmdline() for p in alive]}"
+
+
+def _kill_all(proc: subprocess.Popen, descendants: list) -> None:
+    """Never leave a server behind, whatever failed."""
+    for child in descendants:
+        try:
+            child.kill()
+        except psutil.NoSuchProcess:
+            pass
+    _stop(proc)
+
+
 def test_the_app_started_as_the_readme_says_listens_on_127_0_0_1_only(tmp_path):
     """``streamlit run app/main.py`` from the repository, no address flag: its .streamlit/config.toml binds
     127.0.0.1 (streamlit alone would listen on every interface)."""
@@ -82,17 +100,9 @@ def test_atloc_app_from_any_folder_listens_on_127_0_0_1_and_stops_whole(tmp_path
         assert _answers(f"http://127.0.0.1:{port}/_stcore/health")
         descendants = psutil.Process(proc.pid).children(recursive=True)
         assert {a for a, p in _listening(proc.pid) if p == port} == {"127.0.0.1"}
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=30)
-        gone, alive = psutil.wait_procs(descendants, timeout=15)
-        assert alive == [], [p.cmdline() for p in alive]
+        _stop_and_check_all_gone(proc, signal.SIGTERM, descendants)
     finally:
-        for child in descendants:
-            try:
-                child.kill()
-            except psutil.NoSuchProcess:
-                pass
-        _stop(proc)
+        _kill_all(proc, descendants)
 
 
 @pytest.mark.parametrize("address, reachable", [
@@ -120,14 +130,6 @@ def test_rerun_serve_binds_127_0_0_1_and_stops_whole(evaluated_run, tmp_path, st
         descendants = psutil.Process(proc.pid).children(recursive=True)
         assert {p for _, p in sockets} >= {port, web_port}
         assert {a for a, _ in sockets} == {"127.0.0.1"}, sockets
-        proc.send_signal(stop)
-        proc.wait(timeout=30)
-        gone, alive = psutil.wait_procs(descendants, timeout=15)
-        assert alive == [], f"still running after {stop.name}: {[p.cmdline() for p in alive]}"
+        _stop_and_check_all_gone(proc, stop, descendants)
     finally:
-        for child in descendants:  # never leave a server behind, whatever failed
-            try:
-                child.kill()
-            except psutil.NoSuchProcess:
-                pass
-        _stop(proc)
+        _kill_all(proc, descendants)
