@@ -67,6 +67,9 @@ def runs_view(folder: Path, names: list[str]) -> None:
         except AtLocError as exc:  # one damaged run: its line, the others' numbers
             st.error(str(exc))
             continue
+        for csv in RunDir(Path(folder) / name).predictions_not_in_metrics():
+            st.warning(f"{name}: {csv.name} is newer than the metrics.json this table reads (an interrupted or later "
+                       f"`atloc eval`?); evaluate the run again")
         if data:
             for seq, m in {**data.get("sequences", {}), "overall": data.get("overall", {})}.items():
                 if m.get("frames"):

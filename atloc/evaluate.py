@@ -24,7 +24,7 @@ from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
-from atloc.fileio import atomic_path, write_json_atomic
+from atloc.fileio import atomic_path, file_digest, write_json_atomic
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
 
 
@@ -205,6 +205,8 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         stem = opened.stem(seq.name, index)
         write_predictions_csv(run_dir.predictions_csv(stem), part, seq.frame_ids, id_name)
         s = metrics["sequences"][seq.name]
+        # which CSV these numbers describe: a kill before metrics.json leaves newer CSVs that say so
+        s["predictions_file"], s["predictions_digest"] = f"{stem}.csv", file_digest(run_dir.predictions_csv(stem))
         plot_trajectory(run_dir.trajectory_plot(stem), part.t_true, part.t_pred, index.kind,
                         f"{cfg.model} on {s['label']}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
     write_json_atomic(run_dir.metrics, metrics)

@@ -127,6 +127,7 @@ MUTATIONS = {
     "resume-remeasures-precision": ("atloc/train/loop.py", '    if cfg.precision == "auto" and recorded in ("bf16", "fp32"):', '    if False:', "tests/atloc/train/test_train.py -k keeps_the_precision"),
     "serve-stops-wrapper-only": ("atloc/subprocesses.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n", "    proc = subprocess.Popen(cmd)\n", "tests/faults/test_servers.py -k rerun"),
     "precision-per-rank": ("atloc/train/loop.py", "    return env.broadcast_object(env.on_main(resolve_precision, cfg.precision, device))", "    return resolve_precision(cfg.precision, device)", "tests/atloc/train/test_distributed.py -k precision"),
+    "eval-digest-ignored": ("atloc/runs/layout.py", "(not path.is_file() or file_digest(path) != digest)", "not path.is_file()", "tests/faults/test_eval_interrupted.py"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
 }
 

@@ -321,7 +321,7 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
                         model=opened.model_name, frame_ids=frame_ids, truth=truth, prediction=pred,
                         t_error_m=cols["t_error_m"], r_error_deg=cols["r_error_deg"], intrinsics=index.intrinsics,
                         origin=origin, up=fr.up_vector(kind, truth))
-    _check_metrics_checkpoint(opened)
+    _check_metrics_checkpoint(opened, csv_path, hint)
 
     # the explain cache is keyed by the checkpoint's content hash: read it only if it is there
     explain_dir = opened.dir.path / "explain"
@@ -335,8 +335,12 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
     return view
 
 
-def _check_metrics_checkpoint(opened) -> None:
-    """Warn when the run's metrics say its predictions came from another checkpoint than the one opened."""
+def _check_metrics_checkpoint(opened, csv_path: Path, hint: str) -> None:
+    """Warn when the run's metrics say its predictions came from another checkpoint than the one opened, or
+    when this sequence's CSV is not the one the metrics were computed with."""
+    if csv_path in opened.dir.predictions_not_in_metrics():
+        log.warning("%s is not the file %s was computed with (an interrupted or later atloc eval?); `%s` writes "
+                    "both again", csv_path, opened.dir.metrics.name, hint)
     try:
         written = (opened.dir.read_eval_metrics() or {}).get("checkpoint")
     except AtLocError:

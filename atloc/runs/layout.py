@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from atloc.errors import AtLocError, first_line
-from atloc.fileio import write_json_atomic, write_text_atomic
+from atloc.fileio import file_digest, write_json_atomic, write_text_atomic
 
 if TYPE_CHECKING:  # the statistics' modules import torch; the CLI's parsers read this module without it
     from atloc.data.stats import PoseStats
@@ -86,6 +86,21 @@ class RunDir:
             raise AtLocError(f"{self.metrics}: not the metrics `atloc eval` writes; write it again with "
                              f"`atloc eval {self.path}`")
         return data
+
+    def predictions_not_in_metrics(self) -> list[Path]:
+        """Predictions CSVs that differ from the ones ``metrics.json`` was computed with (an ``atloc eval``
+        killed after writing some of its CSVs, or another eval since): their numbers are not in the table."""
+        try:
+            data = self.read_eval_metrics() or {}
+        except AtLocError:
+            return []
+        out = []
+        for seq in data.get("sequences", {}).values():
+            name, digest = seq.get("predictions_file"), seq.get("predictions_digest")
+            path = self.predictions / name if name else None
+            if path is not None and digest and (not path.is_file() or file_digest(path) != digest):
+                out.append(path)
+        return out
 
     def read_metrics_log(self) -> list[dict]:
         """The rows of metrics.jsonl; a last line cut short by a killed writer is left out."""
