@@ -42,8 +42,8 @@ def main() -> None:
     address = st.get_option("server.address")
     if reachable_from_other_machines(address):
         st.sidebar.warning(f"Served on {address or 'every network interface'}: other machines can read these runs. "
-                           "Start the app from the repository (its .streamlit/config.toml binds 127.0.0.1) or pass "
-                           "--server.address 127.0.0.1.")
+                           "`atloc app` binds 127.0.0.1 from any folder (as `streamlit run` does from the "
+                           "repository, through its .streamlit/config.toml).")
     if not names:
         st.title("No runs yet")
         st.markdown(f"There is no run under `{folder.resolve()}`. Make the demo's two runs with\n\n"

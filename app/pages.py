@@ -62,12 +62,13 @@ def runs_view(folder: Path, names: list[str]) -> None:
     st.caption("How accurate is each run, per sequence, against always predicting the training mean?")
     rows = []
     for name in names:
+        run_dir = RunDir(Path(folder) / name)
         try:
-            data = RunDir(Path(folder) / name).read_eval_metrics()
+            data = run_dir.read_eval_metrics()
         except AtLocError as exc:  # one damaged run: its line, the others' numbers
             st.error(str(exc))
             continue
-        for csv in RunDir(Path(folder) / name).predictions_not_in_metrics():
+        for csv in run_dir.predictions_not_in_metrics(data):
             st.warning(f"{name}: {csv.name} is newer than the metrics.json this table reads (an interrupted or later "
                        f"`atloc eval`?); evaluate the run again")
         if data:

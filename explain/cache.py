@@ -27,11 +27,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from atloc.cli import OneLineErrorParser, UsageError
+from atloc.cli import OneLineErrorParser, UsageError, run_reporting_errors
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.transforms import ImageNormalizer
-from atloc.errors import AtLocError, DatasetError, os_error_line
+from atloc.errors import AtLocError, DatasetError
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
@@ -321,18 +321,12 @@ def run_cli(entry: Callable[[argparse.Namespace], object], parser: argparse.Argu
         print(exc, file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        entry(args)
-    except AtLocError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"{parser.prog}: error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted", file=sys.stderr)
-        return 130
-    return 0
+
+    def call() -> int:
+        entry(args)  # an entry returns what it wrote, not an exit status
+        return 0
+
+    return run_reporting_errors(parser.prog, call)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -71,7 +71,7 @@ MUTATIONS = {
     "train-no-lock": ("atloc/train/loop.py", "held.enter_context(run_lock(run.path)), ", "", "tests/faults/test_run_lock.py -k second_trainer"),
     "lock-not-exclusive": ("atloc/runs/lock.py", "fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)", "fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)", "tests/faults/test_run_lock.py -k exclusive"),
     "resume-forgets-last-row": ("atloc/runs/layout.py", "            kept.append(last_row)\n", "            pass\n", "tests/faults/test_kill_resume.py -k whole"),
-    "resume-keeps-extra-rows": ("atloc/runs/layout.py", 'kept = [r for r in rows if r.get("epoch", 0) <= epoch]', "kept = list(rows)", "tests/faults/test_kill_resume.py -k whole"),
+    "resume-keeps-extra-rows": ("atloc/runs/layout.py", 'kept = [r for r in self._metrics_rows(current) if r.get("epoch", 0) <= epoch]', "kept = self._metrics_rows(current)", "tests/faults/test_kill_resume.py -k whole"),
     "checkpoint-write-uncaught": ("atloc/runs/checkpoint.py", "    except (OSError, RuntimeError) as exc:  # torch's", "    except ZeroDivisionError as exc:  # torch's", "tests/faults/test_full_disk.py"),
     "features-no-attention-stats": ("explain/cache.py", "            stats = attention_statistics(f.attention, f.encoder, f.attended)", "            stats = attention_statistics(f.attention, f.encoder, f.encoder)", "tests/explain/test_cache.py -k forward_pass"),
     "share-whole-map": ("explain/distractors.py", "    on = (maps * masks).sum(axis=(1, 2))", "    on = maps.sum(axis=(1, 2)) * masks.mean(axis=(1, 2))", "tests/explain/test_distractors_and_attention.py -k share"),

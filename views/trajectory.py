@@ -338,13 +338,14 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
 def _check_metrics_checkpoint(opened, csv_path: Path, hint: str) -> None:
     """Warn when the run's metrics say its predictions came from another checkpoint than the one opened, or
     when this sequence's CSV is not the one the metrics were computed with."""
-    if csv_path in opened.dir.predictions_not_in_metrics():
-        log.warning("%s is not the file %s was computed with (an interrupted or later atloc eval?); `%s` writes "
-                    "both again", csv_path, opened.dir.metrics.name, hint)
     try:
-        written = (opened.dir.read_eval_metrics() or {}).get("checkpoint")
+        metrics = opened.dir.read_eval_metrics()
     except AtLocError:
         return
+    if csv_path in opened.dir.predictions_not_in_metrics(metrics):
+        log.warning("%s is not the file %s was computed with (an interrupted or later atloc eval?); `%s` writes "
+                    "both again", csv_path, opened.dir.metrics.name, hint)
+    written = (metrics or {}).get("checkpoint")
     if written and Path(written).name != opened.checkpoint_path.name:
         log.warning("%s: the predictions were written from %s, the explain outputs are read for %s",
                     opened.dir.path, Path(written).name, opened.checkpoint_path.name)

@@ -17,6 +17,7 @@ import argparse
 import importlib
 import logging
 import sys
+from collections.abc import Callable
 
 from atloc import __version__
 from atloc.errors import AtLocError, os_error_line
@@ -64,17 +65,23 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0 if args.command is None else 2
+    return run_reporting_errors(f"atloc {args.command}", lambda: args.func(args))
+
+
+def run_reporting_errors(prog: str, fn: Callable[[], int | None]) -> int:
+    """``fn()``'s exit status; bad input (an AtLocError, an OSError) is one line ``<prog>: error: ...`` on
+    stderr and status 2 (the OSError's traceback is logged at debug level), Ctrl-C status 130."""
     try:
-        return int(args.func(args) or 0)
+        return int(fn() or 0)
     except AtLocError as exc:
-        print(f"atloc {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a path the user gave that cannot be read or written
         logging.getLogger("atloc").debug("details", exc_info=True)
-        print(f"atloc {args.command}: error: {os_error_line(exc)}", file=sys.stderr)
+        print(f"{prog}: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"atloc {args.command}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
 
 

@@ -87,13 +87,19 @@ class RunDir:
                              f"`atloc eval {self.path}`")
         return data
 
-    def predictions_not_in_metrics(self) -> list[Path]:
+    def predictions_not_in_metrics(self, metrics: dict | None = None) -> list[Path]:
         """Predictions CSVs that differ from the ones ``metrics.json`` was computed with (an ``atloc eval``
-        killed after writing some of its CSVs, or another eval since): their numbers are not in the table."""
-        try:
-            data = self.read_eval_metrics() or {}
-        except AtLocError:
-            return []
+        killed after writing some of its CSVs, or another eval since): their numbers are not in the table.
+
+        ``metrics``: ``read_eval_metrics()`` when the caller has it already (else it is read here; a damaged
+        metrics.json describes no CSV).
+        """
+        if metrics is None:
+            try:
+                metrics = self.read_eval_metrics()
+            except AtLocError:
+                metrics = None
+        data = metrics or {}
         out = []
         for seq in data.get("sequences", {}).values():
             name, digest = seq.get("predictions_file"), seq.get("predictions_digest")

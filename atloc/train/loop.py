@@ -83,8 +83,9 @@ def _loss_weights(criterion: nn.Module) -> dict[str, float]:
 
 
 def _remove_partial_checkpoints(run: RunDir) -> None:
-    """Temporary checkpoint files a killed trainer left (``atomic_path``'s ``.<name>.<pid>.tmp.pt``); the lock
-    says no other trainer is writing them."""
+    """Temporary checkpoint files a killed trainer left (``atomic_path``'s ``.<name>.<host>-<pid>.tmp.pt``). Every
+    one, not only those of dead processes of this host (``remove_dead_temporaries``): the lock says no other
+    trainer, here or on another host, is writing them."""
     for tmp in run.checkpoints.glob(".*.tmp.pt") if run.checkpoints.is_dir() else []:
         log.info("removing %s, left by a killed trainer", tmp)
         tmp.unlink(missing_ok=True)

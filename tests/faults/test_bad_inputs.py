@@ -484,22 +484,24 @@ def viewer_sequence_not_evaluated(w):
     return Case("views.viser_view", ["--run", str(w.run), "--seq", "LOOP2"], ("LOOP2", "atloc eval"))
 
 
-@bad_input("viewers")
-def viewer_port_in_use(w):
+def _held_port() -> tuple[int, socket.socket]:
+    """A port on 127.0.0.1 that a listening socket holds (close it to free the port)."""
     holder = socket.socket()
     holder.bind(("127.0.0.1", 0))
     holder.listen()
-    port = holder.getsockname()[1]
+    return holder.getsockname()[1], holder
+
+
+@bad_input("viewers")
+def viewer_port_in_use(w):
+    port, holder = _held_port()
     return Case("views.viser_view", ["--run", str(w.run), "--seq", "LOOP1", "--port", str(port)],
                 (f"port {port}", "in use"), cleanup=holder.close)
 
 
 @bad_input("viewers")
 def app_port_in_use(w):
-    holder = socket.socket()
-    holder.bind(("127.0.0.1", 0))
-    holder.listen()
-    port = holder.getsockname()[1]
+    port, holder = _held_port()
     return Case("atloc", ["app", "--runs", str(w.root), "--port", str(port), "--no-browser"],
                 (f"port {port}", "--port"), cleanup=holder.close)
 
