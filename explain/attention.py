@@ -1,7 +1,7 @@
 """Attention: the 256x256 channel-affinity matrix per frame, and how peaked and how strong it is.
 
 AtLoc's non-local block turns the 2048-d feature into 256 "positions" and
-softmaxes their affinities row by row (DESIGN §2). Per frame this reports
+softmaxes their affinities row by row (docs/design.md §2). Per frame this reports
 the mean row entropy (ln 256 = 5.55 nats for uniform rows, 0 for one-hot),
 the mean largest weight per row (1/256 to 1) and the size of the branch's
 output against its input, |W(y)| / |x| (0: the block passes the feature
@@ -22,13 +22,13 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
 from atloc.runs import Run, open_run
-from explain.cache import (SequenceRef, add_run_arguments, cache_key, cached, check_frames, frame_batches,
-                           open_sequence, run_cli, sequence_dir, sequence_features, split_sequences)
+from explain.cache import (SequenceRef, cache_key, cached, check_frames, frame_batches, open_sequence,
+                           sequence_dir, sequence_features, split_sequences)
 
 SUMMARY_COLUMNS = ("row_entropy", "row_max", "branch_ratio")
 
@@ -50,10 +50,10 @@ def batch_statistics(model: torch.nn.Module, images: torch.Tensor) -> dict[str, 
     return stats
 
 
-def frame_summaries(ref: SequenceRef) -> pd.DataFrame:
+def frame_summaries(ref: SequenceRef, progress: bool = False) -> pd.DataFrame:
     """Per frame: frame, frame_id, the three summaries and the frame's pose errors (from the cache)."""
     check_attention(ref.run)
-    feats = sequence_features(ref.run, ref)
+    feats = sequence_features(ref.run, ref, progress=progress)
     return pd.DataFrame({"frame": np.arange(len(feats)), "frame_id": feats.frame_ids,
                          **{k: feats.arrays[k] for k in SUMMARY_COLUMNS},
                          "t_error_m": feats.t_error_m, "r_error_deg": feats.r_error_deg})
@@ -130,7 +130,7 @@ def summaries_figure(frames: pd.DataFrame, title: str = "") -> Figure:
 
 
 def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = None, checkpoint: str = "auto",
-         root: Path | None = None, out: Path | None = None, overwrite: bool = False) -> Path:
+         root: Path | None = None, out: Path | None = None, overwrite: bool = False, progress: bool = True) -> Path:
     """Per-frame CSV, per-sequence JSON, matrices and summaries plots for each sequence; returns the folder."""
     opened = open_run(run, checkpoint, root)
     check_attention(opened)
@@ -140,7 +140,7 @@ def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = Non
     names = seq or split_sequences(opened, "test")
     for name in names:
         ref = open_sequence(opened, name)
-        table = frame_summaries(ref)
+        table = frame_summaries(ref, progress)
         rows, mats = attention_matrices(ref, frames, overwrite)
         with atomic_path(out / f"frames_{ref.stem}.csv") as tmp:
             table.to_csv(tmp, index=False)
@@ -160,21 +160,21 @@ def main(run: Path, seq: list[str] | None = None, frames: list[int] | None = Non
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.attention", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.attention") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
-    parser.add_argument("--frames", type=int, nargs="+", default=None,
+    parser.add_argument("--frames", type=non_negative_int, nargs="+", default=None,
                         help="frames whose matrices to save (default: 8 spread over each sequence)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/attention)")
-    parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--overwrite", action="store_true", help="recompute the cached matrices")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.attention") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.frames, a.checkpoint, a.root, a.out, a.overwrite), build_parser(),
-                   argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""One forward pass per (checkpoint, sequence), cached: the data every analysis reads (DESIGN §7).
+"""One forward pass per (checkpoint, sequence), cached: the data every analysis reads (docs/design.md §7).
 
 For each frame of a sequence: the encoder and attended features, the
 network output, the predicted and true poses with their errors, and the
@@ -27,10 +27,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from atloc.cli import OneLineErrorParser, UsageError, run_reporting_errors
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, positive_int, run_cli
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
+from atloc.data.readers import unknown_sequence
 from atloc.data.transforms import ImageNormalizer
+from atloc.demo.layout import demo_runs
 from atloc.errors import AtLocError, DatasetError
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
@@ -64,22 +66,6 @@ class SequenceRef:
         return self.run.dataset(self.index, progress=False)
 
 
-def known_sequences(run: Run) -> list[str]:
-    """Names a user may give: the train and test sequence folders and the aliases that point at them."""
-    names: list[str] = []
-    aliases: dict[str, str] = {}
-    for split in ("train", "test"):
-        try:
-            index = run.index(split, require_images=False)
-        except DatasetError:
-            continue
-        names += [s.name for s in index.sequences if s.name not in names]
-        aliases.update(index.aliases)
-    scene_dir = run.data_root / run.config.data.scene if run.config.data.scene else run.data_root
-    extra = sorted(a for a, folder in aliases.items() if folder in names or (scene_dir / folder).is_dir())
-    return extra + names
-
-
 def open_sequence(run: Run, seq: str) -> SequenceRef:
     """The sequence ``seq`` (folder name or alias) of the run's dataset; a one-line error lists those there are."""
     try:
@@ -87,8 +73,7 @@ def open_sequence(run: Run, seq: str) -> SequenceRef:
     except DatasetError as exc:
         if "not found" not in str(exc):
             raise
-        raise AtLocError(f"sequence {seq!r} is not in {run.data_root}: sequences there: "
-                         f"{', '.join(known_sequences(run))}") from None
+        raise unknown_sequence(run.kind, run.scene_dir, seq) from None
     name = index.sequences[0].name
     return SequenceRef(run, name, run.label(name, index), run.stem(name, index), index)
 
@@ -256,18 +241,14 @@ def split_sequences(run: Run, split: str) -> list[str]:
     return [s.name for s in run.index(split, require_images=False).sequences]
 
 
-#: The runs ``atloc demo`` writes (its default ``--out``): what comparisons open when given no run.
-DEMO_RUNS = (Path("runs/demo/atloc"), Path("runs/demo/atloc-basic"))
-
-
 def open_runs(paths: list[Path] | None, checkpoint: str = "auto", root: Path | None = None) -> list[Run]:
     """Open the runs to compare: ``paths``, or the demo's two runs (relative to the working directory)."""
     if not paths:
-        missing = [p for p in DEMO_RUNS if not p.is_dir()]
+        paths = demo_runs()
+        missing = [p for p in paths if not p.is_dir()]
         if missing:
             raise AtLocError(f"no --run given and {missing[0].absolute()} does not exist: run `atloc demo` "
                              f"first or name runs with --run")
-        paths = list(DEMO_RUNS)
     return [open_run(p, checkpoint, root) for p in paths]
 
 
@@ -292,58 +273,20 @@ def main(run: Path, seq: list[str] | None = None, split: str = "test", checkpoin
     return paths
 
 
-def add_run_arguments(parser: argparse.ArgumentParser, many: bool = False) -> None:
-    """``--run --checkpoint --root``: how every explain CLI opens a run.
-
-    ``many``: ``--run`` may repeat and defaults to the demo's two runs (``DEMO_RUNS``).
-    """
-    if many:
-        parser.add_argument("--run", type=Path, action="append", default=None,
-                            help="a run directory; repeat to compare (default: runs/demo/atloc and "
-                                 "runs/demo/atloc-basic)")
-    else:
-        parser.add_argument("--run", type=Path, required=True, help="a run directory (atloc train / atloc demo)")
-    parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
-    parser.add_argument("--root", type=Path, default=None, help="the dataset's new place, if it has moved")
-
-
-def run_cli(entry: Callable[[argparse.Namespace], object], parser: argparse.ArgumentParser,
-            argv: list[str] | None = None) -> int:
-    """Parse and run; bad input (a refused flag, an AtLocError, an OSError) is one line on stderr, exit status 2.
-
-    ``parser`` should be a ``OneLineErrorParser`` (argparse's own errors print the usage too).
-    """
-    import sys
-
-    try:
-        args = parser.parse_args(argv)
-    except UsageError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-
-    def call() -> int:
-        entry(args)  # an entry returns what it wrote, not an exit status
-        return 0
-
-    return run_reporting_errors(parser.prog, call)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.cache", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.cache") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the split's)")
     parser.add_argument("--split", default="test", choices=["train", "test"])
     parser.add_argument("--overwrite", action="store_true", help="recompute even when cached")
-    parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("--batch-size", type=positive_int, default=64)
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.cache") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.split, a.checkpoint, a.root, a.overwrite, a.batch_size,
-                                  a.progress), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -18,11 +18,11 @@ import logging
 import time
 from pathlib import Path
 
-from atloc.cli import OneLineErrorParser
-from atloc.demo import EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES
+from atloc.console import OneLineErrorParser, add_progress_argument, run_cli
+from atloc.demo.layout import DEFAULT_OUT, EXPLAIN_SEQUENCES, SALIENCY_SEQUENCES, demo_runs
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
-from explain.cache import open_runs, run_cli, sequence_features, split_sequences
+from explain.cache import open_runs, sequence_features, split_sequences
 
 log = logging.getLogger(__name__)
 
@@ -31,9 +31,9 @@ ATTENTION_SEQUENCES = EXPLAIN_SEQUENCES
 PROFILE_SEQUENCES = ("LOOP1", "PROBE_STATIC")
 
 
-def build(out: Path = Path("runs/demo"), progress: bool = True) -> dict[str, list[Path]]:
+def build(out: Path = DEFAULT_OUT, progress: bool = True) -> dict[str, list[Path]]:
     """Build the demo's explain outputs for the runs in ``out``; returns the files by analysis."""
-    paths = [Path(out) / m for m in MODELS]
+    paths = demo_runs(out)
     missing = [p for p in paths if not p.is_dir()]
     if missing:
         raise AtLocError(f"{missing[0]}: no such run; run `atloc demo --out {out}` first")
@@ -65,23 +65,23 @@ def build(out: Path = Path("runs/demo"), progress: bool = True) -> dict[str, lis
     return built
 
 
-def main(out: Path = Path("runs/demo"), progress: bool = True) -> dict[str, list[Path]]:
+def main(out: Path = DEFAULT_OUT, progress: bool = True) -> dict[str, list[Path]]:
     built = build(out, progress)
     for name, files in built.items():
         print(f"{name}: " + ", ".join(str(p) for p in files))
     return built
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="the demo's folder (atloc demo --out)")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+def build_parser(prog: str = "python -m explain.demo") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the demo's folder (atloc demo --out)")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.demo") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.out, a.progress), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -23,12 +23,12 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.runs import Run
 from explain.annotations import no_annotations_message, sequence_annotations
-from explain.cache import add_run_arguments, open_runs, open_sequence, run_cli, run_labels, split_sequences
+from explain.cache import open_runs, open_sequence, run_labels, split_sequences
 from explain.saliency import METHODS, TARGETS, check_choice, sequence_saliency
 
 log = logging.getLogger(__name__)
@@ -157,8 +157,8 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
     return out / f"summary_{stem}.csv"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.distractors", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.distractors") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
@@ -166,14 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/distractors)")
     parser.add_argument("--min-area", type=float, default=MIN_AREA,
                         help="frames with less distractor area are left out of the ratio")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.distractors") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.checkpoint, a.root, a.out,
-                                  a.min_area, a.progress), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

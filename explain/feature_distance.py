@@ -34,13 +34,13 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # the Agg canvas, attached per figure: no pyplot
 from matplotlib.figure import Figure
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, run_cli
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run
 from explain.annotations import FRAME_COLUMNS, no_annotations_message, sequence_annotations
-from explain.cache import (FEATURE_KINDS, SequenceRef, add_run_arguments, check_frames, open_runs, open_sequence,
-                           run_cli, run_labels, sequence_features, split_sequences)
+from explain.cache import (FEATURE_KINDS, SequenceRef, check_frames, open_runs, open_sequence, run_labels,
+                           sequence_features, split_sequences)
 
 log = logging.getLogger(__name__)
 
@@ -375,30 +375,24 @@ def main(seq: str, runs: list[Path] | None = None, start: int = 0, feature: str 
     return [csv_path, png_path]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.feature_distance", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.feature_distance") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--seq", required=True, help="sequence folder or alias (LOOP1, PROBE_STATIC, PROBE_LIGHT, ...)")
     add_run_arguments(parser, many=True)
-    parser.add_argument("--start", type=int, default=0, help="the frame (row in the sequence) to measure from")
+    parser.add_argument("--start", type=non_negative_int, default=0, help="the frame (row in the sequence) to measure from")
     parser.add_argument("--feature", default="attended",
                         help=f"which feature: {', '.join(FEATURE_KINDS)} (attended: what the pose heads see)")
     parser.add_argument("--normalise", default="train", choices=NORMALISE_CHOICES,
                         help="train: divide by each run's median training-pair distance; none: raw L2")
     parser.add_argument("--out", type=Path, default=None, help="folder (default: RUN/explain/feature_distance)")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached forward passes")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    add_progress_argument(parser)
     return parser
 
 
-def entry(args: argparse.Namespace) -> list[Path]:
-    """``main`` from parsed arguments (one to one)."""
-    return main(args.seq, args.run, args.start, args.feature, args.checkpoint, args.root, args.normalise, args.out,
-                args.overwrite, args.progress)
-
-
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.feature_distance") -> int:
     """The command line: exit status 0, or 2 with a one-line ``error: ...`` on stderr."""
-    return run_cli(entry, build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

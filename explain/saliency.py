@@ -1,4 +1,4 @@
-"""Saliency: which pixels move a chosen output of the model (DESIGN §7).
+"""Saliency: which pixels move a chosen output of the model (docs/design.md §7).
 
 Methods (``METHODS``):
 
@@ -39,11 +39,12 @@ from matplotlib import colormaps
 from torch import nn
 from tqdm import tqdm
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, positive_int,
+                           run_cli)
 from atloc.errors import AtLocError
 from atloc.runs import open_run
-from explain.cache import (SequenceRef, add_run_arguments, cache_key, check_frames, frame_batches, open_sequence,
-                           read_cached, run_cli, sequence_dir, split_sequences, write_cached)
+from explain.cache import (SequenceRef, cache_key, check_frames, frame_batches, open_sequence, read_cached,
+                           sequence_dir, split_sequences, write_cached)
 
 log = logging.getLogger(__name__)
 
@@ -282,28 +283,27 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.saliency", description=__doc__.splitlines()[0],
+def build_parser(prog: str = "python -m explain.saliency") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="targets:\n" + "\n".join(f"  {k:11s} {v}" for k, v in TARGET_HELP.items()))
     add_run_arguments(parser)
     parser.add_argument("--seq", default=None, help="sequence or alias (default: the test split's first)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
     parser.add_argument("--target", default="t_norm", help=f"one of {', '.join(TARGETS)}")
-    parser.add_argument("--frames", type=int, nargs="+", default=None, help="frame rows (default: all)")
+    parser.add_argument("--frames", type=non_negative_int, nargs="+", default=None, help="frame rows (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/saliency/...)")
-    parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--no-video", dest="video", action="store_false")
-    parser.add_argument("--pngs", type=int, default=8, help="overlay PNGs to write, spread over the frames")
-    parser.add_argument("--overwrite", action="store_true")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("--batch-size", type=positive_int, default=32)
+    parser.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write the WebM video")
+    parser.add_argument("--pngs", type=non_negative_int, default=8, help="overlay PNGs to write, spread over the frames")
+    parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.saliency") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.method, a.target, a.frames, a.checkpoint, a.root, a.out,
-                                  a.batch_size, a.video, a.pngs, a.overwrite, a.progress), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

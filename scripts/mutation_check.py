@@ -100,7 +100,7 @@ MUTATIONS = {
     "viser-compare-is-self": ("views/viser_view.py", "                other = self.load(source, view.name)", "                other = view", "tests/views/test_viser_view.py -k second_run"),
     "up-sign-flipped": ("views/frames.py", "    mean_up = -poses[:, :3, 1].mean(axis=0)", "    mean_up = poses[:, :3, 1].mean(axis=0)", "tests/views/test_frames.py -k up_is"),
     "serve-port-unchecked": ("views/rerun_view.py", "        check_port(host, port, \"--port\")\n", "", "tests/views/test_rerun_view.py -k bad_input"),
-    "cli-imports-views-eagerly": ("atloc/cli/view.py", "import argparse\n\n\ndef _rerun", "import argparse\n\nimport views.rerun_view  # noqa\n\n\ndef _rerun", "tests/views/test_cli.py -k inside_cli"),
+    "cli-imports-views-eagerly": ("atloc/cli/view.py", "from atloc.console import call_main\n", "from atloc.console import call_main\nimport views.rerun_view  # noqa\n", "tests/views/test_cli.py -k inside_cli"),
     "demo-no-views": ("atloc/cli/demo.py", "    built.update(build_demo_views(out, progress))\n", "", "tests/atloc/demo/test_demo.py"),
     # the app
     "app-run-escape": ("app/runs.py", "    if path != base and base not in path.parents:", "    if False:", "tests/app/test_app.py -k inside"),
@@ -109,8 +109,8 @@ MUTATIONS = {
     # issue 15: bad input, caches under kills and two writers
     "config-no-type-check": ("atloc/runs/config.py", '        if problem:\n            raise ValueError(f"{name} {value!r}: {problem}")\n', "", "tests/faults/test_bad_inputs.py -k wrong_type"),
     "config-newer-schema-read": ("atloc/runs/config.py", "d[\"schema\"] > SCHEMA:", "d[\"schema\"] > 10 ** 6:", "tests/faults/test_bad_inputs.py -k newer"),
-    "cli-oserror-traceback": ("atloc/cli/__init__.py", "    except OSError as exc:  # a path the user gave", "    except ZeroDivisionError as exc:  # a path the user gave", "tests/faults/test_bad_inputs.py -k folder_is_a_file"),
-    "explain-cli-argparse-usage": ("explain/cache.py", "    except UsageError as exc:\n        print(exc, file=sys.stderr)\n        return 2\n", "    except ZeroDivisionError:\n        pass\n", "tests/faults/test_bad_inputs.py -k not_an_integer"),
+    "cli-oserror-traceback": ("atloc/console.py", "    except OSError as exc:  # a path the user gave", "    except ZeroDivisionError as exc:  # a path the user gave", "tests/faults/test_bad_inputs.py -k folder_is_a_file"),
+    "explain-cli-argparse-usage": ("atloc/console.py", "        args = parser.parse_args(argv)\n    except UsageError as exc:\n        print(exc, file=sys.stderr)\n        return 2\n", "        args = parser.parse_args(argv)\n    except ZeroDivisionError:\n        pass\n", "tests/faults/test_bad_inputs.py -k not_an_integer"),
     "annotations-pickle-message": ("atloc/data/synth/annotations.py", "    if not zipfile.is_zipfile(path):", "    if False:", "tests/faults/test_bad_inputs.py -k annotations"),
     "checkpoint-protocol-warning": ("atloc/models/checkpoint.py", '            warnings.filterwarnings("ignore", message="Detected pickle protocol")\n', "", "tests/faults/test_bad_inputs.py -k plain_pickle"),
     "eval-clears-metrics-first": ("atloc/evaluate.py", "    run_dir.ensure_writable()\n", "    run_dir.ensure_writable()\n    run_dir.metrics.unlink(missing_ok=True)\n", "tests/faults/test_bad_inputs.py -k image_truncated"),
@@ -128,6 +128,13 @@ MUTATIONS = {
     "serve-stops-wrapper-only": ("atloc/subprocesses.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n", "    proc = subprocess.Popen(cmd)\n", "tests/faults/test_servers.py -k rerun"),
     "precision-per-rank": ("atloc/train/loop.py", "    return env.broadcast_object(env.on_main(resolve_precision, cfg.precision, device))", "    return resolve_precision(cfg.precision, device)", "tests/atloc/train/test_distributed.py -k precision"),
     "eval-digest-ignored": ("atloc/runs/layout.py", "(not path.is_file() or file_digest(path) != digest)", "not path.is_file()", "tests/faults/test_eval_interrupted.py"),
+    "call-main-drops-unknown": ("atloc/console.py", "    if unknown and not any(", "    if False and not any(", "tests/atloc/test_console.py -k refuses"),
+    "call-main-positional": ("atloc/console.py", "    return main(**given)\n", "    return main(*given.values())\n", "tests/atloc/test_console.py -k whatever_the_order"),
+    "explain-own-flags": ("atloc/cli/explain.py", 'flags = getattr(args, "analysis_flags", [])', 'flags = getattr(args, "analysis_flags", [])[1:]', "tests/atloc/test_console.py -k calls_main"),
+    "explain-prog-python-m": ("atloc/cli/explain.py", 'prog=f"atloc explain {command_name(module)}")', 'prog=f"python -m explain.{module}")', "tests/atloc/test_console.py -k one_line_with_its_own_name"),
+    "layers-skip-lazy": ("tests/test_layers.py", "    for node in ast.walk(ast.parse(source)):\n", "    for node in ast.parse(source).body:\n", "tests/test_layers.py -k lazy"),
+    "explain-imports-views": ("explain/feature_distance.py", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n    from views import frames  # noqa\n", "tests/test_layers.py -k upward"),
+    "sequence-names-no-aliases": ("atloc/data/readers.py", "    return [a for f in folders if (a := alias_of(f, aliases))] + folders\n", "    return folders\n", "tests/explain/test_cache.py -k unknown"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
 }
 

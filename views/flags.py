@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from atloc.cli.dataclass_args import positive_int, tcp_port
+from atloc.console import add_progress_argument, positive_int, tcp_port
 
 #: At most this many images are logged per sequence by default (``--image-every`` overrides).
 MAX_IMAGES = 1000
@@ -49,7 +49,7 @@ def add_rerun_arguments(parser: argparse.ArgumentParser, positional_run: bool = 
     parser.add_argument("--port", type=tcp_port, default=9876, help="gRPC port of --serve (default 9876)")
     parser.add_argument("--web-port", type=tcp_port, default=9090,
                         help="HTTP port of --serve's web viewer (default 9090)")
-    parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar")
+    add_progress_argument(parser)
 
 
 def add_viser_arguments(parser: argparse.ArgumentParser, positional_runs: bool = False) -> None:

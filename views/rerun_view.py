@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, check_port, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.subprocesses import run_until_stopped
@@ -281,7 +281,6 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
         host, port, web_port: where ``serve`` listens (127.0.0.1 unless told otherwise).
     Returns the files written.
     """
-    from views import check_port
     from views.trajectory import open_dataset_view, open_run_view, predicted_sequences
 
     if (run is None) == (dataset is None):
@@ -327,22 +326,15 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
     return written
 
 
-def main_from_args(args: argparse.Namespace) -> list[Path]:
-    return main(args.run, args.seq, args.save, args.spawn, args.serve, args.dataset, args.root, args.scene,
-                args.checkpoint, args.image_every, args.host, args.port, args.web_port, args.progress)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m views.rerun_view", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m views.rerun_view") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_rerun_arguments(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m views.rerun_view") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    from explain.cache import run_cli
-
-    return run_cli(main_from_args, build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, check_port, run_cli
 from atloc.errors import AtLocError
 from views import frames as fr
 from views.flags import DEFAULT_CAMERAS, add_viser_arguments
@@ -361,7 +361,6 @@ def start_server(host: str, port: int):
     """A viser server on exactly ``host:port`` (viser would move to the next free port; we refuse instead)."""
     import viser
 
-    from views import check_port
 
     if port != 0:
         check_port(host, port, "--port")
@@ -433,22 +432,15 @@ def main(runs: list[Path] | None = None, seq: str | None = None, dataset: str | 
     return scene_
 
 
-def main_from_args(args: argparse.Namespace) -> ViserScene:
-    return main(args.runs or None, args.seq, args.dataset, args.root, args.scene, args.host, args.port,
-                args.checkpoint, args.compare, args.cameras)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m views.viser_view", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m views.viser_view") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_viser_arguments(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m views.viser_view") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    from explain.cache import run_cli
-
-    return run_cli(main_from_args, build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,11 @@ CLI does is callable from Python too.
 
 Errors caused by bad input (``AtLocError``, flags argparse refuses, and an
 ``OSError`` such as a folder that cannot be written) are printed as one line
-and exit with status 2, without a traceback (``-v`` logs it).
+and exit with status 2, without a traceback (``-v`` logs it): the runner and
+the parser are ``atloc.console``'s, shared with ``python -m explain.*`` and
+``python -m views.*``. This package is the top of the layers, the one place
+under ``atloc`` that imports ``explain``, ``views`` and ``app`` (lazily, when a
+subcommand runs; docs/design.md §1).
 """
 
 from __future__ import annotations
@@ -17,24 +21,12 @@ import argparse
 import importlib
 import logging
 import sys
-from collections.abc import Callable
 
 from atloc import __version__
-from atloc.errors import AtLocError, os_error_line
+from atloc.console import OneLineErrorParser, UsageError, run_reporting_errors
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
-SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "view", "app")
-
-
-class UsageError(Exception):
-    """A command line argparse refuses; ``main`` prints it as one line and returns 2."""
-
-
-class OneLineErrorParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (``atloc train: error: ...``), exit status 2."""
-
-    def error(self, message: str):
-        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "explain", "view", "app")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,13 +42,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def split_analysis_flags(argv: list[str]) -> tuple[list[str], list[str] | None]:
+    """``[flags] explain NAME REST`` -> (the words up to NAME, REST); REST is the analysis's own to parse.
+
+    The other commands' words are all ``atloc``'s (the second item is None).
+    """
+    for i, word in enumerate(argv):
+        if not word.startswith("-"):  # the command: atloc's own flags before it take no values
+            if word == "explain" and i + 1 < len(argv) and not argv[i + 1].startswith("-"):
+                return argv[:i + 2], argv[i + 2:]
+            break
+    return argv, None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    ours, analysis_flags = split_analysis_flags(list(sys.argv[1:] if argv is None else argv))
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(ours)
     except UsageError as exc:
         print(exc, file=sys.stderr)
         return 2
+    if analysis_flags is not None:
+        args.analysis_flags = analysis_flags
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -66,23 +74,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0 if args.command is None else 2
     return run_reporting_errors(f"atloc {args.command}", lambda: args.func(args))
-
-
-def run_reporting_errors(prog: str, fn: Callable[[], int | None]) -> int:
-    """``fn()``'s exit status; bad input (an AtLocError, an OSError) is one line ``<prog>: error: ...`` on
-    stderr and status 2 (the OSError's traceback is logged at debug level), Ctrl-C status 130."""
-    try:
-        return int(fn() or 0)
-    except AtLocError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a path the user gave that cannot be read or written
-        logging.getLogger("atloc").debug("details", exc_info=True)
-        print(f"{prog}: error: {os_error_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from atloc.cli.dataclass_args import tcp_port
+from atloc.console import tcp_port
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +30,7 @@ def streamlit_command(runs: Path, host: str, port: int, browser: bool) -> list[s
 def run(args: argparse.Namespace) -> int:
     from app.runs import reachable_from_other_machines
     from atloc.subprocesses import run_until_stopped
-    from views import check_port
+    from atloc.console import check_port
 
     check_port(args.host, args.port, "--port")
     if reachable_from_other_machines(args.host):

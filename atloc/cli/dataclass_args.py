@@ -81,31 +81,3 @@ def dataclass_from_args(cls: type, args: argparse.Namespace, base: Any = None) -
             if dataclasses.is_dataclass(target) and parts[-1] in {f.name for f in dataclasses.fields(target)}:
                 setattr(target, parts[-1], value)
     return obj
-
-
-def tcp_port(text: str) -> int:
-    """argparse type: a TCP port, 0..65535 (0: any free port)."""
-    value = _bounded_int(text, 0)
-    if value > 65535:
-        raise argparse.ArgumentTypeError(f"{value} is not a TCP port (0..65535)")
-    return value
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    return _bounded_int(text, 1)
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    return _bounded_int(text, 0)
-
-
-def _bounded_int(text: str, low: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"{value} is below {low}")
-    return value

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
 import atloc.demo as demo_module
-from atloc.demo import DemoConfig
+from atloc.demo.run import DemoConfig
 
 
 def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
@@ -17,7 +17,7 @@ def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     # the CLI is the entry layer: the one place atloc reaches explain and views
     from explain.demo import build
-    from views import build_demo_views
+    from views.demo import build_demo_views
 
     built = dict(build(out, progress))
     built.update(build_demo_views(out, progress))
@@ -25,7 +25,7 @@ def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from atloc.demo import main
+    from atloc.demo.run import main
 
     main(dataclass_from_args(DemoConfig, args), build_explain=build_outputs)
     return 0

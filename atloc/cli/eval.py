@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from atloc.cli.dataclass_args import non_negative_int, positive_int
+from atloc.console import add_progress_argument, non_negative_int, positive_int
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,5 +32,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the dataset root, when the data has moved since training")
     p.add_argument("--batch-size", type=positive_int, default=32)
     p.add_argument("--workers", type=non_negative_int, default=1)
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar")
+    add_progress_argument(p)
     p.set_defaults(func=run)

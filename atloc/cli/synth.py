@@ -11,6 +11,8 @@ import argparse
 import importlib
 from pathlib import Path
 
+from atloc.console import positive_int
+
 #: scene kind -> (module, what it writes); each module's DEFAULT_WIDTH/HEIGHT/FRAMES are the flag defaults
 _SCENES = {
     "street": ("atloc.data.synth.street",
@@ -38,11 +40,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         p = scenes.add_parser(name, help=what, description=f"Generate {what}.")
         p.add_argument("--out", type=Path, required=True, help="dataset root; the scene goes to OUT/SCENE")
         p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes; default 0)")
-        p.add_argument("--frames", type=int, default=frames,
+        p.add_argument("--frames", type=positive_int, default=frames,
                        help=f"frames per training sequence; test/probe sequences get 4/5 and 2/5 (street), 2/5 and 1/5 (indoor) (default {frames})")
-        p.add_argument("--width", type=int, default=width, help=f"image width, even (default {width})")
-        p.add_argument("--height", type=int, default=height, help=f"image height, even (default {height})")
+        p.add_argument("--width", type=positive_int, default=width, help=f"image width, even (default {width})")
+        p.add_argument("--height", type=positive_int, default=height, help=f"image height, even (default {height})")
         p.add_argument("--scene", default=None, help=f"scene folder name (default {name})")
         p.add_argument("--overwrite", action="store_true", help="replace an existing generated scene")
-        p.add_argument("--workers", type=int, default=None, help="render processes (default: the usable cores)")
+        p.add_argument("--workers", type=positive_int, default=None, help="render processes (default: the usable cores)")
         p.set_defaults(func=_run)

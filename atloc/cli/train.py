@@ -1,4 +1,4 @@
-"""``atloc train``: flags generated one to one from ``atloc.train.config.TrainConfig``."""
+"""``atloc train``: flags generated one to one from ``atloc.runs.config.TrainConfig``."""
 
 from __future__ import annotations
 

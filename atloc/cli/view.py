@@ -3,12 +3,18 @@
 The flags are ``views.flags``' (shared with ``python -m views.*``), mirroring
 ``views.rerun_view.main`` and ``views.viser_view.main`` one to one; the viewers
 themselves are imported only when a view runs: the CLI is the entry layer,
-the one place ``atloc`` reaches the viewers (DESIGN §1: views -> explain -> atloc).
+the one place ``atloc`` reaches the viewers (docs/design.md §1: views -> explain -> atloc).
 """
 
 from __future__ import annotations
 
 import argparse
+
+from atloc.console import call_main
+
+
+#: What the ``atloc`` parser adds to the namespace besides the viewer's own flags.
+DISPATCH = ("func", "command", "view_command", "verbose")
 
 
 def _rerun(args: argparse.Namespace) -> int:
@@ -17,17 +23,14 @@ def _rerun(args: argparse.Namespace) -> int:
     os.environ.setdefault("RERUN_ANALYTICS", "off")
     from views.rerun_view import main
 
-    main(run=args.run, seq=args.seq, save=args.save, spawn=args.spawn, serve=args.serve, dataset=args.dataset,
-         root=args.root, scene=args.scene, checkpoint=args.checkpoint, image_every=args.image_every, host=args.host,
-         port=args.port, web_port=args.web_port, progress=args.progress)
+    call_main(main, args, ignore=DISPATCH)
     return 0
 
 
 def _viser(args: argparse.Namespace) -> int:
     from views.viser_view import main
 
-    main(runs=args.runs or None, seq=args.seq, dataset=args.dataset, root=args.root, scene=args.scene, host=args.host,
-         port=args.port, checkpoint=args.checkpoint, compare=args.compare, cameras=args.cameras)
+    call_main(main, args, ignore=DISPATCH)
     return 0
 
 

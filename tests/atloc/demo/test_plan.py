@@ -75,11 +75,11 @@ def test_the_explain_outputs_are_planned_inside_the_budget():
                                                  (5000.0, "off", False)])
 def test_make_plan_keeps_the_explain_outputs_only_where_they_fit(tiny_street, monkeypatch, ips, explain, planned):
     import atloc.train.throughput as throughput
-    from atloc.demo import DemoConfig, make_plan
+    from atloc.demo.run import DemoConfig, make_plan
 
     monkeypatch.setattr(throughput, "measure_train_throughput", lambda *a, **k: ips)
     cfg = DemoConfig(data=tiny_street, explain=explain, batch_size=8, resize=48, crop_size=32)
     plan = make_plan(cfg, elapsed_s=0.0)
     assert (plan.explain_s > 0) == planned
     if explain == "auto" and not planned:  # too slow for both: training first, and the plan says what to run after
-        assert any("python -m explain.demo" in n and "atloc view rerun" in n for n in plan.notes)
+        assert any("atloc explain demo" in n and "atloc view rerun" in n for n in plan.notes)

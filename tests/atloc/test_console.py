@@ -1,0 +1,116 @@
+"""atloc.console: flags passed by keyword, one parser per analysis for both spellings, the shared switches."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+
+import pytest
+
+from atloc.cli import main as atloc_main
+from atloc.cli.explain import ANALYSES, command_name
+from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, call_main,
+                           non_negative_int, positive_int, run_cli, tcp_port)
+
+VIEWERS = ("views.rerun_view", "views.viser_view")
+
+
+def _dests(parser: argparse.ArgumentParser) -> set[str]:
+    return {a.dest for a in parser._actions if a.dest != "help"}
+
+
+def test_call_main_passes_each_flag_to_its_namesake_whatever_the_order():
+    def main(first: int, second: str = "b", third: bool = False):
+        return first, second, third
+
+    args = argparse.Namespace(third=True, second="x", first=3)  # the parser's order is not main's
+    assert call_main(main, args) == (3, "x", True)
+
+
+def test_call_main_refuses_a_flag_main_does_not_take():
+    def main(run, seq=None):
+        return run
+
+    with pytest.raises(TypeError, match="no parameter for flag destination.*frames"):
+        call_main(main, argparse.Namespace(run="r", seq=None, frames=[1]))
+    assert call_main(main, argparse.Namespace(run="r", func=print), ignore=("func",)) == "r"
+
+
+@pytest.mark.parametrize("module", [f"explain.{m}" for m in ANALYSES] + list(VIEWERS))
+def test_every_flag_of_every_command_names_a_parameter_of_its_main(module):
+    """The parser and ``main`` cannot drift: each destination is a parameter, each required parameter a flag."""
+    mod = importlib.import_module(module)
+    params = inspect.signature(mod.main).parameters
+    dests = _dests(mod.build_parser())
+    assert dests <= set(params), dests - set(params)
+    required = {n for n, p in params.items() if p.default is inspect.Parameter.empty}
+    assert required <= dests, required - dests
+
+
+@pytest.mark.parametrize("name", ANALYSES)
+def test_atloc_explain_has_exactly_the_flags_of_python_m_explain(name, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "1000")  # no wrapping: the two program names differ in length
+    with pytest.raises(SystemExit):
+        importlib.import_module(f"explain.{name}").cli(["--help"])
+    module_help = capsys.readouterr().out
+    with pytest.raises(SystemExit) as done:
+        atloc_main(["explain", command_name(name), "--help"])
+    assert done.value.code == 0
+    atloc_help = capsys.readouterr().out
+    assert f"atloc explain {command_name(name)}" in atloc_help and "--help" in module_help
+    assert atloc_help.replace(f"atloc explain {command_name(name)}", "PROG") == \
+        module_help.replace(f"python -m explain.{name}", "PROG")
+
+
+def test_atloc_explain_calls_main_with_the_module_parsers_values(monkeypatch, tmp_path):
+    import explain.feature_distance as fd
+
+    seen = []
+    monkeypatch.setattr(fd, "main", lambda **kw: seen.append(kw))
+    argv = ["--seq", "LOOP1", "--run", str(tmp_path / "a"), "--run", str(tmp_path / "b"), "--start", "7",
+            "--normalise", "none", "--no-progress"]
+    assert atloc_main(["explain", "feature-distance", *argv]) == 0
+    assert atloc_main(["-v", "explain", "feature_distance", *argv]) == 0  # atloc's own flag before, the alias
+    assert fd.cli(argv) == 0
+    assert seen[0] == seen[1] == seen[2]
+    assert seen[0]["runs"] == [tmp_path / "a", tmp_path / "b"] and seen[0]["start"] == 7
+    assert seen[0]["progress"] is False and seen[0]["normalise"] == "none"
+
+
+def test_atloc_explain_errors_are_one_line_with_its_own_name(capsys):
+    assert atloc_main(["explain", "neighbours", "--run", "r", "--seq", "L", "--frame", "-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("atloc explain neighbours: error: argument --frame: -1 is below 0")
+    assert atloc_main(["explain", "nope"]) == 2
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
+    assert atloc_main(["explain"]) == 2  # no analysis: the list, not a traceback
+    assert "feature-distance" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("module", [f"explain.{m}" for m in ANALYSES] + ["views.rerun_view"])
+def test_every_long_running_command_has_the_same_progress_switch(module):
+    parser = importlib.import_module(module).build_parser()
+    action = next(a for a in parser._actions if a.dest == "progress")
+    assert action.option_strings == ["--progress", "--no-progress"] and action.default is True
+
+
+def test_the_shared_flags_and_validators():
+    parser = OneLineErrorParser(prog="p")
+    add_run_arguments(parser, many=True)
+    add_progress_argument(parser)
+    args = parser.parse_args(["--run", "a", "--run", "b", "--no-progress"])
+    assert [str(p) for p in args.runs] == ["a", "b"] and args.progress is False and args.checkpoint == "auto"
+    assert parser.parse_args([]).runs is None  # the demo's runs are the analysis's default, not the parser's
+    assert positive_int("3") == 3 and non_negative_int("0") == 0 and tcp_port("65535") == 65535
+    for fn, bad in ((positive_int, "0"), (non_negative_int, "-1"), (tcp_port, "65536"), (positive_int, "x")):
+        with pytest.raises(argparse.ArgumentTypeError):
+            fn(bad)
+
+
+def test_run_cli_turns_an_unknown_flag_into_one_line(capsys):
+    parser = OneLineErrorParser(prog="python -m x")
+    parser.add_argument("--k", type=positive_int, default=1)
+    assert run_cli(lambda k: None, parser, ["--k", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "python -m x: error: argument --k: 0 is below 1 (see python -m x --help)"
+    assert run_cli(lambda k: None, parser, ["--k", "2"]) == 0
