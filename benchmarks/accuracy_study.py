@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo import MODELS, TARGET_RATIO, TEST_SEQUENCES, DemoConfig, ensure_scenes, ensure_trained
+from atloc.demo.layout import MODELS, TARGET_RATIO, TEST_SEQUENCES
+from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
 from atloc.fileio import atomic_path, write_json_atomic

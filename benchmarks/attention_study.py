@@ -36,7 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo import TEST_SEQUENCES, DemoConfig, ensure_scenes, ensure_trained
+from atloc.demo.layout import TEST_SEQUENCES
+from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.runs.config import TrainConfig
 

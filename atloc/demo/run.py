@@ -1,0 +1,219 @@
+"""``atloc demo`` itself: the configuration, the plan from measured throughput, training, evaluation, the comparison.
+
+The steps are listed in ``atloc.demo``'s docstring. The explain step is passed
+in by the caller (``atloc demo`` passes ``explain.demo.build``), so nothing
+under ``atloc`` but the command's dispatcher imports ``explain``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+from atloc.demo.layout import (DEFAULT_OUT, EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, TARGET_RATIO,
+                               TEST_SEQUENCES)
+from atloc.demo.plan import BUDGET_MINUTES, DemoPlan, plan_demo
+from atloc.demo.recipe import RECIPE, train_config
+from atloc.errors import AtLocError
+from atloc.fileio import write_json_atomic
+from atloc.runs.config import TrainConfig
+from atloc.runs.layout import RunDir
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class DemoConfig:
+    out: Path = field(default=DEFAULT_OUT, metadata={"help": "folder of the two runs and the comparison"})
+    data: Path = field(default=Path("data/embedded"), metadata={"help": "where the embedded scenes are generated"})
+    seed: int = field(default=0, metadata={"help": "seed of the scenes and the training"})
+    precision: Literal["auto", "bf16", "fp32"] = field(
+        default="auto", metadata={"help": "auto: bf16 where this CPU/GPU runs it fast"})
+    max_minutes: Optional[float] = field(default=None, metadata={
+        "help": f"cap the whole demo (default: plan for {BUDGET_MINUTES:g} minutes, and take longer on a machine "
+                f"too slow to reach the target in that time)"})
+    max_images: Optional[int] = field(default=None, metadata={"help": "train each model on at most this many images"})
+    epochs: Optional[int] = field(default=None, metadata={"help": "train this many epochs instead of planning"})
+    lr: float = field(default=RECIPE.lr, metadata={"help": "peak learning rate (cosine decay)"})
+    batch_size: int = field(default=RECIPE.batch_size, metadata={"help": "training batch"})
+    crop_size: int = field(default=RECIPE.crop_size, metadata={"help": "training/test crop of the stored images"})
+    resize: int = field(default=RECIPE.resize, metadata={"help": "short side of the stored images"})
+    indoor: bool = field(default=True, metadata={"help": "also generate the indoor scene"})
+    explain: Literal["auto", "on", "off"] = field(default="auto", metadata={
+        "help": "build the explain outputs: auto: when the plan fits them in the budget"})
+    progress: bool = field(default=True, metadata={"help": "progress bars"})
+
+    def validate(self) -> "DemoConfig":
+        """Raise AtLocError naming the first bad value, before anything is generated or trained."""
+        for flag, value, ok in (("--max-minutes", self.max_minutes, self.max_minutes is None or self.max_minutes > 0),
+                                ("--max-images", self.max_images, self.max_images is None or self.max_images >= 1),
+                                ("--epochs", self.epochs, self.epochs is None or self.epochs >= 1)):
+            if not ok:
+                raise AtLocError(f"{flag} {value}: must be positive")
+        for model in MODELS:  # the recipe's own checks, as atloc train would make them
+            train_config(self, model, epochs=1).validate()
+        return self
+
+
+def ensure_scenes(cfg: DemoConfig) -> None:
+    from atloc.data.synth import indoor, street
+
+    for name, module, wanted in (("street", street, True), ("indoor", indoor, cfg.indoor)):
+        if wanted and not (cfg.data / name / "atloc_dataset.json").is_file():
+            t0 = time.perf_counter()
+            module.main(out=cfg.data, scene=name, seed=cfg.seed)
+            log.info("generated the %s scene in %.0f s", name, time.perf_counter() - t0)
+
+
+def _trained(run: RunDir) -> TrainConfig | None:
+    """The config of a run whose training finished (its last epoch is logged), else None."""
+    if not (run.config.is_file() and run.last.is_file()):
+        return None
+    cfg = TrainConfig.load(run.config)
+    rows = run.read_metrics_log()
+    return cfg if rows and (rows[-1]["epoch"] >= cfg.optim.epochs or "stopped" in rows[-1]) else None
+
+
+def ensure_trained(cfg: TrainConfig, progress: bool | None = None) -> bool:
+    """Train ``cfg`` into ``cfg.out`` unless that run already finished; an interrupted run is resumed with its
+    own configuration. Returns whether anything was trained (the demo and the studies reuse finished runs)."""
+    from atloc.train.loop import train
+
+    run = RunDir(cfg.out)
+    if _trained(run) is not None:
+        log.info("%s: already trained", run.path)
+        return False
+    if run.last.is_file():
+        cfg = TrainConfig.load(run.config)
+        cfg.resume = True
+    if progress is not None:
+        cfg.progress = progress
+    train(cfg)
+    return True
+
+
+def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
+    """Measure this machine's throughput with the recipe's model and batch, and plan the epochs from it.
+
+    With ``--explain auto`` the explain outputs are planned in when the plan
+    still fits the budget with them, else left for afterwards (said in the plan).
+    """
+    from atloc.device import cpu_model, default_device, resolve_precision
+    from atloc.runs.data import open_split
+    from atloc.train.throughput import measure_train_throughput
+
+    t0 = time.perf_counter()
+    probe = train_config(cfg, "atloc", epochs=1)
+    device = default_device()
+    precision = resolve_precision(cfg.precision, device)
+    frames = len(open_split(probe.data, "train", require_images=False))
+    test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
+    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
+    per_epoch = frames // cfg.batch_size * cfg.batch_size  # whole batches (drop_last)
+    elapsed = elapsed_s + time.perf_counter() - t0
+    common = dict(epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes)
+    plain = plan_demo(ips, per_epoch, elapsed, test_frames, cpu_model(), precision, **common)
+    if cfg.explain == "off":
+        return plain
+    explain_frames = frames + len(open_split(probe.data, "test", EXPLAIN_SEQUENCES, require_images=False))
+    saliency_frames = len(open_split(probe.data, "test", SALIENCY_SEQUENCES, require_images=False))
+    full = plan_demo(ips, per_epoch, elapsed, test_frames, cpu_model(), precision, explain_frames=explain_frames,
+                     saliency_frames=saliency_frames, **common)
+    if cfg.explain == "on" or (full.total_s <= full.budget_s and full.reaches_target >= plain.reaches_target):
+        return full
+    plain.notes.append(f"the explain outputs (about {full.explain_s / 60:.1f} min more) do not fit as well: "
+                       f"build them afterwards with `atloc explain demo --out {cfg.out}` (and the 3D "
+                       f"recordings with `atloc view rerun {cfg.out}/atloc`)")
+    return plain
+
+
+def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[Path]]] | None = None) -> dict:
+    """Run the demo; returns the comparison written to ``<out>/comparison.json``.
+
+    ``build_explain(out, progress)``: builds the explain outputs of the runs in
+    ``out`` and returns what it wrote by analysis (``explain.demo.build``).
+    """
+    from atloc.device import cpu_model, cpu_speed_flags
+    from atloc.evaluate import evaluate_run, format_table
+
+    cfg.validate()
+    start = time.perf_counter()
+    timings: dict[str, float] = {}
+    ensure_scenes(cfg)
+    timings["scenes_s"] = time.perf_counter() - start
+    runs = {model: RunDir(cfg.out / model) for model in MODELS}
+    plan = None
+    if not all(_trained(r) for r in runs.values()):
+        plan = make_plan(cfg, timings["scenes_s"])
+        print(plan.summary(), flush=True)
+        timings["plan_s"] = time.perf_counter() - start - timings["scenes_s"]
+    results, trained = {}, {}
+    for model, run in runs.items():
+        t0 = time.perf_counter()
+        if _trained(run) is None:
+            ensure_trained(train_config(cfg, model, epochs=plan.epochs, precision=plan.precision), cfg.progress)
+        timings[f"{model}_train_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        results[model] = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
+                                      progress=cfg.progress)
+        timings[f"{model}_eval_s"] = time.perf_counter() - t0
+        trained[model] = _what_trained(run)
+    built: dict[str, list[Path]] = {}
+    if build_explain is not None and cfg.explain != "off" and (plan is None or plan.explain_s or cfg.explain == "on"):
+        t0 = time.perf_counter()
+        built = build_explain(cfg.out, cfg.progress)
+        timings["explain_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - start
+
+    atloc_m, basic_m = results["atloc"]["overall"], results["atloc-basic"]["overall"]
+    ratio = atloc_m["median_t_m"] / atloc_m["baseline_median_t_m"]
+    comparison = {
+        "models": {name: r["overall"] for name, r in results.items()},
+        "sequences": {name: r["sequences"] for name, r in results.items()},
+        "atloc_over_baseline": ratio,
+        "target_ratio": TARGET_RATIO,
+        "localises": ratio <= TARGET_RATIO,
+        "cpu": cpu_model(),
+        "cpu_flags": cpu_speed_flags(),
+        "plan": plan.to_dict() if plan is not None else None,
+        "trained": trained,
+        "timings_s": timings,
+        "settings": {k: str(v) for k, v in vars(cfg).items()},
+        "explain": {k: [str(p) for p in v] for k, v in built.items()},
+    }
+    write_json_atomic(cfg.out / "comparison.json", comparison)
+
+    for name, r in results.items():
+        print(format_table(r, f"\n{name} on LOOP1/LOOP2 (embedded street)"))
+    met = "met" if ratio <= TARGET_RATIO else "NOT met"
+    print(f"\nAtLoc median position error {atloc_m['median_t_m']:.2f} m vs {basic_m['median_t_m']:.2f} m without "
+          f"attention; always predicting the training mean gives {atloc_m['baseline_median_t_m']:.2f} m "
+          f"(AtLoc/baseline = {ratio:.2f}, target <= {TARGET_RATIO}: {met})")
+    t = trained["atloc"]
+    print(f"each model trained {t['images']} images ({t['epochs']} epoch{'s' if t['epochs'] != 1 else ''}, "
+          f"{t['precision']}, "
+          f"{t['images_per_s']:.0f} images/s) on {cpu_model()}; the demo took {timings['total_s'] / 60:.1f} min")
+    print(f"runs in {cfg.out}/atloc and {cfg.out}/atloc-basic; look at {cfg.out}/atloc/trajectory_*.png and "
+          f"{cfg.out}/comparison.json; re-evaluate with: atloc eval {cfg.out}/atloc --seq LOOP1 LOOP2")
+    if built:
+        print("explain outputs (open the PNGs; CSVs hold the numbers behind them):")
+        for name, paths in built.items():
+            print(f"  {name}: " + ", ".join(str(p) for p in paths))
+    elif cfg.explain != "off":
+        print(f"explain outputs not built; build them with: atloc explain demo --out {cfg.out}, and the 3D "
+              f"recordings with: atloc view rerun {cfg.out}/atloc")
+    return comparison
+
+
+def _what_trained(run: RunDir) -> dict:
+    """Epochs, images, precision and mean images/s of a finished run, from its metrics log."""
+    rows = run.read_metrics_log()
+    known = all("images" in r for r in rows)  # runs of older versions did not log it
+    return {"epochs": len(rows), "images": sum(r["images"] for r in rows) if known else None,
+            "precision": rows[-1].get("precision") if rows else None,
+            "images_per_s": sum(r["images_per_s"] for r in rows) / max(1, len(rows)),
+            "train_s": sum(r["epoch_s"] for r in rows)}
