@@ -16,7 +16,7 @@ from atloc.models.attention import UNIFORM_ROW_ENTROPY
 from atloc.runs import RunDir
 from explain import attention, curves, embeddings, feature_distance, neighbours, saliency
 from explain.annotations import sequence_annotations
-from explain.cache import is_cached, known_sequences, open_sequence, run_labels, sequence_features, split_sequences
+from explain.cache import is_cached, open_sequence, run_labels, sequence_features, split_sequences
 from explain.distractors import distractor_share
 
 
@@ -48,7 +48,7 @@ def _forward_passes(runs: list, names_of) -> None:
 
 
 def _sequence_picker(opened: list[OpenedRun], key: str = "seq") -> str:
-    names = known_sequences(opened[0].run)
+    names = opened[0].run.sequence_names()
     default = names.index("LOOP1") if "LOOP1" in names else 0
     return st.sidebar.selectbox("sequence", names, index=default, key=key)
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from atloc.data.index import DATASET_KINDS, DatasetIndex, DatasetMetadata, Intrinsics
+from atloc.data.index import DATASET_KINDS, DatasetIndex, Intrinsics
 from atloc.errors import AtLocError, DatasetError
 from views import frames as fr
 
@@ -227,23 +227,12 @@ def strided_rows(n: int, count: int) -> np.ndarray:
 # ---------------------------------------------------------------- from a run
 
 
-def _aliases(run) -> dict[str, str]:
-    from atloc.data.aliases import merged_aliases
-
-    scene_dir = Path(run.data_root) / (run.config.data.scene or "")
-    try:
-        meta = DatasetMetadata.read(scene_dir)
-    except DatasetError:
-        meta = None
-    return merged_aliases(meta.aliases if meta else {})
-
-
 def predicted_sequences(run) -> list[str]:
     """Sequence folders of ``run`` that have a predictions CSV (``atloc eval``), sorted by file name."""
     folder = run.dir.predictions
     if not folder.is_dir():
         return []
-    aliases = _aliases(run)
+    aliases = run.aliases()
     names = []
     for csv_path in sorted(folder.glob("*.csv")):
         stem = csv_path.stem
@@ -256,7 +245,7 @@ def sequence_labels(run) -> dict[str, str]:
     """``{label: folder}`` of the sequences of ``run`` with predictions (labels as ``LOOP1 (<folder>)``)."""
     from atloc.data.aliases import sequence_label
 
-    aliases = _aliases(run)
+    aliases = run.aliases()
     return {sequence_label(name, aliases): name for name in predicted_sequences(run)}
 
 
@@ -399,7 +388,7 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
 def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = None,
                       images: bool = True) -> SequenceView:
     """Ground truth of one sequence of a dataset on disk (no run): the route, and thumbnails when images exist."""
-    from atloc.data.readers import find_scene, open_index
+    from atloc.data.readers import find_scene, open_index, unknown_sequence
 
     if dataset not in DATASET_KINDS:
         raise AtLocError(f"--dataset {dataset!r}: expected one of {', '.join(DATASET_KINDS)}")
@@ -410,8 +399,7 @@ def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = No
     except DatasetError as exc:
         if "not found" not in str(exc):
             raise
-        raise AtLocError(f"sequence {seq!r} is not in {base / scene_name}: sequences there: "
-                         f"{', '.join(dataset_sequences(dataset, base / scene_name)) or 'none'}") from None
+        raise unknown_sequence(dataset, base / scene_name, seq) from None
     s = index.sequences[0]
     truth = fr.camera_poses(dataset, s.poses)
     origin = default_origin(dataset, truth)
@@ -429,34 +417,11 @@ def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = No
 
 def dataset_labels(kind: str, scene_dir: Path) -> dict[str, str]:
     """``{label: folder}`` of the sequences of a scene on disk."""
-    from atloc.data.aliases import merged_aliases, sequence_label
+    from atloc.data.aliases import sequence_label
+    from atloc.data.readers import scene_aliases, sequence_folders
 
-    try:
-        meta = DatasetMetadata.read(scene_dir)
-    except DatasetError:
-        meta = None
-    aliases = merged_aliases(meta.aliases if meta else {})
-    folders = [f for f in dataset_sequences(kind, scene_dir) if (Path(scene_dir) / f).is_dir()]
-    return {sequence_label(f, aliases): f for f in folders}
-
-
-def dataset_sequences(kind: str, scene_dir: Path) -> list[str]:
-    """The sequence folders of a scene on disk (and the aliases that name them)."""
-    from atloc.data.aliases import alias_of
-
-    def is_sequence(p: Path) -> bool:
-        if not p.is_dir() or p.name.startswith("."):
-            return False
-        return (p / "stereo.timestamps").is_file() if kind == "robotcar" else any(p.glob("frame-*.pose.txt"))
-
-    folders = sorted(p.name for p in Path(scene_dir).iterdir() if is_sequence(p))
-    try:
-        meta = DatasetMetadata.read(scene_dir)
-    except DatasetError:
-        meta = None
-    aliases = (meta.aliases if meta else {}) or {}
-    named = [a for f in folders if (a := alias_of(f, aliases))]
-    return named + folders
+    aliases = scene_aliases(kind, scene_dir)
+    return {sequence_label(f, aliases): f for f in sequence_folders(kind, scene_dir)}
 
 
 def _attach_thumbnails(view: SequenceView, kind: str, paths: list[Path]) -> None:

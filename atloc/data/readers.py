@@ -1,12 +1,19 @@
-"""One entry point for the dataset readers: ``open_index(kind, root, scene, ...)``."""
+"""One entry point for the dataset readers: ``open_index(kind, root, scene, ...)``, and what a scene holds.
+
+``scene_aliases``, ``sequence_folders`` and ``sequence_names`` answer "which
+sequences are there, and by which names" the way the readers resolve them, for
+everything that lists or looks up sequences (the explain layer, the viewers,
+the app), so none of them keeps its own rule.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from atloc.data.index import DATASET_KINDS, METADATA_FILE, DatasetIndex
-from atloc.errors import DatasetError
+from atloc.data.aliases import alias_of, merged_aliases
+from atloc.data.index import DATASET_KINDS, METADATA_FILE, DatasetIndex, DatasetMetadata
+from atloc.errors import AtLocError, DatasetError
 
 
 def looks_like_scene(kind: str, path: Path) -> bool:
@@ -67,6 +74,43 @@ def open_index(
     from atloc.data.robotcar import read_robotcar
 
     return read_robotcar(root, scene, split, sequences, require_images, **options)
+
+
+def scene_aliases(kind: str, scene_dir: Path) -> dict[str, str]:
+    """The alias table (alias -> folder) the reader of ``kind`` applies in ``scene_dir``.
+
+    RobotCar: the scene's own aliases (``atloc_dataset.json``) over the papers' (LOOP1, ...); 7-Scenes: the
+    scene's own alone. A damaged metadata file raises its one-line DatasetError.
+    """
+    meta = DatasetMetadata.read(scene_dir)
+    declared = dict(meta.aliases) if meta else {}
+    return merged_aliases(declared) if kind == "robotcar" else declared
+
+
+def is_sequence_folder(kind: str, path: Path) -> bool:
+    """Whether ``path`` is a sequence folder of ``kind``: RobotCar's holds ``stereo.timestamps``, 7-Scenes' poses."""
+    path = Path(path)
+    if not path.is_dir() or path.name.startswith((".", "_")):
+        return False
+    return (path / "stereo.timestamps").is_file() if kind == "robotcar" else any(path.glob("frame-*.pose.txt"))
+
+
+def sequence_folders(kind: str, scene_dir: Path) -> list[str]:
+    """The sequence folders of a scene on disk, sorted."""
+    return sorted(p.name for p in Path(scene_dir).iterdir() if is_sequence_folder(kind, p))
+
+
+def sequence_names(kind: str, scene_dir: Path) -> list[str]:
+    """Every name a user may give for a sequence of the scene: the aliases of its folders, then the folders."""
+    folders = sequence_folders(kind, scene_dir)
+    aliases = scene_aliases(kind, scene_dir)
+    return [a for f in folders if (a := alias_of(f, aliases))] + folders
+
+
+def unknown_sequence(kind: str, scene_dir: Path, seq: str) -> AtLocError:
+    """The one-line error for a sequence name the scene does not hold, listing the names it does."""
+    there = ", ".join(sequence_names(kind, scene_dir)) or "none"
+    return AtLocError(f"sequence {seq!r} is not in {scene_dir}: sequences there: {there}")
 
 
 def _subdirs(root: Path) -> list[str]:

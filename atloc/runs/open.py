@@ -66,6 +66,23 @@ class Run:
     def kind(self) -> str:
         return self.config.data.dataset or "robotcar"
 
+    @property
+    def scene_dir(self) -> Path:
+        """The folder of the run's scene (its sequence folders inside)."""
+        return self.data_root / self.config.data.scene if self.config.data.scene else self.data_root
+
+    def sequence_names(self) -> list[str]:
+        """Every name ``--seq`` takes for this run's scene (aliases first), as the reader resolves them."""
+        from atloc.data.readers import sequence_names
+
+        return sequence_names(self.kind, self.scene_dir)
+
+    def aliases(self) -> dict[str, str]:
+        """The alias table (alias -> folder) the reader applies to this run's scene."""
+        from atloc.data.readers import scene_aliases
+
+        return scene_aliases(self.kind, self.scene_dir)
+
     def index(self, split: str = "test", sequences: list[str] | None = None,
               require_images: bool = True) -> DatasetIndex:
         """Frames of a split, or of named sequences (folders or aliases), of the run's dataset."""
