@@ -1,4 +1,4 @@
-"""Analyses over a trained run: saliency, attention, feature distances, embeddings, viewers.
+"""Analyses over a trained run: saliency, attention, feature distances, embeddings, retrieval, robustness.
 
-Depends on ``atloc``; never imports ``app``.
+Depends on ``atloc``; never imports ``views`` or ``app`` (docs/design.md §1).
 """

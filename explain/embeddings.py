@@ -1,4 +1,4 @@
-"""t-SNE and UMAP of a split's features, and whether feature distance follows place (DESIGN §7).
+"""t-SNE and UMAP of a split's features, and whether feature distance follows place (docs/design.md §7).
 
 For each run: the features of every frame of a split (the cached forward
 pass, ``explain.cache``), mapped to 2-D by t-SNE (scikit-learn) and UMAP
@@ -40,20 +40,20 @@ import numpy as np
 import pandas as pd
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
-from scipy.spatial.distance import pdist
-from scipy.stats import spearmanr
-from sklearn.manifold import TSNE, trustworthiness
-from sklearn.neighbors import NearestNeighbors
+from sklearn.manifold import TSNE
 from tqdm import tqdm
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
-from atloc.geometry import rotation_error_deg
 from atloc.plots import top_view_axes
 from atloc.runs import Run
-from explain.cache import (FEATURE_KINDS, SequenceRef, add_run_arguments, cache_key, cached, open_runs, run_cli,
-                           run_labels, sequence_features, split_sequences)
+from explain.cache import cached, open_runs, run_labels
+from explain.embedding_metrics import (MAX_PAIRS, PAIR_SEED, TRUST_NEIGHBORS, distance_correlation, trust,
+                                      trust_neighbors)
+from explain.features import SplitFeatures, check_feature, check_split, split_features
+from explain.nearest import retrieval_errors
+from explain.route import is_loop, route_length, route_position
 
 log = logging.getLogger(__name__)
 
@@ -61,21 +61,12 @@ log = logging.getLogger(__name__)
 EMBEDDINGS_VERSION = 1
 METHODS = ("tsne", "umap")
 METHOD_NAMES = {"tsne": "t-SNE", "umap": "UMAP"}
-SPLITS = ("test", "train")
-#: Neighbourhood size of both trustworthiness scores (lowered for tiny splits: it must stay below N / 2).
-TRUST_NEIGHBORS = 10
-#: Pairs for the Spearman correlation: all of them up to this many, else a fixed sample of this many.
-MAX_PAIRS = 500_000
-#: Seed of that sample (fixed: the correlation must not move with the t-SNE/UMAP seed).
-PAIR_SEED = 0
 TSNE_PERPLEXITY = 30.0
 UMAP_NEIGHBORS = 15
 #: umap-learn's 0.5 pipeline, named so that 0.6's change of default neither warns nor moves the maps.
 UMAP_PARAMS = {"min_dist": 0.1, "compatibility_layout": True}
 #: Fewest frames a map is made of (t-SNE needs perplexity < N; trustworthiness k < N / 2).
 MIN_FRAMES = 5
-#: A reference path whose ends are closer than this share of its length is a loop.
-LOOP_TOLERANCE = 0.1
 
 
 # ---------------------------------------------------------------- checks
@@ -90,216 +81,6 @@ def check_methods(methods: list[str] | tuple[str, ...] | str) -> list[str]:
         if m not in METHODS:
             raise AtLocError(f"method {m!r} does not exist; methods: {', '.join(METHODS)}")
     return list(dict.fromkeys(methods))
-
-
-def check_feature(feature: str) -> str:
-    if feature not in FEATURE_KINDS:
-        raise AtLocError(f"feature {feature!r} does not exist; features: {', '.join(FEATURE_KINDS)}")
-    return feature
-
-
-def check_split(split: str) -> str:
-    if split not in SPLITS:
-        raise AtLocError(f"split {split!r} does not exist; splits: {', '.join(SPLITS)}")
-    return split
-
-
-# ---------------------------------------------------------------- a split's features
-
-
-@dataclass
-class SplitFeatures:
-    """The cached features of a split of one run, sequences concatenated (N frames in all)."""
-
-    run: Run
-    split: str
-    feature: str
-    refs: list[SequenceRef]
-    features: np.ndarray  # (N, D) float32
-    t_true: np.ndarray  # (N, 3) metres
-    q_true: np.ndarray  # (N, 4) (w, x, y, z)
-    t_error_m: np.ndarray  # (N,) the model's own regression error
-    r_error_deg: np.ndarray  # (N,)
-    frame_ids: np.ndarray  # (N,) int64 timestamps / frame numbers
-    frame: np.ndarray  # (N,) int64 row of the frame in its sequence
-    sequence: np.ndarray  # (N,) int64 index into ``refs``
-
-    def __len__(self) -> int:
-        return len(self.features)
-
-    @property
-    def labels(self) -> list[str]:
-        return [r.label for r in self.refs]
-
-    def key(self) -> list[dict]:
-        """What the split's frames are (checkpoint digest, sequences, their frames): part of every cache key."""
-        return [cache_key(r) for r in self.refs]
-
-
-def split_features(run: Run, split: str = "test", feature: str = "attended", progress: bool = False
-                   ) -> SplitFeatures:
-    """The cached forward pass of every sequence of ``split`` (computed on first use), concatenated."""
-    check_split(split)
-    check_feature(feature)
-    parts = [sequence_features(run, name, progress=progress) for name in split_sequences(run, split)]
-    if not parts:
-        raise AtLocError(f"{run.dir.path}: the {split} split has no sequences")
-    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
-    return SplitFeatures(
-        run=run, split=split, feature=feature, refs=[p.ref for p in parts],
-        features=np.concatenate([p.feature(feature) for p in parts]).astype(np.float32, copy=False),
-        t_true=cat("t_true"), q_true=cat("q_true"), t_error_m=cat("t_error_m"), r_error_deg=cat("r_error_deg"),
-        frame_ids=cat("frame_ids").astype(np.int64),
-        frame=np.concatenate([np.arange(len(p), dtype=np.int64) for p in parts]),
-        sequence=np.concatenate([np.full(len(p), i, dtype=np.int64) for i, p in enumerate(parts)]))
-
-
-# ---------------------------------------------------------------- place along the route
-
-
-def is_loop(path: np.ndarray, tolerance: float = LOOP_TOLERANCE) -> bool:
-    """Whether a path's ends are within ``tolerance`` of its length of each other. (M, 3) -> bool."""
-    if len(path) < 3:
-        return False
-    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-    return length > 0 and float(np.linalg.norm(path[-1] - path[0])) <= tolerance * length
-
-
-def route_segments(path: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Segments of a path: starts (S, 3), vectors (S, 3), arc length at each start (S,); closed adds last->first."""
-    path = np.asarray(path, dtype=np.float64)
-    ends = np.concatenate([path[1:], path[:1]]) if closed else path[1:]
-    starts = path[:len(ends)]
-    vectors = ends - starts
-    lengths = np.linalg.norm(vectors, axis=1)
-    return starts, vectors, np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
-
-
-def route_length(path: np.ndarray, closed: bool) -> float:
-    """Length (m) of a path, with the closing segment when ``closed``. (M, 3) -> float."""
-    _, vectors, _ = route_segments(path, closed)
-    return float(np.linalg.norm(vectors, axis=1).sum())
-
-
-def route_position(points: np.ndarray, path: np.ndarray, closed: bool | None = None, chunk: int = 2048
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Place of each point along a path: (arc length (m) of the nearest point on the path, distance (m) to it).
-
-    (N, 3), (M, 3) -> (N,), (N,). The nearest point is on the path's
-    segments (not only its vertices), so the arc length is continuous;
-    ``closed`` (default: ``is_loop(path)``) adds the segment from the last
-    point back to the first, so the arc length runs over [0, route_length).
-    """
-    points = np.asarray(points, dtype=np.float64)
-    path = np.asarray(path, dtype=np.float64)
-    if len(path) == 0:
-        raise ValueError("route_position: empty path")
-    if len(path) == 1:
-        return np.zeros(len(points)), np.linalg.norm(points - path[0], axis=1)
-    closed = is_loop(path) if closed is None else closed
-    starts, vectors, arc0 = route_segments(path, closed)
-    len2 = (vectors ** 2).sum(axis=1)
-    arc, offset = np.empty(len(points)), np.empty(len(points))
-    step = max(1, chunk * 256 // len(starts))
-    for lo in range(0, len(points), step):
-        p = points[lo:lo + step, None, :] - starts[None]  # (n, S, 3)
-        t = np.clip(np.divide((p * vectors).sum(-1), len2, out=np.zeros(p.shape[:2]), where=len2 > 0), 0.0, 1.0)
-        dist = np.linalg.norm(p - t[..., None] * vectors, axis=-1)  # (n, S)
-        best = dist.argmin(axis=1)
-        rows = np.arange(len(best))
-        arc[lo:lo + step] = arc0[best] + t[rows, best] * np.sqrt(len2[best])
-        offset[lo:lo + step] = dist[rows, best]
-    return arc, offset
-
-
-# ---------------------------------------------------------------- the numbers
-
-
-def nearest_reference(query: np.ndarray, reference: np.ndarray, k: int = 1, query_groups: np.ndarray | None = None,
-                      reference_groups: np.ndarray | None = None) -> np.ndarray:
-    """For each query feature, the ``k`` reference features nearest to it (L2), nearest first.
-
-    query (N, D), reference (M, D). With groups (N,), (M,) (e.g. sequence
-    ids), a query frame is matched only to reference frames of other groups
-    (pass the same set twice with its sequences as groups: a frame never
-    finds itself or its own sequence). Returns indices into the reference (N, k).
-    """
-    query, reference = np.asarray(query), np.asarray(reference)
-    index = np.empty((len(query), k), dtype=np.int64)
-    if query_groups is None or reference_groups is None:
-        blocks = [(np.arange(len(query)), np.arange(len(reference)))]
-    else:
-        blocks = [(np.flatnonzero(query_groups == g), np.flatnonzero(reference_groups != g))
-                  for g in np.unique(query_groups)]
-    for rows, candidates in blocks:
-        if len(candidates) < k:
-            raise AtLocError(f"retrieval: {len(candidates)} reference frames outside the query's own sequence, "
-                             f"fewer than k = {k}")
-        nn = NearestNeighbors(n_neighbors=k).fit(reference[candidates])
-        index[rows] = candidates[nn.kneighbors(query[rows], return_distance=False)]
-    return index
-
-
-def retrieval_errors(query: np.ndarray, reference: np.ndarray, t_query: np.ndarray, q_query: np.ndarray,
-                     t_reference: np.ndarray, q_reference: np.ndarray, query_groups: np.ndarray | None = None,
-                     reference_groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Localisation by feature retrieval: each query frame takes the pose of the reference frame nearest in feature.
-
-    Features and groups as ``nearest_reference``; poses t (., 3) metres and q (., 4).
-    Returns (index into the reference (N,), position error m (N,), rotation error deg (N,)).
-    """
-    index = nearest_reference(query, reference, 1, query_groups, reference_groups)[:, 0]
-    t_error = np.linalg.norm(np.asarray(t_query) - np.asarray(t_reference)[index], axis=1)
-    r_error = rotation_error_deg(np.asarray(q_query, dtype=np.float64), np.asarray(q_reference, np.float64)[index])
-    return index, t_error, np.asarray(r_error)
-
-
-def trust_neighbors(n: int, wanted: int = TRUST_NEIGHBORS) -> int:
-    """The neighbourhood size used for N points: ``wanted``, lowered to stay below N / 2 (sklearn's bound)."""
-    k = min(wanted, (n - 1) // 2)
-    if k < 1:
-        raise AtLocError(f"trustworthiness needs at least 3 frames, got {n}")
-    return k
-
-
-def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS) -> float:
-    """Trustworthiness of ``embedded`` (N, d) as a picture of ``original`` (N, D): 1 when its k nearest are true."""
-    return float(trustworthiness(np.asarray(original, np.float64), np.asarray(embedded, np.float64),
-                                 n_neighbors=trust_neighbors(len(original), n_neighbors)))
-
-
-def pair_sample(n: int, max_pairs: int = MAX_PAIRS, seed: int = PAIR_SEED) -> tuple[np.ndarray, np.ndarray] | None:
-    """None when all n (n - 1) / 2 pairs fit in ``max_pairs``, else a fixed sample (i (P,), j (P,)), i != j."""
-    if n * (n - 1) // 2 <= max_pairs:
-        return None
-    rng = np.random.default_rng(seed)
-    i = rng.integers(0, n, size=max_pairs)
-    j = rng.integers(0, n - 1, size=max_pairs)
-    return i, j + (j >= i)
-
-
-def pair_distances(x: np.ndarray, pairs: tuple[np.ndarray, np.ndarray] | None, chunk: int = 8192) -> np.ndarray:
-    """L2 distance of the pairs of rows of x (N, D): all pairs in ``pdist`` order (pairs None), or (P,) given ones."""
-    x = np.asarray(x, dtype=np.float64)
-    if pairs is None:
-        return pdist(x)
-    i, j = pairs
-    return np.concatenate([np.linalg.norm(x[i[lo:lo + chunk]] - x[j[lo:lo + chunk]], axis=1)
-                           for lo in range(0, len(i), chunk)])
-
-
-def distance_correlation(features: np.ndarray, positions: np.ndarray, max_pairs: int = MAX_PAIRS,
-                         seed: int = PAIR_SEED) -> tuple[float, int]:
-    """Spearman rho of feature distance with position distance over the same pairs of frames, and the pair count.
-
-    (N, D), (N, 3) -> (rho, pairs): every pair up to ``max_pairs``, else a fixed sample of that many.
-    """
-    pairs = pair_sample(len(features), max_pairs, seed)
-    d_feature = pair_distances(features, pairs)
-    d_position = pair_distances(positions, pairs)
-    if len(d_feature) < 2:
-        raise AtLocError(f"Spearman correlation needs at least 3 frames, got {len(features)}")
-    return float(spearmanr(d_feature, d_position).statistic), len(d_feature)
 
 
 # ---------------------------------------------------------------- the maps
@@ -583,13 +364,13 @@ def output_paths(out: Path, split: str, feature: str) -> dict[str, Path]:
             "metrics": out / f"metrics-{stem}.json", "metrics_table": out / f"metrics-{stem}.csv"}
 
 
-def main(run: list[Path] | None = None, split: str = "test", method: list[str] | tuple[str, ...] = METHODS,
+def main(runs: list[Path] | None = None, split: str = "test", method: list[str] | tuple[str, ...] = METHODS,
          feature: str = "attended", checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
          overwrite: bool = False, seed: int = 0, progress: bool = True) -> dict[str, Path]:
     """Maps and numbers of ``split`` for each run, side by side; returns the files written.
 
     Args:
-        run: run directories (default: the demo's ``runs/demo/atloc`` and ``runs/demo/atloc-basic``).
+        runs: run directories (default: the demo's ``runs/demo/atloc`` and ``runs/demo/atloc-basic``).
         split: ``test`` or ``train``.
         method: ``tsne`` and/or ``umap``.
         feature: ``attended`` (what the pose heads see) or ``encoder``.
@@ -603,10 +384,10 @@ def main(run: list[Path] | None = None, split: str = "test", method: list[str] |
     methods = check_methods(method)
     check_split(split)
     check_feature(feature)
-    runs = open_runs(list(run) if run else None, checkpoint, root)
-    labels = run_labels(runs)
+    opened = open_runs(list(runs) if runs else None, checkpoint, root)
+    labels = run_labels(opened)
     results = [analyse_run(r, label, split, methods, feature, seed, overwrite, progress)
-               for r, label in tqdm(list(zip(runs, labels)), desc="embeddings", unit="run", disable=not progress,
+               for r, label in tqdm(list(zip(opened, labels)), desc="embeddings", unit="run", disable=not progress,
                                     leave=False)]
     table = pd.concat([r.table for r in results], ignore_index=True)
     metrics = {r.label: r.metrics for r in results}
@@ -615,9 +396,9 @@ def main(run: list[Path] | None = None, split: str = "test", method: list[str] |
           + (" in another sequence" if split == "train" else ""))
     print(format_table(side))
 
-    out = Path(out) if out is not None else runs[0].dir.path / "explain" / "embeddings"
+    out = Path(out) if out is not None else opened[0].dir.path / "explain" / "embeddings"
     paths = output_paths(out, split, feature)
-    fig = embedding_figure(table, metrics, methods, runs[0].kind)
+    fig = embedding_figure(table, metrics, methods, opened[0].kind)
     with atomic_path(paths["figure"]) as tmp:
         fig.savefig(tmp)
     with atomic_path(paths["table"]) as tmp:
@@ -631,8 +412,8 @@ def main(run: list[Path] | None = None, split: str = "test", method: list[str] |
     return paths
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.embeddings", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.embeddings") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--split", default="test", help="test or train")
     parser.add_argument("--method", nargs="+", default=list(METHODS), help="tsne and/or umap (default both)")
@@ -640,13 +421,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: RUN/explain/embeddings)")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps and numbers")
     parser.add_argument("--seed", type=int, default=0, help="seed of t-SNE and UMAP")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
-    return run_cli(lambda a: main(a.run, a.split, a.method, a.feature, a.checkpoint, a.root, a.out, a.overwrite,
-                                  a.seed, a.progress), build_parser(), argv)
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.embeddings") -> int:
+    """The command line: exit status 0, or 2 with a one-line error on stderr."""
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -15,17 +15,19 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sklearn.neighbors import NearestNeighbors
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, positive_int,
+                           run_cli)
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run, open_run
-from explain.cache import add_run_arguments, check_frames, open_sequence, run_cli, sequence_features
-from explain.embeddings import split_features
+from explain.cache import check_frames, open_sequence, sequence_features
+from explain.features import split_features
+from explain.nearest import nearest_reference
 
 
-def nearest_training_frames(run: Run, seq: str, frame: int, k: int = 5, feature: str = "attended") -> pd.DataFrame:
+def nearest_training_frames(run: Run, seq: str, frame: int, k: int = 5, feature: str = "attended",
+                            progress: bool = False) -> pd.DataFrame:
     """The ``k`` training frames nearest to ``frame`` of ``seq`` in feature space, nearest first.
 
     Columns: rank, sequence (label), frame (row in it), frame_id, feature_distance, x, y, z (its true
@@ -35,11 +37,10 @@ def nearest_training_frames(run: Run, seq: str, frame: int, k: int = 5, feature:
         raise AtLocError(f"k {k}: must be at least 1")
     ref = open_sequence(run, seq)
     row = int(check_frames(ref, [frame])[0])
-    query = sequence_features(run, ref)
-    train = split_features(run, "train", feature)
+    query = sequence_features(run, ref, progress=progress)
+    train = split_features(run, "train", feature, progress)
     k = min(k, len(train))
-    nn = NearestNeighbors(n_neighbors=k).fit(train.features)
-    dist, idx = nn.kneighbors(query.feature(feature)[row:row + 1])
+    dist, idx = nearest_reference(query.feature(feature)[row:row + 1], train.features, k, return_distance=True)
     idx, dist = idx[0], dist[0]
     offset = np.linalg.norm(train.t_true[idx] - query.t_true[row], axis=1)
     turn = rotation_error_deg(train.q_true[idx], np.broadcast_to(query.q_true[row], (k, 4)))
@@ -51,25 +52,27 @@ def nearest_training_frames(run: Run, seq: str, frame: int, k: int = 5, feature:
 
 
 def main(run: Path, seq: str, frame: int, k: int = 5, feature: str = "attended", checkpoint: str = "auto",
-         root: Path | None = None) -> pd.DataFrame:
-    table = nearest_training_frames(open_run(run, checkpoint, root), seq, frame, k, feature)
+         root: Path | None = None, progress: bool = True) -> pd.DataFrame:
+    """Print and return the ``k`` training frames nearest to ``frame`` of ``seq`` in feature space."""
+    table = nearest_training_frames(open_run(run, checkpoint, root), seq, frame, k, feature, progress)
     print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     return table
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.neighbours", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.neighbours") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", required=True, help="sequence or alias")
-    parser.add_argument("--frame", type=int, required=True, help="frame (row in the sequence)")
-    parser.add_argument("--k", type=int, default=5, help="how many training frames")
+    parser.add_argument("--frame", type=non_negative_int, required=True, help="frame (row in the sequence)")
+    parser.add_argument("--k", type=positive_int, default=5, help="how many training frames")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.neighbours") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.frame, a.k, a.feature, a.checkpoint, a.root), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

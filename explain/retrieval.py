@@ -7,8 +7,8 @@ sequence this compares, on the same frames:
 
 - **regression**: the network's pose;
 - **1-NN retrieval**: the true pose of the training frame whose feature is
-  nearest (L2, the run's own feature space; ``explain.embeddings``'
-  nearest-neighbour code);
+  nearest (L2, the run's own feature space; the shared search of
+  ``explain.nearest``);
 - **k-NN retrieval**: the mean position of the k nearest training frames and
   the mean of their rotations (``scipy.spatial.transform.Rotation.mean``);
 
@@ -34,13 +34,15 @@ import pandas as pd
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, positive_int, run_cli
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
-from explain.cache import add_run_arguments, open_runs, run_cli, run_labels, sequence_features, split_sequences
-from explain.embeddings import SplitFeatures, check_feature, nearest_reference, route_position, split_features
+from explain.cache import open_runs, run_labels, sequence_features, split_sequences
+from explain.features import SplitFeatures, check_feature, split_features
+from explain.nearest import nearest_reference
+from explain.route import route_position
 
 #: How many training frames the k-NN pose averages by default.
 DEFAULT_K = 5
@@ -73,11 +75,11 @@ def trajectory_distance(points: np.ndarray, paths: list[np.ndarray]) -> np.ndarr
     return np.min([route_position(points, p, closed=False)[1] for p in paths], axis=0)
 
 
-def frame_table(run: Run, seq: str, train: SplitFeatures, k: int = DEFAULT_K, feature: str = "attended"
-                ) -> pd.DataFrame:
+def frame_table(run: Run, seq: str, train: SplitFeatures, k: int = DEFAULT_K, feature: str = "attended",
+                progress: bool = False) -> pd.DataFrame:
     """Per frame of ``seq``: the three estimates' position and rotation errors and the distances to the
     training trajectory of the ground truth and of the regressed position."""
-    f = sequence_features(run, seq)
+    f = sequence_features(run, seq, progress=progress)
     k_eff = min(k, len(train))
     index = nearest_reference(f.feature(feature), train.features, k_eff)
     t_knn, q_knn = knn_poses(index, train.t_true, train.q_true)
@@ -112,14 +114,14 @@ def summarise(frames: pd.DataFrame) -> dict[str, float]:
     return out
 
 
-def run_retrieval(run: Run, seqs: list[str], k: int = DEFAULT_K, feature: str = "attended"
+def run_retrieval(run: Run, seqs: list[str], k: int = DEFAULT_K, feature: str = "attended", progress: bool = False
                   ) -> tuple[pd.DataFrame, dict[str, dict[str, float]]]:
     """Frame tables of ``seqs`` (concatenated) and their summaries per sequence label and ``overall``."""
     if k < 1:
         raise AtLocError(f"k {k}: must be at least 1")
     check_feature(feature)
-    train = split_features(run, "train", feature)
-    tables = [frame_table(run, s, train, k, feature) for s in seqs]
+    train = split_features(run, "train", feature, progress)
+    tables = [frame_table(run, s, train, k, feature, progress) for s in seqs]
     frames = pd.concat(tables, ignore_index=True)
     summary = {t["sequence"].iloc[0]: summarise(t) for t in tables}
     summary["overall"] = summarise(frames)
@@ -176,14 +178,14 @@ def retrieval_figure(frames: dict[str, pd.DataFrame], summaries: dict[str, dict]
 
 
 def main(runs: list[Path] | None = None, seq: list[str] | None = None, k: int = DEFAULT_K, feature: str = "attended",
-         checkpoint: str = "auto", root: Path | None = None, out: Path | None = None) -> Path:
+         checkpoint: str = "auto", root: Path | None = None, out: Path | None = None, progress: bool = True) -> Path:
     """Per-frame CSV, summary JSON and plot of regression against retrieval for each run; returns the folder."""
     opened = open_runs(runs, checkpoint, root)
     labels = run_labels(opened)
     frames, summaries = {}, {}
     for run, label in zip(opened, labels):
         names = seq or split_sequences(run, "test")
-        frames[label], summaries[label] = run_retrieval(run, names, k, feature)
+        frames[label], summaries[label] = run_retrieval(run, names, k, feature, progress)
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "retrieval"
     out.mkdir(parents=True, exist_ok=True)
     for label, table in frames.items():
@@ -199,19 +201,20 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, k: int = 
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.retrieval", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.retrieval") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
-    parser.add_argument("--k", type=int, default=DEFAULT_K, help="training frames the k-NN pose averages")
+    parser.add_argument("--k", type=positive_int, default=DEFAULT_K, help="training frames the k-NN pose averages")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default FIRST_RUN/explain/retrieval)")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.retrieval") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.k, a.feature, a.checkpoint, a.root, a.out), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

@@ -32,14 +32,13 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.cli import OneLineErrorParser
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
 from explain.annotations import sequence_annotations
-from explain.cache import (SequenceRef, add_run_arguments, open_runs, open_sequence, run_cli, run_labels,
-                           sequence_features, split_sequences)
-from explain.embeddings import is_loop, route_position
+from explain.cache import SequenceRef, open_runs, open_sequence, run_labels, sequence_features, split_sequences
+from explain.route import is_loop, route_position
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +137,8 @@ def frame_speed(ref: SequenceRef, t_true: np.ndarray) -> tuple[np.ndarray, str]:
     return (padded[:-1] + padded[1:]) / 2, unit
 
 
-def frame_table(runs: list[Run], seqs: list[str]) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
+def frame_table(runs: list[Run], seqs: list[str], progress: bool = False
+                ) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
     """Per frame of ``seqs``: sequence, frame, every condition that exists, each run's errors.
 
     Returns (table, run labels, condition -> unit or title). Runs must hold the same frames.
@@ -148,7 +148,7 @@ def frame_table(runs: list[Run], seqs: list[str]) -> tuple[pd.DataFrame, list[st
     reference = None
     for seq in seqs:
         refs = [open_sequence(run, seq) for run in runs]
-        feats = [sequence_features(run, ref) for run, ref in zip(runs, refs)]
+        feats = [sequence_features(run, ref, progress=progress) for run, ref in zip(runs, refs)]
         for run, f in zip(runs[1:], feats[1:]):
             if len(f) != len(feats[0]) or not np.array_equal(f.frame_ids, feats[0].frame_ids):
                 raise AtLocError(f"{seq}: {run.dir.path} holds other frames than {runs[0].dir.path}; compare runs "
@@ -218,13 +218,13 @@ def robustness_figure(binned: pd.DataFrame, labels: list[str], units: dict[str, 
 
 
 def main(runs: list[Path] | None = None, seq: list[str] | None = None, checkpoint: str = "auto",
-         root: Path | None = None, out: Path | None = None) -> Path:
+         root: Path | None = None, out: Path | None = None, progress: bool = True) -> Path:
     """Frame CSV, binned CSV, JSON and plot of the runs' errors by condition on ``seq``; returns the folder."""
     opened = open_runs(runs, checkpoint, root)
     names = seq or split_sequences(opened[0], "test")
     if not names:
         raise AtLocError(f"{opened[0].dir.path}: no test sequences; name them with --seq")
-    table, labels, units = frame_table(opened, names)
+    table, labels, units = frame_table(opened, names, progress)
     binned = robustness_tables(table, labels)
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "robustness"
     out.mkdir(parents=True, exist_ok=True)
@@ -247,17 +247,18 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, checkpoin
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog="python -m explain.robustness", description=__doc__.splitlines()[0])
+def build_parser(prog: str = "python -m explain.robustness") -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default FIRST_RUN/explain/robustness)")
+    add_progress_argument(parser)
     return parser
 
 
-def cli(argv: list[str] | None = None) -> int:
+def cli(argv: list[str] | None = None, prog: str = "python -m explain.robustness") -> int:
     """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(lambda a: main(a.run, a.seq, a.checkpoint, a.root, a.out), build_parser(), argv)
+    return run_cli(main, build_parser(prog), argv)
 
 
 if __name__ == "__main__":

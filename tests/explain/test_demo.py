@@ -8,7 +8,7 @@ import pytest
 import explain.demo as demo
 from atloc.errors import AtLocError
 
-from tests.conftest import link_copy
+from tests.helpers import link_copy
 
 
 @pytest.mark.slow

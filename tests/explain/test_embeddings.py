@@ -1,4 +1,4 @@
-"""explain.embeddings: the metrics on cases with a known answer, the cache, the CLI and its errors."""
+"""explain.embeddings: the maps, the figure and the side-by-side table, the cache, the CLI and its errors."""
 
 from __future__ import annotations
 
@@ -12,121 +12,13 @@ import pytest
 from matplotlib.figure import Figure
 
 from atloc.errors import AtLocError
-from atloc.geometry import euler_zyx_to_matrix, matrix_to_quat
 from atloc.runs import open_run
 from explain import embeddings as emb
+from explain.features import split_features
 
-from tests.conftest import link_copy
+from tests.helpers import link_copy, loop_poses
 
 # ---------------------------------------------------------------- pure functions, known answers
-
-
-def loop_poses(n: int = 40, radius: float = 10.0, phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Frames around a circle, looking along it: positions (n, 3), quaternions (n, 4)."""
-    a = phase + np.linspace(0, 2 * np.pi, n, endpoint=False)
-    t = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n)], axis=1)
-    q = matrix_to_quat(euler_zyx_to_matrix(np.zeros(n), np.zeros(n), a + np.pi / 2))
-    return t, q
-
-
-def test_retrieval_of_features_equal_to_poses_is_exact():
-    t, q = loop_poses(40)
-    rng = np.random.default_rng(0)
-    pick = rng.permutation(40)[:15]
-    feats = np.concatenate([t, q], axis=1)
-    index, t_err, r_err = emb.retrieval_errors(feats[pick], feats, t[pick], q[pick], t, q)
-    np.testing.assert_array_equal(index, pick)
-    np.testing.assert_allclose(t_err, 0.0, atol=1e-12)
-    np.testing.assert_allclose(r_err, 0.0, atol=1e-6)
-
-
-def test_retrieval_errors_are_the_pose_distance_to_the_feature_neighbour():
-    t, q = loop_poses(40)
-    feats = t.copy()
-    # the reference frames' features say "I am the frame 90 degrees further on": a wrong match of known error
-    t_ref, q_ref = loop_poses(40, phase=np.pi / 2)
-    index, t_err, r_err = emb.retrieval_errors(feats, feats, t, q, t_ref, q_ref)
-    np.testing.assert_array_equal(index, np.arange(40))
-    np.testing.assert_allclose(t_err, 10.0 * np.sqrt(2.0), rtol=1e-9)
-    np.testing.assert_allclose(r_err, 90.0, atol=1e-6)
-
-
-def test_retrieval_within_a_split_skips_the_frame_and_its_sequence():
-    t, q = loop_poses(30)
-    t2 = t + np.array([0.0, 0.0, 1.0])  # a second traversal one metre above
-    both_t, both_q = np.concatenate([t, t2]), np.concatenate([q, q])
-    groups = np.repeat([0, 1], 30)
-    index, t_err, r_err = emb.retrieval_errors(both_t, both_t, both_t, both_q, both_t, both_q, groups, groups)
-    np.testing.assert_array_equal(index, np.concatenate([np.arange(30) + 30, np.arange(30)]))
-    np.testing.assert_allclose(t_err, 1.0, rtol=1e-9)
-    np.testing.assert_allclose(r_err, 0.0, atol=1e-6)
-
-
-@pytest.mark.parametrize("max_pairs", [emb.MAX_PAIRS, 500])
-def test_spearman_is_one_when_feature_distance_grows_with_position_distance(max_pairs):
-    rng = np.random.default_rng(1)
-    pos = rng.normal(size=(80, 3)) * [30.0, 20.0, 1.0]
-    rotation, _ = np.linalg.qr(rng.normal(size=(16, 16)))
-    feats = 7.0 * np.pad(pos, ((0, 0), (0, 13))) @ rotation  # a scaled isometry into 16-D
-    rho, pairs = emb.distance_correlation(feats, pos, max_pairs=max_pairs)
-    assert rho == pytest.approx(1.0, abs=1e-9)
-    assert pairs == min(max_pairs, 80 * 79 // 2)
-
-
-@pytest.mark.parametrize("max_pairs", [emb.MAX_PAIRS, 2000])
-def test_spearman_is_near_zero_for_shuffled_features(max_pairs):
-    rng = np.random.default_rng(2)
-    pos = rng.normal(size=(300, 3))
-    feats = pos[rng.permutation(300)]
-    rho, _ = emb.distance_correlation(feats, pos, max_pairs=max_pairs)
-    assert abs(rho) < 0.1
-
-
-def test_pair_sample_is_fixed_and_never_pairs_a_frame_with_itself():
-    assert emb.pair_sample(10, max_pairs=45) is None
-    i, j = emb.pair_sample(1000, max_pairs=5000)
-    assert len(i) == 5000 and not np.any(i == j) and j.max() < 1000
-    i2, j2 = emb.pair_sample(1000, max_pairs=5000)
-    np.testing.assert_array_equal(i, i2)
-    np.testing.assert_array_equal(j, j2)
-
-
-def test_trustworthiness_is_one_for_features_equal_to_positions_and_low_for_noise():
-    rng = np.random.default_rng(3)
-    pos = rng.uniform(0, 100, size=(60, 3))
-    assert emb.trust(pos, pos) == pytest.approx(1.0)
-    assert emb.trust(pos, rng.normal(size=(60, 8))) < 0.75
-    assert emb.trust_neighbors(1000) == emb.TRUST_NEIGHBORS
-    assert emb.trust_neighbors(12) == 5  # sklearn wants k < N / 2
-    with pytest.raises(AtLocError):
-        emb.trust_neighbors(2)
-
-
-def test_trustworthiness_punishes_false_neighbours_in_the_embedding_not_lost_ones():
-    line = np.arange(41.0)[:, None]
-    folded = np.abs(line - 20.0)  # the fold makes frames 19 and 21 one point: false neighbours
-    assert emb.trust(line, folded, 3) < 0.95
-    assert emb.trust(folded, line, 3) > emb.trust(line, folded, 3)
-
-
-def test_route_position_is_arc_length_on_the_reference_path():
-    # a 10 m x 10 m square, sampled every 1 m, its ends 1 m apart: a loop of 40 m
-    side = np.arange(10.0)
-    path = np.concatenate([np.stack([side, 0 * side], 1), np.stack([10 + 0 * side, side], 1),
-                           np.stack([10 - side, 10 + 0 * side], 1), np.stack([0 * side, 10 - side], 1)])
-    path = np.pad(path, ((0, 0), (0, 1)))
-    assert emb.is_loop(path) and not emb.is_loop(path[:20])
-    assert emb.route_length(path, closed=True) == pytest.approx(40.0)
-    points = np.array([[2.5, 0.0, 0.0], [10.0, 3.0, 0.0], [2.5, -2.0, 0.0], [0.0, 0.5, 0.0], [5.0, 11.0, 0.0]])
-    arc, offset = emb.route_position(points, path)
-    np.testing.assert_allclose(arc, [2.5, 13.0, 2.5, 39.5, 25.0])  # the 4th lies on the closing segment
-    np.testing.assert_allclose(offset, [0.0, 0.0, 2.0, 0.0, 1.0])
-    arc_open, _ = emb.route_position(points[:1], path, closed=False, chunk=1)
-    np.testing.assert_allclose(arc_open, [2.5])
-    # the same place gets the same position whatever frame a traversal starts at
-    rolled = np.roll(path, -7, axis=0)
-    shift = emb.route_position(points[:2], rolled)[0] - emb.route_position(points[:2], path)[0]
-    np.testing.assert_allclose(np.mod(shift, 40.0), 33.0)
 
 
 def test_tsne_adapts_its_perplexity_to_a_small_split_and_refuses_a_tiny_one(caplog):
@@ -143,10 +35,6 @@ def test_tsne_adapts_its_perplexity_to_a_small_split_and_refuses_a_tiny_one(capl
 def test_bad_names_list_what_exists():
     with pytest.raises(AtLocError, match="methods: tsne, umap"):
         emb.check_methods(["pca"])
-    with pytest.raises(AtLocError, match="features: attended, encoder"):
-        emb.check_feature("resnet")
-    with pytest.raises(AtLocError, match="splits: test, train"):
-        emb.check_split("val")
     assert emb.check_methods(["umap", "tsne", "umap"]) == ["umap", "tsne"]
 
 
@@ -245,12 +133,12 @@ def test_cache_is_reused_and_invalidated(runs, counting):
 
 def test_cache_keys_name_everything_a_map_depends_on(runs):
     run = open_run(runs[0])
-    data = emb.split_features(run, "test")
+    data = split_features(run, "test")
     base = emb.embedding_key(data, "tsne", 0)
     assert base != emb.embedding_key(data, "umap", 0)
     assert base != emb.embedding_key(data, "tsne", 1)
-    assert base != emb.embedding_key(emb.split_features(run, "test", "encoder"), "tsne", 0)
-    assert base != emb.embedding_key(emb.split_features(run, "train"), "tsne", 0)
+    assert base != emb.embedding_key(split_features(run, "test", "encoder"), "tsne", 0)
+    assert base != emb.embedding_key(split_features(run, "train"), "tsne", 0)
     assert [s["frames"] for s in base["sequences"]] == [len(r) for r in data.refs]
     assert all(s["digest"] == run.digest for s in base["sequences"])  # a retrained run never reads it
     path = emb.embedding_path(data, "tsne", 0)
@@ -261,7 +149,7 @@ def test_train_split_matches_other_sequences_only(runs, counting):
     result = emb.analyse_run(open_run(runs[1]), "atloc-basic", "train", ["tsne"])
     table = result.table
     assert len(table) == result.metrics["frames"] == result.metrics["reference_frames"]
-    data = emb.split_features(open_run(runs[1]), "train")
+    data = split_features(open_run(runs[1]), "train")
     found = emb.split_metrics(data, data)
     assert not np.any(data.sequence[found["nn_index"]] == data.sequence)
     assert (table["nn_t_error_m"] > 0).all()
@@ -278,7 +166,7 @@ def test_cli_with_only_runs_writes_figure_table_and_metrics(runs, capsys):
     assert "atloc-basic" in printed and str(files["figure"]) in printed
     assert "retrieval position error, median (m)" in printed
 
-    n_frames = len(emb.split_features(open_run(runs[0]), "test"))
+    n_frames = len(split_features(open_run(runs[0]), "test"))
     table = pd.read_csv(files["table"])
     assert table.groupby("run").size().to_dict() == {"atloc": n_frames, "atloc-basic": n_frames}
     for col in ("sequence", "frame", "frame_id", "x", "y", "z", "route_position_m", "tsne_x", "tsne_y"):

@@ -14,7 +14,7 @@ from atloc.geometry import rotation_error_deg
 from atloc.runs import open_run
 from explain import retrieval as ret
 from explain.cache import sequence_features
-from explain.embeddings import nearest_reference, split_features
+from explain.features import split_features
 
 
 def _quat_z(deg: float) -> np.ndarray:
@@ -38,22 +38,6 @@ def test_trajectory_distance_to_the_nearest_segment_of_any_path():
     np.testing.assert_allclose(ret.trajectory_distance(points, paths), [1, 5, np.hypot(3, 1), 0])
     with pytest.raises(AtLocError):
         ret.trajectory_distance(points, [])
-
-
-def test_nearest_reference_sorted_and_outside_own_group():
-    rng = np.random.default_rng(0)
-    feats = rng.normal(size=(30, 4))
-    query = feats[:5] + 1e-6
-    idx = nearest_reference(query, feats, 3)
-    assert (idx[:, 0] == np.arange(5)).all()
-    d = np.linalg.norm(feats[idx] - query[:, None], axis=-1)
-    assert (np.diff(d, axis=1) >= 0).all()
-    # brute force agrees
-    brute = np.argsort(np.linalg.norm(feats[None] - query[:, None], axis=-1), axis=1)[:, :3]
-    assert (idx == brute).all()
-    groups = np.repeat([0, 1, 2], 10)
-    found = nearest_reference(feats, feats, 2, groups, groups)
-    assert (groups[found] != groups[:, None]).all()
 
 
 def test_frame_table_against_the_cache_and_brute_force(atloc_run):

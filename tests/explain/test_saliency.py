@@ -9,7 +9,6 @@ import torch
 from torch import nn
 
 import explain.saliency as sal
-from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.cache import open_sequence, sequence_dir
 
