@@ -2,7 +2,9 @@
 
 Training ResNet34 is most of the suite's time, so a run that several tests
 only read is trained once per session (``trained_run``); tests that change a
-run copy it first (``copy_run``).
+run copy it first (``copy_run``). The real RobotCar LOOP files, where they
+are, come from ``real_robotcar_root`` / ``real_loop``. Helpers that are not
+fixtures are in tests/helpers.py.
 """
 
 from __future__ import annotations
@@ -14,8 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from atloc.runs.config import TrainConfig
-
+from tests.helpers import REAL_LOOP_TRAIN, REAL_ROBOTCAR, link_copy, tiny_config
 
 _SESSION_CACHE: list[str] = []
 
@@ -48,27 +49,6 @@ def cache_dir(tmp_path_factory) -> Path:
     return tmp_path_factory.getbasetemp() / "image-cache"
 
 
-def tiny_args(root: Path, out: Path, cache: Path, *extra: str) -> list[str]:
-    """``atloc train`` flags for a run of a few steps on the tiny street."""
-    return ["train", "--dataset", "robotcar", "--root", str(root), "--scene", "street", "--out", str(out),
-            "--epochs", "2", "--batch-size", "8", "--resize", "48", "--crop-size", "32", "--lr", "1e-3",
-            "--pretrained", "off", "--workers", "0", "--cache-dir", str(cache), "--no-progress", *extra]
-
-
-def tiny_config(root: Path, out: Path, cache: Path, **overrides) -> TrainConfig:
-    """The TrainConfig of ``tiny_args``; ``overrides`` set fields of the config, its data or its optimiser."""
-    cfg = TrainConfig(out=out, pretrained="off", progress=False)
-    cfg.data.dataset, cfg.data.root, cfg.data.scene = "robotcar", root, "street"
-    cfg.data.resize, cfg.data.crop_size, cfg.data.workers, cfg.data.cache_dir = 48, 32, 0, cache
-    cfg.optim.epochs, cfg.optim.batch_size, cfg.optim.lr = 2, 8, 1e-3
-    for k, v in overrides.items():
-        target = cfg.optim if hasattr(cfg.optim, k) else cfg.data if hasattr(cfg.data, k) else cfg
-        if not hasattr(target, k):
-            raise AttributeError(f"no config field {k!r}")
-        setattr(target, k, v)
-    return cfg
-
-
 @pytest.fixture(scope="session")
 def trained_run(tiny_street, cache_dir, tmp_path_factory) -> Path:
     """An ``atloc`` run of 2 epochs on the tiny street (held-out validation, best.pt and last.pt). Read only."""
@@ -89,28 +69,6 @@ def trained_basic_run(tiny_street, cache_dir, tmp_path_factory) -> Path:
     return out
 
 
-def link_copy(run: Path, dst: Path, ignore=None) -> Path:
-    """A private copy of run folder ``run`` at ``dst`` that a test may change.
-
-    Checkpoints (``*.pt``) are hard links to the original's (a copy would be
-    ~400 MB per run): the code never writes into a checkpoint, it replaces one
-    by rename, so the original stays as it was; a test that changes a
-    checkpoint must do the same (``atloc.fileio.atomic_path``). Everything
-    else is copied. ``ignore``: as for ``shutil.copytree``.
-    """
-    def copy(src: str, target: str) -> str:
-        if src.endswith(".pt"):
-            try:
-                os.link(src, target)
-                return target
-            except OSError:  # another file system
-                pass
-        return shutil.copy2(src, target)
-
-    shutil.copytree(run, dst, copy_function=copy, ignore=ignore)
-    return dst
-
-
 @pytest.fixture
 def copy_run(tmp_path):
     """``copy_run(run) -> Path``: a private copy of a session run that a test may change (``link_copy``)."""
@@ -118,3 +76,18 @@ def copy_run(tmp_path):
         return link_copy(run, tmp_path / f"copy-{run.name}")
 
     return copy
+
+
+@pytest.fixture(scope="session")
+def real_robotcar_root() -> Path:
+    """The real RobotCar root (``loop/`` with LOOP's training sequences), or a skip saying where they were looked for."""
+    missing = [s for s in REAL_LOOP_TRAIN if not (REAL_ROBOTCAR / "loop" / s / "gps" / "ins.csv").is_file()]
+    if missing:
+        pytest.skip(f"real RobotCar LOOP files not found under {REAL_ROBOTCAR / 'loop'} (expected <repo>/../shared/data)")
+    return REAL_ROBOTCAR
+
+
+@pytest.fixture(scope="session")
+def real_loop(real_robotcar_root) -> Path:
+    """The real LOOP scene folder (``real_robotcar_root / "loop"``), as the viewers take it."""
+    return real_robotcar_root / "loop"

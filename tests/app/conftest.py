@@ -6,21 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import link_copy
-
-APP = Path(__file__).resolve().parents[2] / "app" / "main.py"
+from tests.helpers import APP, evaluated_copies
 
 
 @pytest.fixture(scope="session")
 def app_runs(trained_run, trained_basic_run, tmp_path_factory) -> Path:
     """Copies of the two tiny session runs, evaluated on LOOP1/LOOP2 (the Runs view reads metrics.json)."""
-    from atloc.evaluate import evaluate_run
-
     folder = tmp_path_factory.mktemp("app-runs")
-    for src, name in ((trained_run, "atloc"), (trained_basic_run, "atloc-basic")):
-        dst = folder / "demo" / name
-        link_copy(src, dst)
-        evaluate_run(dst, sequences=["LOOP1", "LOOP2"], workers=0, progress=False)
+    evaluated_copies({"atloc": trained_run, "atloc-basic": trained_basic_run}, folder / "demo")
     return folder
 
 

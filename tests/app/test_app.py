@@ -9,7 +9,7 @@ import pytest
 from app.runs import default_runs_folder, find_runs, open_app_run, resolve_run
 from atloc.errors import AtLocError
 
-from tests.conftest import link_copy
+from tests.helpers import link_copy
 
 
 def _types(at) -> list[str]:

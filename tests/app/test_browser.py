@@ -9,7 +9,6 @@ the tiny test runs (the README's pictures: the demo's runs).
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.conftest import APP
+from tests.helpers import APP, free_port
 
 CHROMIUM = Path("/usr/bin/chromium")
 VIEWS = ("Runs", "Frames", "Feature distance", "Embeddings", "Trajectories")
@@ -26,17 +25,11 @@ VIEWS = ("Runs", "Frames", "Feature distance", "Embeddings", "Trajectories")
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def served_app(app_runs, tmp_path):
     """``streamlit run app/main.py -- --runs DIR`` on 127.0.0.1 and a free port; yields the URL."""
     runs = Path(os.environ.get("ATLOC_SCREENSHOT_RUNS", app_runs))
-    port = _free_port()
+    port = free_port()
     log = (tmp_path / "streamlit.log").open("w")
     proc = subprocess.Popen([sys.executable, "-m", "streamlit", "run", str(APP), "--server.headless", "true",
                              "--server.address", "127.0.0.1", "--server.port", str(port),

@@ -4,7 +4,7 @@ import pytest
 
 from atloc.cli import main
 
-from tests.conftest import tiny_args
+from tests.helpers import tiny_args
 
 TRAIN_CASES = [
     (["--batch-size", "0"], "--batch-size 0"),

@@ -298,7 +298,7 @@ def test_original_checkpoint_errors(tmp_path):
 # bf16 autocast vs fp32 on the same weights and input, random init, measured
 # over seeds 0-5 (4 images each): the encoder feature differs by ~0.5%
 # relative per image, the 6-d output of atloc-basic by ~0.5-1%. The
-# attention softmax has no 1/sqrt(d) scale (DESIGN §2), so at random init its
+# attention softmax has no 1/sqrt(d) scale (docs/design.md §2), so at random init its
 # rows are nearly one-hot; bf16 rounding flips the argmax of ~0.1% of rows and
 # an image with such a flip moves by up to ~17%. The LSTM ablation amplifies
 # the encoder difference to 2-8%. The bounds below leave about 2x margin.

@@ -12,7 +12,6 @@ checks that those wrappers are what the shell runs. Bad command-line flags of
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import pickle
 import socket
@@ -20,7 +19,7 @@ import subprocess
 import sys
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -29,10 +28,8 @@ import pytest
 import torch
 
 from atloc.cli import main as atloc_main
-from atloc.fileio import atomic_path
 
-from tests.atloc.data.conftest import write_pose_txt, write_sevenscenes_scene
-from tests.faults.conftest import World, changes, snapshot
+from tests.helpers import World, changes, snapshot, write_pose_txt, write_sevenscenes_scene
 
 
 @dataclass

@@ -117,7 +117,7 @@ def test_the_app_refuses_it_and_shows_why(evaluated_run, crafted, tmp_path):
     """The app opens a run's own checkpoints: a crafted best.pt in a run under its folder."""
     from app.runs import open_app_run
 
-    from tests.conftest import link_copy
+    from tests.helpers import link_copy
 
     path, marker = crafted
     folder = tmp_path / "runs"

@@ -58,8 +58,7 @@ def test_csvs_newer_than_the_metrics_are_named_until_the_next_evaluation(world, 
     # and so does the app's Runs view, beside the table
     from streamlit.testing.v1 import AppTest
 
-    from tests.app.conftest import APP
-    from tests.conftest import link_copy
+    from tests.helpers import APP, link_copy
 
     folder = world.root / "runs"
     link_copy(world.run, folder / "atloc")  # the app refuses symlinks that leave its folder

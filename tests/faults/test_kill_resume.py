@@ -17,8 +17,7 @@ import torch
 from atloc.cli import main
 from atloc.device import resolve_precision
 from atloc.runs import RunDir
-from tests.atloc.train.test_train import RESUME_ATOL
-from tests.conftest import tiny_args
+from tests.helpers import RESUME_ATOL, tiny_args
 
 #: Kills per run in CI; ``ATLOC_FAULT_KILLS=20 ATLOC_FAULT_EPOCHS=12`` runs more by hand (README).
 KILLS = int(os.environ.get("ATLOC_FAULT_KILLS", "5"))

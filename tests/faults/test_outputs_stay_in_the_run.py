@@ -8,7 +8,7 @@ import importlib
 
 import pytest
 
-from tests.faults.conftest import changes, snapshot
+from tests.helpers import changes, snapshot
 
 pytestmark = pytest.mark.slow
 

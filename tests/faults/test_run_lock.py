@@ -14,7 +14,7 @@ import pytest
 from atloc.cli import main
 from atloc.runs import RunDir
 from atloc.runs.lock import LOCK_NAME, RunLockedError, run_lock
-from tests.conftest import tiny_args
+from tests.helpers import tiny_args
 
 
 def _snapshot(run) -> dict:

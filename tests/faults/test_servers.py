@@ -18,7 +18,7 @@ import pytest
 
 from app.runs import reachable_from_other_machines
 
-from tests.views.conftest import free_port
+from tests.helpers import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 

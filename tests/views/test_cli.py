@@ -34,7 +34,7 @@ def test_flags_mirror_main():
 
 
 def test_atloc_imports_views_only_inside_cli_functions():
-    """DESIGN §1: views -> explain -> atloc. Only the entry layer (atloc/cli) reaches views, and lazily."""
+    """docs/design.md §1: views -> explain -> atloc. Only the entry layer (atloc/cli) reaches views, and lazily."""
     root = Path(atloc.__file__).parent
     found = []
     for path in root.rglob("*.py"):

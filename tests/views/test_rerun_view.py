@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import subprocess
 
 import cv2
@@ -13,29 +12,7 @@ from atloc.cli import main as atloc_main
 from views import rerun_view
 from views.trajectory import open_dataset_view, open_run_view
 
-from tests.views.conftest import REAL_SEQ, free_port, ins_heading_enu
-
-
-def rrd_entities(path) -> set[str]:
-    """Entity paths ``rerun rrd print`` lists (the CLI's own reading of the file)."""
-    out = subprocess.run(["rerun", "rrd", "print", str(path)], capture_output=True, text=True, check=True).stdout
-    return set(re.findall(r" - (/[^ ]*) - data columns", out))
-
-
-def logged(path, entity: str, component: str) -> list:
-    """Every row of ``component`` logged at ``entity`` (static rows first, then by frame), read back from the file."""
-    from rerun.chunk import RrdReader
-
-    rows = []
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path != entity:
-            continue
-        batch = chunk.to_record_batch()
-        if component not in batch.schema.names:
-            continue
-        frames = batch.column("frame").to_pylist() if "frame" in batch.schema.names else [-1] * batch.num_rows
-        rows += list(zip(frames, batch.column(component).to_pylist()))
-    return [v for _, v in sorted(rows, key=lambda r: r[0])]
+from tests.helpers import REAL_SEQ, free_port, ins_heading_enu, logged, rrd_entities
 
 
 @pytest.fixture(scope="module")

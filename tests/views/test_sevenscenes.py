@@ -12,8 +12,7 @@ from views import frames as fr
 from views import rerun_view, viser_view
 from views.trajectory import open_dataset_view
 
-from tests.views.conftest import free_port
-from tests.views.test_rerun_view import logged, rrd_entities
+from tests.helpers import free_port, logged, rrd_entities
 
 
 @pytest.fixture

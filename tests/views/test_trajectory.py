@@ -13,8 +13,7 @@ from views import frames as fr
 from views.trajectory import (ErrorScale, nice_ceiling, open_dataset_view, open_run_view, predicted_sequences,
                               strided_rows)
 
-from tests.conftest import link_copy
-from tests.views.conftest import REAL_SEQ, ins_heading_enu
+from tests.helpers import REAL_SEQ, ins_heading_enu, link_copy
 
 
 def csv_of(run, stem_prefix):

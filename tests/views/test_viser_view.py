@@ -13,10 +13,10 @@ import pytest
 from atloc.cli import main as atloc_main
 from atloc.errors import AtLocError
 from views import frames as fr
-from views import port_free
+from atloc.console import port_free
 from views import viser_view
 
-from tests.views.conftest import REAL_SEQ, free_port
+from tests.helpers import REAL_SEQ, free_port
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -138,7 +138,7 @@ def test_a_port_in_use_is_named(views_runs, capsys):
 def test_bad_runs_and_sequences_fail_before_a_server_starts(views_runs, tmp_path, capsys):
     port = free_port()
     empty = tmp_path / "no-predictions"
-    from tests.conftest import link_copy
+    from tests.helpers import link_copy
     import shutil
 
     link_copy(views_runs["atloc"], empty)

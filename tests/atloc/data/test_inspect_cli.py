@@ -12,6 +12,8 @@ from atloc.data.readers import find_scene, open_index
 from atloc.data.stats import main as inspect_main
 from atloc.errors import DatasetError
 
+from tests.helpers import Circle, REAL_LOOP_TRAIN, make_ins, write_robotcar_sequence, write_sevenscenes_scene
+
 REPO = Path(__file__).resolve().parents[3]
 
 
@@ -36,8 +38,8 @@ def test_main_summarises_a_robotcar_split(robotcar):
     assert s["intrinsics"]["fx"] == 964.828979 and s["aliases"]["LOOP1"] == "2014-06-23-15-41-25"
 
 
-def test_cli_json_is_one_object_and_works_without_images(tmp_path, capsys, helpers):
-    helpers.write_sevenscenes_scene(tmp_path, "chess", images=False)
+def test_cli_json_is_one_object_and_works_without_images(tmp_path, capsys):
+    write_sevenscenes_scene(tmp_path, "chess", images=False)
     rc, out, err = _cli(capsys, "data", "inspect", "--dataset", "7scenes", "--root", str(tmp_path), "--json")
     assert rc == 0, err
     s = json.loads(out)  # exactly one JSON document
@@ -56,10 +58,10 @@ def test_cli_table(robotcar, capsys):
     assert all(name in out for name in stamps) and "t_std" in out and "extent" in out
 
 
-def test_cli_coverage_options(tmp_path, capsys, helpers):
-    circle = helpers.Circle()
-    ins = helpers.make_ins(circle, np.arange(1.0, 3.0, 0.02))
-    helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5]), ins, images=False)
+def test_cli_coverage_options(tmp_path, capsys):
+    circle = Circle()
+    ins = make_ins(circle, np.arange(1.0, 3.0, 0.02))
+    write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5]), ins, images=False)
     (tmp_path / "s" / "train_split.txt").write_text("a\n")
     base = ("data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path), "--json")
     assert json.loads(_cli(capsys, *base)[1])["dropped"] == 1
@@ -75,8 +77,8 @@ def test_cli_error_is_one_line_without_traceback(tmp_path, capsys):
     assert len(lines) == 1 and str(tmp_path / "absent") in lines[0] and "Traceback" not in err
 
 
-def test_subprocess_error_exit(tmp_path, helpers):
-    helpers.write_sevenscenes_scene(tmp_path, "chess", images=False)
+def test_subprocess_error_exit(tmp_path):
+    write_sevenscenes_scene(tmp_path, "chess", images=False)
     (tmp_path / "chess" / "TrainSplit.txt").write_text("sequence1\nsequence9\n")
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(
@@ -92,9 +94,9 @@ def test_subprocess_error_exit(tmp_path, helpers):
 # ---------------------------------------------------------------- open_index
 
 
-def test_open_index_dispatch_and_errors(tmp_path, helpers):
-    helpers.write_sevenscenes_scene(tmp_path / "7s", "chess", images=False)
-    helpers.write_sevenscenes_scene(tmp_path / "7s", "fire", frames={1: 2, 2: 2}, images=False)
+def test_open_index_dispatch_and_errors(tmp_path):
+    write_sevenscenes_scene(tmp_path / "7s", "chess", images=False)
+    write_sevenscenes_scene(tmp_path / "7s", "fire", frames={1: 2, 2: 2}, images=False)
     with pytest.raises(DatasetError, match="7scenes, robotcar"):
         open_index("cambridge", tmp_path, None)
     with pytest.raises(DatasetError, match=str(tmp_path / "nope")):
@@ -112,10 +114,10 @@ def test_open_index_dispatch_and_errors(tmp_path, helpers):
 # ---------------------------------------------------------------- the real LOOP files
 
 
-def test_inspect_real_loop_train(real_robotcar_root, helpers):
+def test_inspect_real_loop_train(real_robotcar_root):
     s = inspect_main("robotcar", real_robotcar_root, None, "train")
     assert s["scene"] == "loop"
-    assert {q["name"]: q["frames"] + q["dropped"] for q in s["sequences"]} == helpers.REAL_LOOP_TRAIN
+    assert {q["name"]: q["frames"] + q["dropped"] for q in s["sequences"]} == REAL_LOOP_TRAIN
     assert s["frames"] == 6204 and s["dropped"] == 0
     assert 50 < s["t_std"][0] < 500 and 50 < s["t_std"][1] < 500 and s["t_std"][2] < 10
     assert 300 < s["extent_m"] < 700

@@ -16,6 +16,11 @@ from atloc.data.robotcar import (
 from atloc.errors import DatasetError
 from atloc.geometry import euler_zyx_to_matrix, matrix_to_quat, rotation_error_deg
 
+from tests.helpers import (
+    BAD_OFFSET_M, REAL_LOOP_TRAIN, T0, Circle, default_ins, make_ins, raises_dataset_error, write_metadata,
+    write_robotcar_scene, write_robotcar_sequence,
+)
+
 SEQ_A, SEQ_B = "2014-06-26-08-53-56", "2014-06-26-09-24-58"
 
 
@@ -31,35 +36,35 @@ def _interp_rows(df: pd.DataFrame, stamps: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(stamps, df.timestamp, df[c]) for c in ("northing", "easting", "altitude")], 1)
 
 
-def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar, helpers):
+def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar):
     root, stamps = robotcar
     idx = read_robotcar(root, "loop", "train", ins_rows="good")
     assert [s.name for s in idx.sequences] == [SEQ_A, SEQ_B]
     assert idx.intrinsics == DEFAULT_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
-    circle = helpers.Circle()
+    circle = Circle()
     for s in idx.sequences:
         np.testing.assert_array_equal(s.frame_ids, stamps[s.name])
         assert s.frame_ids.dtype == np.int64
         assert s.image_paths[3] == root / "loop" / s.name / "stereo" / "centre" / f"{stamps[s.name][3]}.png"
-        secs = (s.frame_ids - helpers.T0) / 1e6
+        secs = (s.frame_ids - T0) / 1e6
         # non-GOOD rows are BAD_OFFSET_M off: the error would show if they were used
         assert np.abs(s.poses[:, :3, 3] - circle.position(secs)).max() < 0.01
         assert _angle_deg(s.poses[:, :3, :3], circle.rotation(secs)).max() < 0.05
         np.testing.assert_array_equal(s.poses[:, 3], np.tile([0, 0, 0, 1.0], (len(s), 1)))
 
 
-def test_default_uses_every_ins_row_as_the_sdk_does(robotcar, helpers):
+def test_default_uses_every_ins_row_as_the_sdk_does(robotcar):
     root, stamps = robotcar
     idx = read_robotcar(root, "loop", "train")
-    circle = helpers.Circle()
+    circle = Circle()
     for s in idx.sequences:
         np.testing.assert_array_equal(s.frame_ids, stamps[s.name])
         rows = pd.read_csv(root / "loop" / s.name / "gps" / "ins.csv")
         np.testing.assert_allclose(s.poses[:, :3, 3], _interp_rows(rows, s.frame_ids), atol=1e-6)
         # frames next to a non-GOOD row are pulled towards its offset position, so not on the true path
-        secs = (s.frame_ids - helpers.T0) / 1e6
+        secs = (s.frame_ids - T0) / 1e6
         off = np.abs(s.poses[:, :3, 3] - circle.position(secs)).max()
-        assert 0.3 * helpers.BAD_OFFSET_M < off <= helpers.BAD_OFFSET_M + 0.01
+        assert 0.3 * BAD_OFFSET_M < off <= BAD_OFFSET_M + 0.01
 
 
 def test_yaw_convention_is_rz_ry_rx():
@@ -68,14 +73,14 @@ def test_yaw_convention_is_rz_ry_rx():
     np.testing.assert_allclose(euler_zyx_to_matrix(roll, pitch, yaw), expected, atol=1e-12)
 
 
-def test_frame_at_an_ins_timestamp_gets_that_row_no_lag(tmp_path, helpers):
-    circle = helpers.Circle()
-    ins = helpers.default_ins(circle, 2.0)
+def test_frame_at_an_ins_timestamp_gets_that_row_no_lag(tmp_path):
+    circle = Circle()
+    ins = default_ins(circle, 2.0)
     good = ins[ins.ins_status == "INS_SOLUTION_GOOD"]
     # images exactly at three GOOD rows and one in between
     rows = good.iloc[[3, 20, 40]]
-    image_s = np.sort(np.r_[(rows.timestamp.to_numpy() - helpers.T0) / 1e6, 0.5111])
-    helpers.write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
+    image_s = np.sort(np.r_[(rows.timestamp.to_numpy() - T0) / 1e6, 0.5111])
+    write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
     seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
     written = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv").set_index("timestamp")  # as rounded on disk
     for _, row in written.loc[rows.timestamp].reset_index().iterrows():
@@ -128,16 +133,16 @@ def test_interpolation_between_two_good_rows_lies_on_the_segment(p, q, frac, dt_
 # ---------------------------------------------------------------- coverage policy
 
 
-def test_ends_are_extrapolated_within_tolerance_else_dropped(tmp_path, helpers, caplog):
-    circle = helpers.Circle()
-    ins = helpers.make_ins(circle, np.arange(1.0, 3.0 + 1e-9, 0.02))  # all GOOD, from 1 s to 3 s
+def test_ends_are_extrapolated_within_tolerance_else_dropped(tmp_path, caplog):
+    circle = Circle()
+    ins = make_ins(circle, np.arange(1.0, 3.0 + 1e-9, 0.02))  # all GOOD, from 1 s to 3 s
     image_s = np.array([-0.5, 0.988, 1.5, 2.5, 3.4, 4.2])  # 1.5 s before, 12 ms before, inside, 0.4 s after, 1.2 s after
-    helpers.write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
+    write_robotcar_sequence(tmp_path / "s" / "a", image_s, ins, images=False)
     ins = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv")  # as rounded on disk
     with caplog.at_level(logging.WARNING, logger="atloc.data.robotcar"):
         seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
     assert len(seq) == 4 and seq.dropped == 2
-    np.testing.assert_array_equal(seq.frame_ids, helpers.T0 + np.round(image_s[1:5] * 1e6).astype(np.int64))
+    np.testing.assert_array_equal(seq.frame_ids, T0 + np.round(image_s[1:5] * 1e6).astype(np.int64))
     first, last = ins.iloc[0], ins.iloc[-1]
     v0 = np.array([first.velocity_north, first.velocity_east, -first.velocity_down])
     p0 = np.array([first.northing, first.easting, first.altitude])
@@ -153,21 +158,21 @@ def test_ends_are_extrapolated_within_tolerance_else_dropped(tmp_path, helpers, 
     assert len(seq) == 6 and seq.dropped == 0
 
 
-def test_a_bad_stretch_is_followed_by_default_and_dropped_with_good_rows_only(tmp_path, helpers):
-    circle = helpers.Circle()
+def test_a_bad_stretch_is_followed_by_default_and_dropped_with_good_rows_only(tmp_path):
+    circle = Circle()
     times = np.arange(0.0, 12.0 + 1e-9, 0.02)
     bad = (times > 3.0) & (times < 9.0)  # a 6 s stretch of INS_BAD_GPS_AGREEMENT rows: GOOD rows 6 s apart
-    helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.arange(0.01, 12.0, 0.0625), helpers.make_ins(circle, times, bad),
-                                    images=False)
+    write_robotcar_sequence(tmp_path / "s" / "a", np.arange(0.01, 12.0, 0.0625), make_ins(circle, times, bad),
+                            images=False)
     stamps = read_timestamps(tmp_path / "s" / "a" / "stereo.timestamps")
-    in_gap = ((stamps - helpers.T0) / 1e6 > 3.0) & ((stamps - helpers.T0) / 1e6 < 9.0)
+    in_gap = ((stamps - T0) / 1e6 > 3.0) & ((stamps - T0) / 1e6 < 9.0)
     rows = pd.read_csv(tmp_path / "s" / "a" / "gps" / "ins.csv")
     # every row (the default): no frame dropped, the poses follow the BAD rows
     seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
     assert seq.dropped == 0 and len(seq) == len(stamps)
     np.testing.assert_allclose(seq.poses[:, :3, 3], _interp_rows(rows, stamps), atol=1e-6)
-    offset = seq.poses[in_gap, :3, 3] - circle.position((stamps[in_gap] - helpers.T0) / 1e6)
-    np.testing.assert_allclose(offset[5:-5], helpers.BAD_OFFSET_M, atol=0.01)
+    offset = seq.poses[in_gap, :3, 3] - circle.position((stamps[in_gap] - T0) / 1e6)
+    np.testing.assert_allclose(offset[5:-5], BAD_OFFSET_M, atol=0.01)
     # GOOD rows only: the frames in the stretch are dropped (the gap is over 5 s)
     seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ins_rows="good").sequences[0]
     assert seq.dropped == in_gap.sum() > 0 and len(seq) + seq.dropped == len(stamps)
@@ -180,21 +185,21 @@ def test_a_bad_stretch_is_followed_by_default_and_dropped_with_good_rows_only(tm
     np.testing.assert_allclose(seq.poses[:, :3, 3], _interp_rows(good, stamps), atol=1e-6)
 
 
-def test_no_frame_in_coverage_is_an_error(tmp_path, helpers):
-    ins = helpers.make_ins(helpers.Circle(), np.arange(10.0, 11.0, 0.02))
-    helpers.write_robotcar_sequence(tmp_path / "s" / "a", np.array([0.0, 0.1]), ins, images=False)
-    helpers.raises(tmp_path / "s" / "a" / "stereo.timestamps", read_robotcar, tmp_path, "s", sequences=["a"],
-                   require_images=False)
+def test_no_frame_in_coverage_is_an_error(tmp_path):
+    ins = make_ins(Circle(), np.arange(10.0, 11.0, 0.02))
+    write_robotcar_sequence(tmp_path / "s" / "a", np.array([0.0, 0.1]), ins, images=False)
+    raises_dataset_error(tmp_path / "s" / "a" / "stereo.timestamps", read_robotcar, tmp_path, "s", sequences=["a"],
+                         require_images=False)
 
 
 # ---------------------------------------------------------------- splits, aliases, metadata
 
 
-def test_split_files_with_comments_and_aliases(tmp_path, helpers):
-    helpers.write_robotcar_scene(tmp_path, "street", sequences=("t1", "t2", "q1"), images=False,
-                                 split_files={"train": ["t1", "t2"], "test": ["LOOP1"]})
+def test_split_files_with_comments_and_aliases(tmp_path):
+    write_robotcar_scene(tmp_path, "street", sequences=("t1", "t2", "q1"), images=False,
+                         split_files={"train": ["t1", "t2"], "test": ["LOOP1"]})
     k = {"fx": 120.0, "fy": 120.0, "cx": 80.0, "cy": 60.0, "width": 160, "height": 120}
-    helpers.write_metadata(tmp_path / "street", "robotcar", aliases={"LOOP1": "q1", "LOOP2": "t2"}, intrinsics=k)
+    write_metadata(tmp_path / "street", "robotcar", aliases={"LOOP1": "q1", "LOOP2": "t2"}, intrinsics=k)
     train = read_robotcar(tmp_path, "street", "train", require_images=False)
     assert [s.name for s in train.sequences] == ["t1", "t2"] and train.intrinsics == Intrinsics(**k)
     test = read_robotcar(tmp_path, "street", "test", require_images=False)
@@ -203,27 +208,27 @@ def test_split_files_with_comments_and_aliases(tmp_path, helpers):
     assert [s.name for s in read_robotcar(tmp_path, "street", sequences=["LOOP2"], require_images=False).sequences] == ["t2"]
 
 
-def test_paper_split_resolves_dataset_aliases_when_no_split_file(tmp_path, helpers):
+def test_paper_split_resolves_dataset_aliases_when_no_split_file(tmp_path):
     # a generated "loop" scene without split files: the paper's test split is LOOP1, LOOP2
-    helpers.write_robotcar_scene(tmp_path, "loop", sequences=("gen-a", "gen-b"), images=False)
-    helpers.write_metadata(tmp_path / "loop", "robotcar", aliases={"LOOP1": "gen-b", "LOOP2": "gen-a"})
+    write_robotcar_scene(tmp_path, "loop", sequences=("gen-a", "gen-b"), images=False)
+    write_metadata(tmp_path / "loop", "robotcar", aliases={"LOOP1": "gen-b", "LOOP2": "gen-a"})
     idx = read_robotcar(tmp_path, "loop", "test", require_images=False)
     assert [s.name for s in idx.sequences] == ["gen-b", "gen-a"]
 
 
-def test_missing_split_file_for_a_scene_without_paper_split(tmp_path, helpers):
-    helpers.write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False)
-    helpers.raises(tmp_path / "street" / "train_split.txt", read_robotcar, tmp_path, "street", require_images=False)
+def test_missing_split_file_for_a_scene_without_paper_split(tmp_path):
+    write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False)
+    raises_dataset_error(tmp_path / "street" / "train_split.txt", read_robotcar, tmp_path, "street", require_images=False)
 
 
-def test_split_naming_an_absent_sequence_and_empty_split(tmp_path, helpers):
-    helpers.write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False,
-                                 split_files={"train": ["a", "b"], "test": []})
+def test_split_naming_an_absent_sequence_and_empty_split(tmp_path):
+    write_robotcar_scene(tmp_path, "street", sequences=("a",), images=False,
+                         split_files={"train": ["a", "b"], "test": []})
     split = tmp_path / "street" / "train_split.txt"
-    assert "b" in helpers.raises(split, read_robotcar, tmp_path, "street", require_images=False, line=3)
-    helpers.raises(tmp_path / "street" / "test_split.txt", read_robotcar, tmp_path, "street", "test", require_images=False)
-    msg = helpers.raises(tmp_path / "street" / "2014-06-23-15-41-25", read_robotcar, tmp_path, "street",
-                         sequences=["LOOP1"], require_images=False)
+    assert "b" in raises_dataset_error(split, read_robotcar, tmp_path, "street", require_images=False, line=3)
+    raises_dataset_error(tmp_path / "street" / "test_split.txt", read_robotcar, tmp_path, "street", "test", require_images=False)
+    msg = raises_dataset_error(tmp_path / "street" / "2014-06-23-15-41-25", read_robotcar, tmp_path, "street",
+                               sequences=["LOOP1"], require_images=False)
     assert "LOOP1" in msg
 
 
@@ -251,21 +256,21 @@ def _edit_ins_lines(path, fn):
     path.write_text("\n".join(lines) + "\n")
 
 
-def test_ins_missing_columns(robotcar, helpers):
+def test_ins_missing_columns(robotcar):
     root, _ = robotcar
     path = _ins_path(root)
     pd.read_csv(path).drop(columns=["yaw", "velocity_east"]).to_csv(path, index=False)
-    msg = helpers.raises(path, read_robotcar, root, "loop", line=1)
+    msg = raises_dataset_error(path, read_robotcar, root, "loop", line=1)
     assert "yaw" in msg and "velocity_east" in msg
 
 
-def test_ins_without_good_rows(robotcar, helpers):
+def test_ins_without_good_rows(robotcar):
     root, _ = robotcar
     path = _ins_path(root)
     df = pd.read_csv(path)
     df["ins_status"] = "INS_BAD_GPS_AGREEMENT"
     df.to_csv(path, index=False)
-    assert "INS_SOLUTION_GOOD" in helpers.raises(path, read_robotcar, root, "loop", ins_rows="good")
+    assert "INS_SOLUTION_GOOD" in raises_dataset_error(path, read_robotcar, root, "loop", ins_rows="good")
     assert len(read_robotcar(root, "loop")) > 0  # every row is used by default, whatever its status
 
 
@@ -281,14 +286,14 @@ def test_ins_without_good_rows(robotcar, helpers):
         (lambda L: L.__setitem__(20, L[19]), 21, "strictly increasing"),
     ],
 )
-def test_malformed_ins_rows(robotcar, helpers, edit, line, why):
+def test_malformed_ins_rows(robotcar, edit, line, why):
     root, _ = robotcar
     path = _ins_path(root)
     _edit_ins_lines(path, edit)
-    assert why in helpers.raises(path, read_robotcar, root, "loop", line=line)
+    assert why in raises_dataset_error(path, read_robotcar, root, "loop", line=line)
 
 
-def test_nan_in_a_non_good_row(robotcar, helpers):
+def test_nan_in_a_non_good_row(robotcar):
     root, stamps = robotcar
     path = _ins_path(root)
     df = pd.read_csv(path)
@@ -297,7 +302,7 @@ def test_nan_in_a_non_good_row(robotcar, helpers):
     df.to_csv(path, index=False)
     idx = read_robotcar(root, "loop", ins_rows="good")  # a row the policy skips may hold anything
     assert np.isfinite(idx.poses).all() and len(idx) == sum(len(v) for v in stamps.values())
-    msg = helpers.raises(path, read_robotcar, root, "loop", line=int(bad) + 2)
+    msg = raises_dataset_error(path, read_robotcar, root, "loop", line=int(bad) + 2)
     assert "NaN" in msg and "--ins-rows good" in msg
 
 
@@ -310,19 +315,19 @@ def test_nan_in_a_non_good_row(robotcar, helpers):
         (lambda L: L.__setitem__(2, "14037728x 1"), 3, "integer"),
     ],
 )
-def test_bad_stereo_timestamps(robotcar, helpers, edit, line, why):
+def test_bad_stereo_timestamps(robotcar, edit, line, why):
     root, _ = robotcar
     path = root / "loop" / SEQ_B / "stereo.timestamps"
     _edit_ins_lines(path, edit)
-    assert why in helpers.raises(path, read_robotcar, root, "loop", line=line)
+    assert why in raises_dataset_error(path, read_robotcar, root, "loop", line=line)
 
 
-def test_missing_ins_and_timestamps(robotcar, helpers):
+def test_missing_ins_and_timestamps(robotcar):
     root, _ = robotcar
     _ins_path(root).unlink()
-    helpers.raises(_ins_path(root), read_robotcar, root, "loop")
+    raises_dataset_error(_ins_path(root), read_robotcar, root, "loop")
     (root / "loop" / SEQ_B / "stereo.timestamps").unlink()
-    helpers.raises(root / "loop" / SEQ_B / "stereo.timestamps", read_robotcar, root, "loop", sequences=[SEQ_B])
+    raises_dataset_error(root / "loop" / SEQ_B / "stereo.timestamps", read_robotcar, root, "loop", sequences=[SEQ_B])
 
 
 # ---------------------------------------------------------------- images
@@ -344,14 +349,14 @@ def test_load_image_uint16_is_scaled(tmp_path):
     assert img.dtype == np.uint8 and tuple(img[3, 3]) == (200, 100, 30)
 
 
-def test_load_image_errors(tmp_path, helpers):
+def test_load_image_errors(tmp_path):
     colour = tmp_path / "colour.png"
     cv2.imwrite(str(colour), np.zeros((4, 4, 3), np.uint8))
-    assert "single-channel" in helpers.raises(colour, load_image, colour)
+    assert "single-channel" in raises_dataset_error(colour, load_image, colour)
     corrupt = tmp_path / "corrupt.png"
     corrupt.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00garbage")
-    helpers.raises(corrupt, load_image, corrupt)
-    helpers.raises(tmp_path / "absent.png", load_image, tmp_path / "absent.png")
+    raises_dataset_error(corrupt, load_image, corrupt)
+    raises_dataset_error(tmp_path / "absent.png", load_image, tmp_path / "absent.png")
 
 
 # ---------------------------------------------------------------- the real LOOP files
@@ -362,11 +367,11 @@ def real_index(real_robotcar_root):
     return read_robotcar(real_robotcar_root, "loop", "train", require_images=False)
 
 
-def test_real_frame_counts(real_index, real_robotcar_root, helpers):
-    assert [s.name for s in real_index.sequences] == list(helpers.REAL_LOOP_TRAIN)
+def test_real_frame_counts(real_index, real_robotcar_root):
+    assert [s.name for s in real_index.sequences] == list(REAL_LOOP_TRAIN)
     for s in real_index.sequences:
         lines = read_timestamps(real_robotcar_root / "loop" / s.name / "stereo.timestamps")
-        assert len(lines) == helpers.REAL_LOOP_TRAIN[s.name]
+        assert len(lines) == REAL_LOOP_TRAIN[s.name]
         assert len(s) + s.dropped == len(lines)
         # the default policy keeps every frame of the two training sequences
         assert s.dropped == 0

@@ -5,6 +5,8 @@ from atloc.data.index import Intrinsics
 from atloc.data.sevenscenes import load_image, read_sevenscenes, sequence_folder
 from atloc.errors import DatasetError
 
+from tests.helpers import raises_dataset_error, write_metadata, write_pose_txt, write_sevenscenes_scene
+
 
 def test_train_and_test_splits(sevenscenes):
     root, poses = sevenscenes
@@ -28,28 +30,28 @@ def test_named_sequences_instead_of_the_split(sevenscenes):
     assert sequence_folder("seq-12") == "seq-12" and sequence_folder("other") == "other"
 
 
-def test_metadata_intrinsics_and_aliases(sevenscenes, helpers):
+def test_metadata_intrinsics_and_aliases(sevenscenes):
     root, _ = sevenscenes
     k = {"fx": 100.0, "fy": 101.0, "cx": 40.0, "cy": 30.0, "width": 80, "height": 60}
-    helpers.write_metadata(root / "chess", "7scenes", aliases={"PROBE": "seq-02"}, intrinsics=k)
+    write_metadata(root / "chess", "7scenes", aliases={"PROBE": "seq-02"}, intrinsics=k)
     idx = read_sevenscenes(root, "chess", sequences=["PROBE"])
     assert [s.name for s in idx.sequences] == ["seq-02"]
     assert idx.intrinsics == Intrinsics(**k) and idx.aliases == {"PROBE": "seq-02"}
     assert idx.metadata["generator"] == {"by": "tests"}
 
 
-def test_metadata_of_another_format_is_refused(sevenscenes, helpers):
+def test_metadata_of_another_format_is_refused(sevenscenes):
     root, _ = sevenscenes
-    helpers.write_metadata(root / "chess", "robotcar")
-    helpers.raises(root / "chess" / "atloc_dataset.json", read_sevenscenes, root, "chess")
+    write_metadata(root / "chess", "robotcar")
+    raises_dataset_error(root / "chess" / "atloc_dataset.json", read_sevenscenes, root, "chess")
 
 
-def test_official_split_when_split_files_are_absent(tmp_path, helpers):
-    helpers.write_sevenscenes_scene(tmp_path, "heads", frames={1: 2, 2: 3}, train=None, test=None, images=False)
+def test_official_split_when_split_files_are_absent(tmp_path):
+    write_sevenscenes_scene(tmp_path, "heads", frames={1: 2, 2: 3}, train=None, test=None, images=False)
     assert [s.name for s in read_sevenscenes(tmp_path, "heads", "train", require_images=False).sequences] == ["seq-02"]
     assert [s.name for s in read_sevenscenes(tmp_path, "heads", "test", require_images=False).sequences] == ["seq-01"]
-    helpers.write_sevenscenes_scene(tmp_path, "mine", frames={1: 2}, train=None, test=None, images=False)
-    helpers.raises(tmp_path / "mine" / "TrainSplit.txt", read_sevenscenes, tmp_path, "mine", require_images=False)
+    write_sevenscenes_scene(tmp_path, "mine", frames={1: 2}, train=None, test=None, images=False)
+    raises_dataset_error(tmp_path / "mine" / "TrainSplit.txt", read_sevenscenes, tmp_path, "mine", require_images=False)
 
 
 def test_load_image_is_rgb(sevenscenes):
@@ -59,30 +61,30 @@ def test_load_image_is_rgb(sevenscenes):
     assert tuple(img[0, 0]) == (200, 20, 1)
 
 
-def test_corrupt_and_missing_png(sevenscenes, helpers):
+def test_corrupt_and_missing_png(sevenscenes):
     root, _ = sevenscenes
     bad = root / "chess" / "seq-01" / "frame-000000.color.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n not really")
-    helpers.raises(bad, load_image, bad)
-    helpers.raises(root / "nope.png", load_image, root / "nope.png")
+    raises_dataset_error(bad, load_image, bad)
+    raises_dataset_error(root / "nope.png", load_image, root / "nope.png")
 
 
 # ---------------------------------------------------------------- bad input, at index construction
 
 
-def test_missing_image(sevenscenes, helpers):
+def test_missing_image(sevenscenes):
     root, _ = sevenscenes
     img = root / "chess" / "seq-02" / "frame-000001.color.png"
     img.unlink()
-    helpers.raises(img, read_sevenscenes, root, "chess")
+    raises_dataset_error(img, read_sevenscenes, root, "chess")
     assert len(read_sevenscenes(root, "chess", require_images=False)) == 7
 
 
-def test_missing_pose_file(sevenscenes, helpers):
+def test_missing_pose_file(sevenscenes):
     root, _ = sevenscenes
     pose = root / "chess" / "seq-01" / "frame-000002.pose.txt"
     pose.unlink()
-    helpers.raises(pose, read_sevenscenes, root, "chess", require_images=False)
+    raises_dataset_error(pose, read_sevenscenes, root, "chess", require_images=False)
 
 
 @pytest.mark.parametrize(
@@ -95,20 +97,20 @@ def test_missing_pose_file(sevenscenes, helpers):
         (lambda T: T.__setitem__((3, 0), 0.5), "last row"),
     ],
 )
-def test_bad_pose_values(sevenscenes, edit, why, helpers):
+def test_bad_pose_values(sevenscenes, edit, why):
     root, poses = sevenscenes
     T = poses["seq-02"][2].copy()
     edit(T)
     path = root / "chess" / "seq-02" / "frame-000002.pose.txt"
-    helpers.write_pose_txt(path, T)
-    assert why in helpers.raises(path, read_sevenscenes, root, "chess")
+    write_pose_txt(path, T)
+    assert why in raises_dataset_error(path, read_sevenscenes, root, "chess")
 
 
-def test_rotation_within_tolerance_is_accepted(sevenscenes, helpers):
+def test_rotation_within_tolerance_is_accepted(sevenscenes):
     root, poses = sevenscenes
     T = poses["seq-02"][2].copy()
     T[:3, 0] *= 1 + 2e-4  # |R^T R - I| ~ 4e-4 < 1e-3
-    helpers.write_pose_txt(root / "chess" / "seq-02" / "frame-000002.pose.txt", T)
+    write_pose_txt(root / "chess" / "seq-02" / "frame-000002.pose.txt", T)
     idx = read_sevenscenes(root, "chess")
     seq = next(s for s in idx.sequences if s.name == "seq-02")
     np.testing.assert_allclose(seq.poses[2], T, atol=1e-9)  # accepted as written, not re-orthonormalised
@@ -122,41 +124,41 @@ def test_rotation_within_tolerance_is_accepted(sevenscenes, helpers):
         ("1 0 0 0\n0 1 0 0\n0 0 1 0\n", None),
     ],
 )
-def test_malformed_pose_file(sevenscenes, text, line, helpers):
+def test_malformed_pose_file(sevenscenes, text, line):
     root, _ = sevenscenes
     path = root / "chess" / "seq-01" / "frame-000001.pose.txt"
     path.write_text(text)
-    helpers.raises(path, read_sevenscenes, root, "chess", line=line)
+    raises_dataset_error(path, read_sevenscenes, root, "chess", line=line)
 
 
-def test_split_naming_an_absent_sequence(sevenscenes, helpers):
+def test_split_naming_an_absent_sequence(sevenscenes):
     root, _ = sevenscenes
     split = root / "chess" / "TrainSplit.txt"
     split.write_text("sequence1\n\nsequence7\n")
-    msg = helpers.raises(split, read_sevenscenes, root, "chess", line=3)
+    msg = raises_dataset_error(split, read_sevenscenes, root, "chess", line=3)
     assert "seq-07" in msg
-    helpers.raises(root / "chess" / "seq-09", read_sevenscenes, root, "chess", sequences=["seq-09"])
+    raises_dataset_error(root / "chess" / "seq-09", read_sevenscenes, root, "chess", sequences=["seq-09"])
 
 
-def test_empty_and_malformed_split(sevenscenes, helpers):
+def test_empty_and_malformed_split(sevenscenes):
     root, _ = sevenscenes
     split = root / "chess" / "TestSplit.txt"
     split.write_text("\n\n")
-    helpers.raises(split, read_sevenscenes, root, "chess", "test")
+    raises_dataset_error(split, read_sevenscenes, root, "chess", "test")
     split.write_text("sequence3\nseq three\n")
-    helpers.raises(split, read_sevenscenes, root, "chess", "test", line=2)
+    raises_dataset_error(split, read_sevenscenes, root, "chess", "test", line=2)
     split.write_text("sequence3\nsequence3\n")
-    helpers.raises(split, read_sevenscenes, root, "chess", "test", line=2)
+    raises_dataset_error(split, read_sevenscenes, root, "chess", "test", line=2)
 
 
-def test_missing_scene_and_bad_split_name(sevenscenes, helpers):
+def test_missing_scene_and_bad_split_name(sevenscenes):
     root, _ = sevenscenes
-    helpers.raises(root / "kitchen", read_sevenscenes, root, "kitchen")
+    raises_dataset_error(root / "kitchen", read_sevenscenes, root, "kitchen")
     with pytest.raises(DatasetError, match="split"):
         read_sevenscenes(root, "chess", "val")
 
 
-def test_empty_sequence_folder(sevenscenes, helpers):
+def test_empty_sequence_folder(sevenscenes):
     root, _ = sevenscenes
     (root / "chess" / "seq-04").mkdir()
-    helpers.raises(root / "chess" / "seq-04", read_sevenscenes, root, "chess", sequences=["seq-04"])
+    raises_dataset_error(root / "chess" / "seq-04", read_sevenscenes, root, "chess", sequences=["seq-04"])

@@ -1,7 +1,7 @@
 """The embedded default scenes (``atloc synth street|indoor``): geometry, formats, distractors, determinism.
 
 The checks read the written files with their own small parsers and apply the
-conventions of DESIGN §4 independently of the generator, so a convention
+conventions of docs/design.md §4 independently of the generator, so a convention
 slip on either side shows.
 """
 
@@ -129,7 +129,7 @@ def check_markers(rgb: np.ndarray, corners_cam: np.ndarray, K: np.ndarray, hidde
 
 
 def optical_from_ins(R: np.ndarray, nea: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """DESIGN §4 by hand: INS row (R body->NED, (northing, easting, altitude)) -> optical camera-to-NED (4, 4)."""
+    """docs/design.md §4 by hand: INS row (R body->NED, (northing, easting, altitude)) -> optical camera-to-NED (4, 4)."""
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2] = R[:, 1], R[:, 2], R[:, 0]  # optical x = body y, y = body z, z = body x
     T[:3, 3] = [nea[0] - origin[0], nea[1] - origin[1], origin[2] - nea[2]]  # altitude up -> down
@@ -166,7 +166,7 @@ def test_street_markers_project_where_drawn(street_scene):
 
 
 def test_street_frames_are_renders(street_scene):
-    """The written Bayer frames are the renders at the camera the INS row gives (DESIGN §4 conventions)."""
+    """The written Bayer frames are the renders at the camera the INS row gives (docs/design.md §4 conventions)."""
     origin = np.array(metadata(street_scene)["generator"]["utm_origin"])
     job = street.StreetJob(street_scene, SEED, FRAMES, W, H)
     for s in (0, 2, 4, 5):

@@ -13,6 +13,8 @@ from atloc.data.robotcar import read_robotcar
 from atloc.data.undistort import CENTRE_CAMERA, CameraModel
 from atloc.errors import DatasetError
 
+from tests.helpers import write_robotcar_scene
+
 H, W = 30, 40
 
 
@@ -74,9 +76,9 @@ def test_bad_models_folders(tmp_path):
         CameraModel.read(models)
 
 
-def test_the_store_of_undistorted_images_is_keyed_by_the_table(tmp_path, helpers, caplog):
+def test_the_store_of_undistorted_images_is_keyed_by_the_table(tmp_path, caplog):
     root = tmp_path / "rc"
-    helpers.write_robotcar_scene(root)  # 6x8 Bayer images
+    write_robotcar_scene(root)  # 6x8 Bayer images
     index = read_robotcar(root, "loop", "train")
     plain = ImageStore.for_index(index, 6, tmp_path / "cache", progress=False)
     models = write_models(tmp_path / "models", height=6, width=8, k1=-0.5)

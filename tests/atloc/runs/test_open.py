@@ -11,7 +11,7 @@ from atloc.runs import RunDir, TrainConfig, open_run
 from atloc.runs.open import choose_checkpoint
 from atloc.train.loop import train
 
-from tests.conftest import tiny_args, tiny_config
+from tests.helpers import tiny_args, tiny_config
 
 
 def test_train_in_one_folder_evaluate_from_another(tiny_street, cache_dir, tmp_path, monkeypatch, capsys):

@@ -16,7 +16,7 @@ from atloc.runs.config import TrainConfig
 from atloc.runs.data import training_and_validation
 from atloc.train.loop import DIAGNOSTIC_FRAMES, train
 from explain.attention import batch_statistics
-from tests.conftest import tiny_args, tiny_config
+from tests.helpers import tiny_args, tiny_config
 
 KEYS = ("row_entropy", "row_max", "branch_ratio")
 

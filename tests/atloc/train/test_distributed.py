@@ -1,7 +1,6 @@
 """Two training processes over gloo: the data is split, the weights stay in sync, stop decisions are shared."""
 
 import json
-import socket
 import time
 
 import pytest
@@ -10,17 +9,11 @@ import torch.multiprocessing as mp
 from atloc.runs import RunDir
 
 from tests.atloc.train import ddp_worker
-from tests.conftest import tiny_config
+from tests.helpers import free_port, tiny_config
 
 pytestmark = pytest.mark.slow
 
 TIMEOUT_S = 240
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_two(cfg, tmp_path, faults: dict | None = None) -> list[dict]:

@@ -19,8 +19,7 @@ from atloc.runs.checkpoint import save_checkpoint
 from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
 
 from tests.atloc.train.ddp_worker import record_training_samples
-from tests.atloc.train.test_distributed import free_port
-from tests.conftest import tiny_args, tiny_config
+from tests.helpers import RESUME_ATOL, free_port, tiny_args, tiny_config
 
 
 @pytest.mark.slow
@@ -88,9 +87,7 @@ def test_lr_factor_warmup_then_cosine():
 
 # ---------------------------------------------------------------- resume and seeds
 
-# Resume must continue exactly: on CPU with the same thread count the weights
-# come out bit-identical; the bound allows for a different reduction order.
-RESUME_ATOL = 1e-6
+# Resume must continue exactly, within RESUME_ATOL (tests/helpers.py).
 
 
 def _kill_after_first_epoch(args: list[str], run: RunDir) -> None:
