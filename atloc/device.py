@@ -1,12 +1,11 @@
 """Where the model runs and in which precision.
 
-bf16 autocast is fast on CPUs with AMX or AVX512-BF16 (measured on this
-project's build machine, a Xeon with AMX: ResNet34 training at 256x256 about
-3.4x faster than fp32) and on CUDA GPUs of compute capability 8.0 and newer.
-Elsewhere bf16 is emulated and slower than fp32 (6x on an AVX2-only EPYC).
-Flag names do not settle it (a hypervisor may hide or fake them), so on the
-CPU ``--precision auto`` times a small ResNet34 forward pass in both precisions
-once per machine (CPU, flags, threads, torch version), caches the result in
+bf16 autocast is fast on CPUs with AMX or AVX512-BF16 and on CUDA GPUs of
+compute capability 8.0 and newer; elsewhere bf16 is emulated and slower than
+fp32 (the figures: docs/benchmarks.md). Flag names do not settle it (a
+hypervisor may hide or fake them), so on the CPU ``--precision auto`` times
+a small ResNet34 forward pass in both precisions once per machine (CPU,
+flags, threads, torch version), caches the result in
 ``<cache>/precision.json`` and logs the choice.
 """
 
@@ -108,7 +107,7 @@ def resolve_precision(precision: Precision, device: torch.device | str) -> Liter
 def time_resnet(dtype: torch.dtype, repeats: int = 5) -> float:
     """Best-of-``repeats`` seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on
     the CPU, under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. The best, not the
-    median: on a shared machine other work only ever adds time. About 0.5 s on 2 cores."""
+    median: on a shared machine other work only ever adds time (its cost: docs/benchmarks.md)."""
     from torchvision.models import resnet34
 
     torch.manual_seed(0)

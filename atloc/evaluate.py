@@ -1,4 +1,4 @@
-"""Predictions, pose errors and the metrics of a run (DESIGN §5).
+"""Predictions, pose errors and the metrics of a run (docs/design.md §6).
 
 Per frame: position error ``|t_hat - t|_2`` in metres after un-normalising,
 rotation error ``2 arccos |<q_hat, q>|`` in degrees. Reported per sequence

@@ -1,6 +1,6 @@
 """Rotations, quaternions and poses, batched, for NumPy arrays and torch tensors.
 
-Conventions (DESIGN §3):
+Conventions (docs/design.md §3):
 
 - A quaternion is ``(..., 4)`` ordered ``(u, v) = (w, x, y, z)``, real part first.
 - ``q`` and ``-q`` are the same rotation; ``quat_hemisphere`` picks ``u >= 0``.
@@ -8,7 +8,7 @@ Conventions (DESIGN §3):
   ``u >= 0``; ``qexp(w) = (cos|w|, sin|w| w / |w|)``. The rotation angle is
   ``2 |qlog(q)|``.
 - A pose is a ``(..., 4, 4)`` rigid transform. For 7-Scenes it is
-  camera-to-world; for RobotCar it is body-to-world (DESIGN §4).
+  camera-to-world; for RobotCar it is body-to-world (docs/design.md §4).
 
 Every function accepts either NumPy arrays or torch tensors and returns the
 same kind (NumPy results are float64). The implementation is written once in torch: NumPy inputs are

@@ -1,4 +1,4 @@
-"""The learned-weight pose loss of AtLoc and the AtLoc+ temporal criterion (DESIGN §3).
+"""The learned-weight pose loss of AtLoc and the AtLoc+ temporal criterion (docs/design.md §3).
 
 ``L = exp(-beta) |t_hat - t|_1 + beta + exp(-gamma) |w_hat - w|_1 + gamma``
 

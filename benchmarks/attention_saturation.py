@@ -1,6 +1,6 @@
 """How peaked AtLoc's 256x256 attention softmax is, at random init and in a trained run.
 
-The attention block has no 1/sqrt(d) scale (DESIGN §2), so at random init
+The attention block has no 1/sqrt(d) scale (docs/design.md §2), so at random init
 its affinities are large and every row of the softmax is close to one-hot.
 This prints, over frames of one sequence, ``explain.attention``'s summaries:
 the mean of each row's largest weight, the share of rows whose largest

@@ -1,4 +1,4 @@
-"""World and camera conventions of the viewers: pure, batched functions (DESIGN §4).
+"""World and camera conventions of the viewers: pure, batched functions (docs/design.md §4).
 
 The two datasets store poses differently (``atloc.data.index``):
 

@@ -1,4 +1,4 @@
-"""Sequence names the papers use, and the published train/test splits (DESIGN §4).
+"""Sequence names the papers use, and the published train/test splits (docs/design.md §4).
 
 RobotCar papers name their test sequences LOOP1, LOOP2, FULL1, FULL2; the
 folders on disk are named by date. A generated dataset declares its own

@@ -1,4 +1,4 @@
-"""Torch datasets over an index and its image store (DESIGN §4).
+"""Torch datasets over an index and its image store (docs/design.md §4).
 
 A sample is ``{"image": uint8 (S, S, 3), "target": float32 (6,), "index": int}``
 for AtLoc, or with a leading tuple axis T for AtLoc+ (``image`` (T, S, S, 3),

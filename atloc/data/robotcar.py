@@ -1,4 +1,4 @@
-"""Reader for Oxford RobotCar in its on-disk format (DESIGN §4).
+"""Reader for Oxford RobotCar in its on-disk format (docs/design.md §4).
 
 Layout::
 
@@ -13,8 +13,8 @@ scenes ``loop`` and ``full``. Generated datasets (``atloc synth street``) are
 written in the same format and load through this very reader; their
 ``atloc_dataset.json`` declares intrinsics and aliases (LOOP1, ...).
 
-Ground truth (DESIGN §4). Image ``i`` gets the INS pose interpolated at its
-own timestamp (no one-frame lag, DESIGN §6). Position ``(northing, easting,
+Ground truth (docs/design.md §4). Image ``i`` gets the INS pose interpolated at its
+own timestamp (no one-frame lag, docs/design.md §9). Position ``(northing, easting,
 altitude)`` is interpolated linearly, rotation ``R = Rz(yaw) Ry(pitch)
 Rx(roll)`` by slerp. The pose is body-to-world: the INS pose is the camera
 pose, as in the papers. Which rows (``ins_rows``):
@@ -31,16 +31,14 @@ Coverage policy (what happens to images the rows used do not bracket):
 - **Gaps.** An image inside a gap between consecutive rows used longer than
   ``max_gap_s`` (default 5 s) is dropped; shorter gaps are interpolated
   across. With every row the log is 50 Hz, so only a hole in the log itself
-  drops frames. With GOOD rows only, the real LOOP training sequences have
-  GOOD rows up to 4.0 s apart (stretches flagged ``INS_BAD_GPS_AGREEMENT``)
-  and keep every frame; the real LOOP1 test log has a 7.0 s stretch that
-  drops about a hundred images.
+  drops frames; with GOOD rows only, stretches flagged
+  ``INS_BAD_GPS_AGREEMENT`` become gaps (what each policy keeps of the real
+  LOOP sequences: docs/data.md).
 - **Ends.** An image up to ``max_extrapolation_s`` (default 1 s) before the
   first or after the last row used is extrapolated with that row's velocity
   (``velocity_north``, ``velocity_east``, ``-velocity_down``), holding its
-  rotation; farther out it is dropped. (One real LOOP sequence starts 12 ms
-  before its INS log; others end up to about a second after it. The SDK
-  divides by zero there.)
+  rotation; farther out it is dropped. (Real sequences start or end a little
+  outside their INS log, docs/data.md; the SDK divides by zero there.)
 - An image exactly at a row's timestamp gets that row's pose.
 
 Dropped frames are counted in ``Sequence.dropped`` and reported by one

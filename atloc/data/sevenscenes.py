@@ -1,4 +1,4 @@
-"""Reader for Microsoft 7-Scenes in its on-disk format (DESIGN §4).
+"""Reader for Microsoft 7-Scenes in its on-disk format (docs/design.md §4).
 
 Layout::
 

@@ -1,15 +1,15 @@
 """Translation normalisation statistics, and the summary behind ``atloc data inspect``.
 
 RobotCar translations are normalised with the mean and population std of
-the training split (DESIGN §4) and the statistics are stored with the run;
+the training split (docs/design.md §4) and the statistics are stored with the run;
 7-Scenes uses mean 0, std 1 (``PoseStats.identity()``).
 
 An axis whose std is below ``MIN_STD`` metres (a trajectory at constant
 altitude, a single frame), or below ``FLAT_RATIO`` of the largest axis' std
 (millimetres of altitude jitter on a 100 m loop), would turn into
 unlearnable unit-variance noise or inf once normalised; that axis gets std
-1 instead, so normalising it only subtracts the mean. Real RobotCar LOOP
-keeps all three axes (altitude std 1.4 m against 111 m northing).
+1 instead, so normalising it only subtracts the mean. (What this gives on
+the real RobotCar LOOP files: docs/data.md.)
 """
 
 from __future__ import annotations

@@ -52,9 +52,9 @@ class ColorJitter:
 
     The same factor ranges and random order of the four operations as
     torchvision, computed with OpenCV: torchvision's hue goes through its own
-    float RGB->HSV conversion (~5 ms for a 256x256 image on one core here),
-    OpenCV's ``RGB2HSV_FULL`` is a fraction of that, and the loader must keep
-    up with the model on 2 shared cores. ``tests/atloc/data/test_transforms.py``
+    float RGB->HSV conversion, OpenCV's ``RGB2HSV_FULL`` costs a fraction of
+    that (docs/benchmarks.md), and the loader must keep up with the model on
+    2 shared cores. ``tests/atloc/data/test_transforms.py``
     checks each operation against torchvision's.
     """
 

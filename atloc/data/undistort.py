@@ -12,7 +12,7 @@ release undistorts every centre image this way before resizing
 (``data/process_robotcar.py``); so does the image store when a run is given
 ``--camera-models``.
 
-The RobotCar centre camera is ``stereo_narrow_left`` (DESIGN §4).
+The RobotCar centre camera is ``stereo_narrow_left`` (docs/design.md §4).
 """
 
 from __future__ import annotations

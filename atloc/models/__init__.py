@@ -9,7 +9,7 @@ from atloc.models.atloc import AtLoc, AtLocPlus, Features, check_image_batch
 from atloc.models.backbone import Pretrained, imagenet_weights_path
 from atloc.models.checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
 
-#: name -> what it is (DESIGN §2)
+#: name -> what it is (docs/design.md §2)
 MODEL_NAMES: dict[str, str] = {
     "atloc": "ResNet34 + non-local self-attention (AtLoc)",
     "atloc-basic": "ResNet34 without attention (PoseNet+ / MapNet's PoseNet)",

@@ -1,4 +1,4 @@
-"""AtLoc, its ablations and AtLoc+ (DESIGN §2)."""
+"""AtLoc, its ablations and AtLoc+ (docs/design.md §2)."""
 
 from __future__ import annotations
 

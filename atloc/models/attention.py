@@ -1,4 +1,4 @@
-"""The non-local self-attention block over the 2048-d feature (DESIGN §2)."""
+"""The non-local self-attention block over the 2048-d feature (docs/design.md §2)."""
 
 from __future__ import annotations
 

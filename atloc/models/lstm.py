@@ -1,4 +1,4 @@
-"""The four-directional LSTM of the paper's ablation (``atloc-lstm``, DESIGN §2)."""
+"""The four-directional LSTM of the paper's ablation (``atloc-lstm``, docs/design.md §2)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Typed, nested training configuration: ``config.json`` of a run; the ``atloc train`` flags come from it.
 
-Defaults are the paper's hyperparameters for real datasets (DESIGN §5): Adam,
+Defaults are the paper's hyperparameters for real datasets (docs/design.md §5): Adam,
 lr 5e-5, weight decay 5e-4, batch 64, dropout 0.5, no schedule, 256x256 crops.
 The demo sets its own values (``atloc.demo``).
 

@@ -1,6 +1,6 @@
 """The data a run trains, validates and evaluates on, as its config describes it.
 
-Which frames validate (DESIGN §6: the original validated on the test split,
+Which frames validate (docs/design.md §9: the original validated on the test split,
 so picking an epoch by it selected on the test set):
 
 - ``--val-seqs``: the named sequences, which must not be test sequences;
@@ -176,7 +176,7 @@ def _say_not_undistorted_once() -> None:
 
 
 def compute_run_stats(index: DatasetIndex, store: ImageStore) -> RunStats:
-    """Statistics of the training frames: RobotCar normalises translation, 7-Scenes does not (DESIGN §4)."""
+    """Statistics of the training frames: RobotCar normalises translation, 7-Scenes does not (docs/design.md §4)."""
     pose = PoseStats.from_index(index) if index.kind == "robotcar" else PoseStats.identity()
     return RunStats(index.kind, pose, ImageStats.from_images(store.images), index.positions.mean(axis=0))
 

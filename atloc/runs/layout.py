@@ -1,6 +1,6 @@
 """The files of a run directory, and the normalisation statistics a run was trained with.
 
-A run directory holds everything about one trained model (DESIGN §5)::
+A run directory holds everything about one trained model (docs/design.md §5)::
 
     config.json            the TrainConfig it was trained with (atloc.runs.config)
     stats.json             translation and image normalisation, training mean position

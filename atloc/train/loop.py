@@ -186,7 +186,7 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
                                 **({"relative": cfg.relative, "t_std": stats.pose.t_std} if tuples else {}))
     criterion = criterion.to(device)
     normalizer = ImageNormalizer(stats.image).to(device)
-    # the original decayed the loss weights too (DESIGN §6); they get their own group without decay
+    # the original decayed the loss weights too (docs/design.md §9); they get their own group without decay
     optimizer = torch.optim.Adam([
         {"params": model.parameters(), "weight_decay": cfg.optim.weight_decay},
         {"params": criterion.parameters(), "weight_decay": 0.0},

@@ -1,8 +1,8 @@
 """How many training images per second this machine runs, measured with a few timed steps.
 
 Anything with a time budget (the demo) plans from this rather than from a
-guess: machines of the same kind differ by 4x and more (AMX or AVX512-BF16
-against AVX2 only, where bf16 is emulated and slower than fp32).
+guess: machines of the same kind differ widely (AMX or AVX512-BF16 against
+AVX2 only, where bf16 is emulated and slower than fp32; docs/benchmarks.md).
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FRAMES = 160, 120, 400
 FPS = 30.0  # the Kinect's frame rate
-FOCAL_640 = 525.0  # focal length at 640x480 (DESIGN §4), scaled with the width
+FOCAL_640 = 525.0  # focal length at 640x480 (docs/design.md §4), scaled with the width
 KEEPOUT = 1.0  # people never come nearer to the camera centre than this (horizontal), metres
 FREE = (np.array([1.8, 1.6, 1.15]), np.array([4.2, 3.4, 1.75]))  # where the hand-held camera may be
 WINDOW_CENTRE = np.array([(WINDOW[0] + WINDOW[1]) / 2, 5.0, (WINDOW[2] + WINDOW[3]) / 2])

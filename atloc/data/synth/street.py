@@ -1,12 +1,13 @@
 """``atloc synth street``: a street loop written in the Oxford RobotCar format.
 
-Six traversals of one closed loop (``street_world``): two for training
-(morning, afternoon), LOOP1 (dusk, low sun, glare) and LOOP2 (broken cloud)
-for testing with more traffic, and two probes for the feature-distance
+Eight traversals of one closed loop (``street_world``): four for training
+(two clear, two overcast, each starting at another place on the loop),
+LOOP1 (dusk, low sun, glare) and LOOP2 (broken cloud) for testing with more
+traffic, and two probes for the feature-distance
 study: PROBE_STATIC (parked while traffic and people pass) and PROBE_LIGHT
 (driving slowly into a low sun while clouds and exposure change).
 
-Pose conventions (DESIGN §4): the INS row is the vehicle body pose, body x
+Pose conventions (docs/design.md §4): the INS row is the vehicle body pose, body x
 forward, y right, z down, ``R = Rz(yaw) Ry(pitch) Rx(roll)`` from body to
 north-east-down, position (northing, easting, altitude). The camera centre is
 the body origin and its optical axis is body x. INS rows are written at every
