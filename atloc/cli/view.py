@@ -9,6 +9,9 @@ the one place ``atloc`` reaches the viewers (docs/design.md §1: views -> explai
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
+from functools import partial
 
 from atloc.console import call_main
 
@@ -17,20 +20,10 @@ from atloc.console import call_main
 DISPATCH = ("func", "command", "view_command", "verbose")
 
 
-def _rerun(args: argparse.Namespace) -> int:
-    import os
-
-    os.environ.setdefault("RERUN_ANALYTICS", "off")
-    from views.rerun_view import main
-
-    call_main(main, args, ignore=DISPATCH)
-    return 0
-
-
-def _viser(args: argparse.Namespace) -> int:
-    from views.viser_view import main
-
-    call_main(main, args, ignore=DISPATCH)
+def run_viewer(module: str, args: argparse.Namespace) -> int:
+    """``views.<module>.main`` with the parsed flags by keyword, the viewer imported only now."""
+    os.environ.setdefault("RERUN_ANALYTICS", "off")  # rerun-sdk's telemetry, read when it is imported
+    call_main(importlib.import_module(f"views.{module}").main, args, ignore=DISPATCH)
     return 0
 
 
@@ -47,11 +40,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    "error), the camera per frame with its image and saliency overlay, the errors "
                                    "and attention summaries over time, a default blueprint.")
     add_rerun_arguments(p, positional_run=True)
-    p.set_defaults(func=_rerun)
+    p.set_defaults(func=partial(run_viewer, "rerun_view"))
 
     p = sub.add_parser("viser", help="serve a viser 3D scene with a frame slider (http://127.0.0.1:8080)",
                        description="A local viser scene: both paths, strided camera frustums with thumbnails, a "
                                    "frame slider moving a highlighted camera, colour by error, controls to switch "
                                    "run and sequence and to show a second run beside the first.")
     add_viser_arguments(p, positional_runs=True)
-    p.set_defaults(func=_viser)
+    p.set_defaults(func=partial(run_viewer, "viser_view"))
