@@ -5,9 +5,11 @@ network output, the predicted and true poses with their errors, and the
 attention summaries (``atloc.models.attention.attention_statistics``; NaN
 for models without attention). Stored as ``RUN/explain/<digest>/<seq>/features.npz``
 where ``<digest>`` is the checkpoint's content hash, so a retrained run never
-reads stale results; each file also records its key and is recomputed when
-the key differs. Writes are atomic (two processes computing the same file
-both end with a complete one).
+reads stale results; each file also records its key (``explain.cache_key``:
+the checkpoint, the frames' images, poses and annotations, the data and
+reader options, the code that computed it, the computation's options) and is
+recomputed when the key differs. Writes are atomic (two processes computing
+the same file both end with a complete one).
 
     python -m explain.cache --run runs/demo/atloc --seq LOOP1 LOOP2
 """
@@ -38,13 +40,9 @@ from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
 from atloc.runs import Run, open_run
+from explain.cache_key import PRECISION, cache_key  # noqa: F401 (explain.cache.cache_key: the readers' name)
 
 log = logging.getLogger(__name__)
-
-#: Bumped when what a cache file holds changes: older files are recomputed.
-CACHE_VERSION = 1
-#: Explain works in fp32: saliency needs exact gradients and a 64x64 forward pass is cheap.
-PRECISION = "fp32"
 
 
 @dataclass
@@ -83,12 +81,9 @@ def sequence_dir(ref: SequenceRef) -> Path:
     return ref.run.dir.path / "explain" / ref.run.digest / ref.stem
 
 
-def cache_key(ref: SequenceRef, **more) -> dict:
-    """What a cached file was computed from; a file whose key differs is recomputed."""
-    data = ref.run.config.data
-    return {"version": CACHE_VERSION, "digest": ref.run.digest, "sequence": ref.name, "frames": len(ref),
-            "first_frame": int(ref.index.sequences[0].frame_ids[0]), "crop": data.crop_size, "resize": data.resize,
-            "precision": PRECISION, **more}
+def features_key(ref: SequenceRef) -> dict:
+    """The cache key of ``features.npz``, for the writer (``sequence_features``) and the readers alike."""
+    return cache_key(ref, kind="features")
 
 
 def read_cached(path: Path, key: dict, arrays: bool = True) -> dict[str, np.ndarray] | None:
@@ -223,15 +218,14 @@ def sequence_features(run: Run, seq: str | SequenceRef, overwrite: bool = False,
     """The cached forward pass of ``seq`` (computed on first use)."""
     ref = seq if isinstance(seq, SequenceRef) else open_sequence(run, seq)
     path = sequence_dir(ref) / "features.npz"
-    arrays = cached(path, cache_key(ref, kind="features"), lambda: compute_features(ref, batch_size, progress),
-                    overwrite)
+    arrays = cached(path, features_key(ref), lambda: compute_features(ref, batch_size, progress), overwrite)
     return SequenceFeatures(ref, arrays)
 
 
 def is_cached(run: Run, seq: str) -> bool:
     """Whether the forward pass of ``seq`` for the run's checkpoint is cached (so reading it costs no compute)."""
     ref = open_sequence(run, seq)
-    return read_cached(sequence_dir(ref) / "features.npz", cache_key(ref, kind="features"), arrays=False) is not None
+    return read_cached(sequence_dir(ref) / "features.npz", features_key(ref), arrays=False) is not None
 
 
 def split_sequences(run: Run, split: str) -> list[str]:

@@ -49,6 +49,7 @@ from atloc.fileio import atomic_path, write_json_atomic
 from atloc.plots import top_view_axes
 from atloc.runs import Run
 from explain.cache import cached, open_runs, run_labels
+from explain.cache_key import result_key
 from explain.embedding_metrics import (MAX_PAIRS, PAIR_SEED, TRUST_NEIGHBORS, distance_correlation, trust,
                                       trust_neighbors)
 from explain.features import SplitFeatures, check_feature, check_split, split_features
@@ -57,8 +58,6 @@ from explain.route import is_loop, route_length, route_position
 
 log = logging.getLogger(__name__)
 
-#: Bumped when what an embeddings cache file holds changes: older files are recomputed.
-EMBEDDINGS_VERSION = 1
 METHODS = ("tsne", "umap")
 METHOD_NAMES = {"tsne": "t-SNE", "umap": "UMAP"}
 TSNE_PERPLEXITY = 30.0
@@ -121,11 +120,10 @@ def cache_dir(run: Run) -> Path:
 
 
 def embedding_key(data: SplitFeatures, method: str, seed: int) -> dict:
-    """What a cached map was computed from (a file whose key differs is recomputed)."""
-    return {"version": EMBEDDINGS_VERSION, "kind": "embedding", "split": data.split, "feature": data.feature,
-            "method": method, "seed": int(seed), "perplexity": TSNE_PERPLEXITY, "umap_neighbors": UMAP_NEIGHBORS,
-            "umap": UMAP_PARAMS,
-            "trust_neighbors": TRUST_NEIGHBORS, "sequences": data.key()}
+    """What a cached map was computed from (a file whose key differs is recomputed; ``explain.cache_key``)."""
+    return result_key("embedding", split=data.split, feature=data.feature, method=method, seed=int(seed),
+                      perplexity=TSNE_PERPLEXITY, umap_neighbors=UMAP_NEIGHBORS, umap=UMAP_PARAMS,
+                      trust_neighbors=TRUST_NEIGHBORS, sequences=data.key())
 
 
 def embedding_path(data: SplitFeatures, method: str, seed: int) -> Path:
@@ -144,9 +142,8 @@ def embedding(data: SplitFeatures, method: str, seed: int = 0, overwrite: bool =
 
 
 def metrics_key(data: SplitFeatures, reference: SplitFeatures) -> dict:
-    return {"version": EMBEDDINGS_VERSION, "kind": "embedding-metrics", "split": data.split,
-            "feature": data.feature, "trust_neighbors": TRUST_NEIGHBORS, "max_pairs": MAX_PAIRS,
-            "pair_seed": PAIR_SEED, "sequences": data.key(), "reference": reference.key()}
+    return result_key("embedding-metrics", split=data.split, feature=data.feature, trust_neighbors=TRUST_NEIGHBORS,
+                      max_pairs=MAX_PAIRS, pair_seed=PAIR_SEED, sequences=data.key(), reference=reference.key())
 
 
 def metrics_path(data: SplitFeatures) -> Path:

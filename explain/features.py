@@ -59,7 +59,7 @@ class SplitFeatures:
         return [r.label for r in self.refs]
 
     def key(self) -> list[dict]:
-        """What the split's frames are (checkpoint digest, sequences, their frames): part of every cache key."""
+        """What the split's frames are (each sequence's ``explain.cache_key.cache_key``): part of every cache key."""
         return [cache_key(r) for r in self.refs]
 
 

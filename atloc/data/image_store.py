@@ -7,12 +7,19 @@ short side is ``resize`` pixels, and kept in one ``(N, H, W, 3)`` uint8
 ``.npy`` file that training reads with a memory map.
 
 The file name is a hash of everything the content depends on: the image
-paths with their sizes and modification times, the resize, the image
-loader and a format version. A changed dataset therefore gets a new key and
-is never served stale. Files are written to a temporary name and renamed, so
-an interrupted build leaves no half-written store behind (and the next build
-removes a killed builder's temporary); two processes building the same store
-each write their own and both end with the whole file. Building decodes
+paths with their sizes, modification times, status-change times and inode
+numbers, the resize, the image loader and a format version. A changed
+dataset therefore gets a new key and is never served stale, even one
+rewritten in place with the old names, sizes and modification times (``cp``
+then ``os.utime``, as re-processing a dataset may): the rewrite sets the
+status-change time, which no call can set back, or makes a new inode.
+Reading the files' bytes instead would cost about 1 ms per 1280x960 PNG
+(seconds per sequence) where a ``stat`` costs microseconds.
+
+Files are written to a temporary name and renamed, so an interrupted build
+leaves no half-written store behind (and the next build removes a killed
+builder's temporary); two processes building the same store each write
+their own and both end with the whole file. Building decodes
 every image, so a corrupt PNG fails here, at dataset construction.
 """
 
@@ -87,7 +94,11 @@ def resize_short_side(image: np.ndarray, short_side: int) -> np.ndarray:
 
 
 def store_key(paths: list[Path], short_side: int, loader_name: str) -> str:
-    """Hash of the inputs the stored pixels depend on. Raises DatasetError for a missing image."""
+    """Hash of the inputs the stored pixels depend on. Raises DatasetError for a missing image.
+
+    Each file is known by its path, size, mtime, ctime and inode (module docstring): a rewrite in place
+    changes the ctime even when it restores the size and mtime.
+    """
     h = hashlib.sha256()
     h.update(f"v{STORE_VERSION}|{short_side}|{loader_name}|{len(paths)}\n".encode())
     for p in paths:
@@ -95,7 +106,7 @@ def store_key(paths: list[Path], short_side: int, loader_name: str) -> str:
             st = os.stat(p)
         except FileNotFoundError:
             raise DatasetError("image file missing", p) from None
-        h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+        h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}|{st.st_ctime_ns}|{st.st_ino}\n".encode())
     return h.hexdigest()[:24]
 
 
@@ -110,6 +121,11 @@ class ImageStore:
 
     def __len__(self) -> int:
         return self.images.shape[0]
+
+    @property
+    def key(self) -> str:
+        """The store's ``store_key``: the identity of the images it holds (the last part of its file name)."""
+        return self.path.stem.rsplit("-", 1)[-1]
 
     def __getitem__(self, i: int) -> np.ndarray:
         return self.images[i]

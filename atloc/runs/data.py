@@ -17,6 +17,7 @@ so picking an epoch by it selected on the test set):
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 from dataclasses import replace
@@ -28,7 +29,7 @@ from torch.utils.data import DataLoader
 
 from atloc.data.aliases import resolve_sequences
 from atloc.data.datasets import TUPLE_OFFSETS, PoseDataset
-from atloc.data.image_store import ImageStore, image_loader
+from atloc.data.image_store import ImageLoader, ImageStore, image_loader, loader_cache_name, store_key
 from atloc.data.index import DatasetIndex, Sequence
 from atloc.data.readers import open_index
 from atloc.data.stats import PoseStats
@@ -73,6 +74,19 @@ def resolve_dataset(data: DataConfig, generate: bool = True) -> tuple[str, Path,
 def reader_options(data: DataConfig, kind: str) -> dict:
     """Reader keyword arguments the config sets (``ins_rows`` for RobotCar)."""
     return {"ins_rows": data.ins_rows} if kind == "robotcar" else {}
+
+
+def reader_settings(data: DataConfig, kind: str) -> dict:
+    """Every reader option that shapes an index of the config's dataset: the reader's own defaults (RobotCar's
+    coverage, 7-Scenes' focal length), with ``reader_options`` over them. What explain's cache keys hold."""
+    from atloc.data.robotcar import read_robotcar
+    from atloc.data.sevenscenes import read_sevenscenes
+
+    reader = read_sevenscenes if kind == "7scenes" else read_robotcar
+    what = ("root", "scene", "split", "sequences", "require_images")  # which frames, not how they are read
+    defaults = {name: p.default for name, p in inspect.signature(reader).parameters.items()
+                if name not in what and p.default is not inspect.Parameter.empty}
+    return {**defaults, **reader_options(data, kind)}
 
 
 def open_split(data: DataConfig, split: str, sequences: list[str] | None = None,
@@ -160,8 +174,19 @@ def image_store(index: DatasetIndex, data: DataConfig, progress: bool = True) ->
     """The image store of an index with the run's resize, cache folder and (RobotCar) undistortion."""
     if index.kind == "robotcar" and data.camera_models is None and not index.metadata:
         _say_not_undistorted_once()
-    loader = image_loader(index.kind, data.camera_models if index.kind == "robotcar" else None)
-    return ImageStore.for_index(index, data.resize, data.cache_dir, loader=loader, progress=progress)
+    return ImageStore.for_index(index, data.resize, data.cache_dir, loader=run_image_loader(index, data),
+                                progress=progress)
+
+
+def run_image_loader(index: DatasetIndex, data: DataConfig) -> ImageLoader:
+    """The image loader of an index under the run's config: the reader's, undistorting RobotCar with
+    ``camera_models``."""
+    return image_loader(index.kind, data.camera_models if index.kind == "robotcar" else None)
+
+
+def image_store_key(index: DatasetIndex, data: DataConfig) -> str:
+    """The key of the store ``image_store(index, data)`` opens, the identity of its pixels, without opening it."""
+    return store_key(index.image_paths, data.resize, loader_cache_name(run_image_loader(index, data)))
 
 
 _said_not_undistorted = False

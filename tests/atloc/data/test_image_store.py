@@ -1,13 +1,15 @@
 """The cached image store: content, keying (never stale), atomic builds, bad images."""
 
 import os
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
 
-from atloc.data.image_store import ImageStore, resized_shape, store_key
+from atloc.data.image_store import ImageStore, loader_cache_name, resized_shape, store_key
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.errors import DatasetError
 
@@ -95,7 +97,7 @@ def test_a_changed_image_is_never_served_stale(tmp_path):
 
 
 def test_an_image_rewritten_with_the_same_size_gets_a_new_key(tmp_path):
-    """Only the modification time tells a same-sized rewrite: the key must include it."""
+    """A same-sized rewrite tells by its modification and status-change times: the key must include them."""
     index = make_index(tmp_path)
     a = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
     target = index.image_paths[3]
@@ -104,6 +106,62 @@ def test_an_image_rewritten_with_the_same_size_gets_a_new_key(tmp_path):
     st = os.stat(target)
     os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
     assert ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False).path != a.path
+
+
+def write_uncompressed(path: Path, rgb: np.ndarray) -> None:
+    """``rgb`` into ``path`` in place (the same inode, as ``cp`` onto it does); uncompressed, so its size depends
+    on the image's shape alone."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 0])
+    assert ok
+    with open(path, "r+b") as fh:
+        fh.truncate(0)
+        fh.write(buf.tobytes())
+
+
+def test_an_image_rewritten_in_place_with_its_old_size_and_mtime_is_not_served_stale(tmp_path):
+    """Re-processing a dataset may rewrite a file in place and set its old mtime back (``cp``, then
+    ``os.utime``): its status-change time, which no call sets back, tells."""
+    index = make_index(tmp_path)
+    target = index.image_paths[3]
+    old = load_rgb(target)
+    write_uncompressed(target, old)
+    a = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    st = os.stat(target)
+    time.sleep(0.05)  # past the file system's coarse clock tick
+    write_uncompressed(target, 255 - old)
+    os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns))
+    now = os.stat(target)
+    assert (now.st_size, now.st_mtime_ns, now.st_ino) == (st.st_size, st.st_mtime_ns, st.st_ino)
+    b = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    assert b.path != a.path and b.key != a.key
+    np.testing.assert_array_equal(b[3], cv2.resize(255 - old, (32, 24), interpolation=cv2.INTER_AREA))
+
+
+@pytest.mark.parametrize("part", ["st_size", "st_mtime_ns", "st_ctime_ns", "st_ino"])
+def test_key_holds_each_part_of_a_files_identity(tmp_path, monkeypatch, part):
+    index = make_index(tmp_path)
+    paths = index.image_paths
+    base = store_key(paths, 24, "x")
+    real = os.stat
+
+    def stat(path, *args, **kwargs):
+        st = real(path, *args, **kwargs)
+        if Path(path) != paths[2]:
+            return st
+        fields = {f: getattr(st, f) for f in ("st_size", "st_mtime_ns", "st_ctime_ns", "st_ino")}
+        fields[part] += 1
+        return SimpleNamespace(**fields)
+
+    with monkeypatch.context() as m:
+        m.setattr(os, "stat", stat)
+        changed = store_key(paths, 24, "x")
+    assert changed != base and store_key(paths, 24, "x") == base
+
+
+def test_the_store_knows_its_key(tmp_path):
+    index = make_index(tmp_path)
+    store = ImageStore.for_index(index, 24, cache_dir=tmp_path / "c", loader=load_rgb, progress=False)
+    assert store.key == store_key(index.image_paths, 24, loader_cache_name(load_rgb))
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong-count"])
