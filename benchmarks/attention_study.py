@@ -108,7 +108,7 @@ def measure_run(path: Path) -> dict:
                  "mean_r_deg": o["mean_r_deg"], "baseline_median_t_m": o["baseline_median_t_m"]}
 
     tables = [distractors.sequence_table([run], s) for s in TEST_SEQUENCES]
-    ratios = np.concatenate([t[f"ratio_{run.model_name}"].to_numpy() for t in tables])
+    ratios = np.concatenate([t[f"ratio_uniform_{run.model_name}"].to_numpy() for t in tables])
     row["distractor_saliency_ratio"] = float(np.nanmean(ratios))
 
     profile = feature_distance.feature_distance_profile([run], STATIC_SEQUENCE)

@@ -16,6 +16,7 @@ import numpy as np
 from atloc.data.image_store import resized_shape
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.annotations import load_annotations
+from atloc.data.synth.light import add_flare
 from atloc.data.transforms import crop_origin
 from atloc.errors import AtLocError
 from explain.cache import SequenceRef
@@ -32,6 +33,7 @@ class SequenceAnnotations:
 
     values: dict[str, np.ndarray]  # FRAME_COLUMNS present, each (N,)
     masks: np.ndarray  # (N, H, W) bool at render size
+    glare_xy: np.ndarray | None = None  # (N, 2) render pixel position of the bright source (NaN: behind the camera)
 
     def crop_masks(self, resize: int, crop: int, rows: np.ndarray | None = None) -> np.ndarray:
         """Distractor masks on the network's input: (N, crop, crop) float32 in [0, 1] (``rows``: those frames only).
@@ -41,15 +43,53 @@ class SequenceAnnotations:
         the share of that input pixel the distractors cover.
         """
         masks = self.masks if rows is None else self.masks[np.asarray(rows, dtype=np.int64)]
-        n, h, w = masks.shape
-        nh, nw = resized_shape(h, w, resize)
-        top, left = crop_origin(nh, nw, crop, train=False)
-        out = np.empty((n, crop, crop), np.float32)
-        interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
-        for i in range(n):
-            m = cv2.resize(masks[i].astype(np.float32), (nw, nh), interpolation=interp)
-            out[i] = m[top:top + crop, left:left + crop]
-        return np.clip(out, 0.0, 1.0)
+        return crop_maps(masks, resize, crop)
+
+    def crop_glare(self, resize: int, crop: int) -> np.ndarray | None:
+        """The flare strength of what the network sees: (N,) float64, None without glare annotations.
+
+        ``glare_strength`` is the whole render's (it falls off with the
+        source's angle to the optical axis); the flare's light is not even
+        (a blob at ``glare_xy``, ghosts mirrored through the centre, a veil,
+        ``atloc.data.synth.light.add_flare``). Redrawn at unit strength at
+        render size and brought to the crop like the masks, the crop's value
+        is the strength times the flare's mean over the crop over its mean
+        over the render: the strength itself for an even flare, more when
+        the blob sits in the crop, less when the crop leaves it out. (Before
+        exposure, noise and 8-bit clipping, which the annotations do not undo.)
+        """
+        if self.glare_xy is None or "glare_strength" not in self.values:
+            return None
+        strength = self.values["glare_strength"].astype(np.float64)
+        _, h, w = self.masks.shape
+        out = np.zeros(len(strength))
+        for i in np.flatnonzero(strength > 0):
+            flare = np.zeros((h, w, 3), np.float32)
+            add_flare(flare, self.glare_xy[i].astype(np.float64), 1.0)
+            unit = flare.mean(axis=2)
+            if unit.mean() > 0:
+                out[i] = strength[i] * crop_maps(unit[None], resize, crop, clip=False).mean() / unit.mean()
+        return out
+
+
+def crop_maps(maps: np.ndarray, resize: int, crop: int, clip: bool = True) -> np.ndarray:
+    """Per-pixel maps at render size brought to the network's input: (N, H, W) -> (N, crop, crop) float32.
+
+    The test-time images' geometry (``atloc.data.image_store.resize_short_side``:
+    short side to ``resize``, area averaging when shrinking, linear when
+    growing, then the centre crop); ``clip`` keeps the values in [0, 1] (masks).
+    """
+    n, h, w = maps.shape
+    nh, nw = resized_shape(h, w, resize)
+    top, left = crop_origin(nh, nw, crop, train=False)
+    out = np.empty((n, crop, crop), np.float32)
+    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
+    for i in range(n):
+        m = maps[i].astype(np.float32)
+        if (nh, nw) != (h, w):
+            m = cv2.resize(m, (nw, nh), interpolation=interp)
+        out[i] = m[top:top + crop, left:left + crop]
+    return np.clip(out, 0.0, 1.0) if clip else out
 
 
 def sequence_annotations(ref: SequenceRef) -> SequenceAnnotations | None:
@@ -66,7 +106,8 @@ def sequence_annotations(ref: SequenceRef) -> SequenceAnnotations | None:
                          f"({len(missing)} of {len(frame_ids)} frames missing)")
     rows = np.array([row_of[int(f)] for f in frame_ids])
     values = {k: raw[k][rows] for k in FRAME_COLUMNS if k in raw}
-    return SequenceAnnotations(values, raw["distractor_mask"][rows])
+    glare_xy = raw["glare_xy"][rows] if "glare_xy" in raw else None
+    return SequenceAnnotations(values, raw["distractor_mask"][rows], glare_xy)
 
 
 def no_annotations_message(ref: SequenceRef) -> str:

@@ -1,14 +1,35 @@
-"""Saliency on distractors: the paper's claim (attention ignores cars, people) as a number.
+"""Saliency on distractors: the paper's claim (attention ignores cars, people) against location-matched nulls.
 
-For each frame of a generated sequence, the share of the saliency mass that
-falls on distractor pixels, against the share of the image the distractors
-cover (their masks from ``atloc_annotations.npz``, brought to the network's
-input crop). The ratio share / area is 1 for a map that does not care about
-distractors, below 1 for one that looks away from them, above 1 for one
-that looks at them. Per sequence: the mean ratio over frames where
-distractors cover at least ``min_area`` of the crop, per run (AtLoc against
-atloc-basic). Real datasets have no masks: their sequences are reported and
-skipped.
+For each frame i of a generated sequence, the observed share o_i of the
+saliency mass on distractor pixels (their masks from
+``atloc_annotations.npz``, brought to the network's input crop), against
+what that share would be if the map did not care where this frame's
+distractors are. Saliency is not spread evenly (it sits on sky, glare and
+facades) and distractors are not placed evenly (most in the crop's middle
+band), so the distractors' area a_i is the right null only for a uniform
+map (``ratio_uniform``, o_i / a_i, the number older outputs reported). The
+two location-matched nulls, with u_i = s_i / sum(s_i) the frame's map as a
+distribution, m_i its mask, C[i, j] = u_i . m_j (share of map i under mask j)
+and F_i = {j : |i - j| >= L} the frames at least one block length L away:
+
+- permutation null (this frame's map under the other frames' masks, scaled
+  to this frame's area): p_i = a_i * sum_{j in F_i} C[i, j] / sum_{j in F_i} a_j.
+  It keeps where distractors usually are in the crop; the scaling keeps how
+  much of the crop this frame's distractors cover (a uniform map gives
+  p_i = a_i); near neighbours are left out because they show the same cars
+  in nearly the same place, which would leak the frame's own mask into its null.
+- mean-map null (this frame's mask under the run's usual saliency):
+  q_i = sum_{j in F_i} C[j, i] / |F_i|, the share of the mean of the other
+  frames' unit-mass maps under m_i; it keeps where the run usually looks.
+
+Per run and sequence: each ratio of means over the counted frames (those
+whose distractors cover at least ``min_area`` of the crop), sum(o) / sum(null),
+with a 95% percentile interval from a moving-block bootstrap over frames
+(``block_bootstrap_indices``; blocks of L consecutive frames, L from the
+autocorrelation of the area and the observed share, ``block_length``).
+"Looks away" is said only when both location-matched intervals lie below 1,
+"looks at" when both lie above; otherwise "no evidence either way". Real
+datasets have no masks: their sequences are reported and skipped.
 
     python -m explain.distractors --seq LOOP1 LOOP2 PROBE_STATIC
 """
@@ -17,15 +38,17 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
+from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int,
+                           positive_int, run_cli)
 from atloc.errors import AtLocError
-from atloc.fileio import atomic_path
+from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
 from explain.annotations import no_annotations_message, sequence_annotations
 from explain.cache import open_runs, open_sequence, run_labels, split_sequences
@@ -33,8 +56,16 @@ from explain.saliency import METHODS, TARGETS, check_choice, sequence_saliency
 
 log = logging.getLogger(__name__)
 
-#: Frames whose distractors cover less of the crop than this are left out of the mean ratio.
+#: Frames whose distractors cover less of the crop than this are left out of the ratios.
 MIN_AREA = 0.01
+#: Block-bootstrap resamples, their seed and the interval's coverage.
+RESAMPLES = 2000
+SEED = 0
+LEVEL = 0.95
+#: The nulls a share is compared with, in the order of the outputs' columns.
+NULLS = ("uniform", "permutation", "mean_map")
+#: What the summary says per run and sequence (docs/study.md reads these words).
+LOOKS_AWAY, LOOKS_AT, NO_EVIDENCE = "looks away", "looks at", "no evidence either way"
 
 
 def distractor_share(maps: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -54,14 +85,159 @@ def distractor_share(maps: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, n
 
 
 def share_ratio(share: np.ndarray, area: np.ndarray, min_area: float = MIN_AREA) -> np.ndarray:
-    """share / area per frame, NaN where distractors cover less than ``min_area``. (N,) -> (N,)."""
+    """share / area per frame (the uniform null), NaN where distractors cover less than ``min_area``. (N,) -> (N,)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(area >= min_area, share / area, np.nan)
 
 
+def frame_ratio(share: np.ndarray, null: np.ndarray, area: np.ndarray, min_area: float = MIN_AREA) -> np.ndarray:
+    """observed / null per frame, NaN where distractors cover less than ``min_area`` or the null is 0. (N,) -> (N,)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where((area >= min_area) & (null > 0), share / null, np.nan)
+
+
+def cross_shares(maps: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """C[i, j]: the share of frame i's saliency under frame j's mask; the diagonal is the observed share.
+
+    maps: (N, H, W) >= 0; masks: (N, H, W) in [0, 1]. Returns (N, N) float64;
+    row i is NaN when map i is all zero.
+    """
+    if maps.shape != masks.shape:
+        raise ValueError(f"maps {maps.shape} and masks {masks.shape} differ in shape")
+    n = len(maps)
+    flat = maps.reshape(n, -1).astype(np.float64)
+    mass = flat.sum(axis=1)
+    unit = np.divide(flat, mass[:, None], out=np.zeros_like(flat), where=mass[:, None] > 0)
+    cross = unit @ masks.reshape(n, -1).astype(np.float64).T
+    cross[mass <= 0] = np.nan
+    return cross
+
+
+def far_frames(n: int, gap: int) -> np.ndarray:
+    """F[i, j]: frame j is at least ``gap`` (>= 1) frames from frame i, so never j = i. (N, N) bool."""
+    rows = np.arange(n)
+    return np.abs(rows[:, None] - rows[None, :]) >= max(1, int(gap))
+
+
+def location_nulls(cross: np.ndarray, area: np.ndarray, gap: int) -> tuple[np.ndarray, np.ndarray]:
+    """The permutation null and the mean-map null of every frame (the formulas of the module docstring).
+
+    cross: (N, N) from ``cross_shares``; area: (N,) each frame's distractor
+    area; gap: frames nearer than this to frame i are left out of its nulls.
+    Returns (permutation (N,), mean_map (N,)); NaN where frame i has no
+    saliency (permutation) or no far frame has distractors (permutation) or
+    saliency (mean map).
+    """
+    area = np.asarray(area, np.float64)
+    far = far_frames(len(area), gap)
+    has_map = np.isfinite(np.diag(cross))
+    c = np.nan_to_num(cross, nan=0.0)
+    other_area = far @ area
+    with np.errstate(invalid="ignore", divide="ignore"):
+        under_others = np.where(other_area > 0, (far * c).sum(axis=1) / other_area, np.nan)  # share per unit area
+        permutation = np.where(has_map, area * under_others, np.nan)
+        weights = far & has_map[None, :]  # the far frames that have a map
+        mean_map = np.where(weights.any(axis=1), (weights * c.T).sum(axis=1) / weights.sum(axis=1), np.nan)
+    return permutation, mean_map
+
+
+def first_uncorrelated_lag(series: np.ndarray) -> int:
+    """The first lag k >= 1 at which the sample autocorrelation of ``series`` (N,) falls below 2 / sqrt(N).
+
+    2 / sqrt(N) is the usual 95% band of a series without correlation; NaN
+    entries count as the series' mean. A constant series gives 1, one that
+    stays correlated gives N.
+    """
+    x = np.asarray(series, np.float64)
+    n = len(x)
+    if n < 2 or not np.isfinite(x).any():
+        return 1
+    x = np.nan_to_num(x - np.nanmean(x), nan=0.0)
+    power = float(x @ x)
+    if power <= 0:
+        return 1
+    acf = np.correlate(x, x, mode="full")[n:] / power  # lags 1 .. N-1
+    below = np.flatnonzero(acf < 2 / np.sqrt(n))
+    return int(below[0]) + 1 if len(below) else n
+
+
+def block_length(*series: np.ndarray) -> int:
+    """The block length L of the bootstrap and the gap of the nulls: frames closer than L are alike.
+
+    The longest ``first_uncorrelated_lag`` of the given (N,) series (the
+    distractor area and each run's observed share), at most N // 4 so a
+    resample draws at least four blocks; at least 1.
+    """
+    n = len(series[0])
+    lag = max(first_uncorrelated_lag(s) for s in series)
+    return int(min(max(1, lag), max(1, n // 4)))
+
+
+def block_bootstrap_indices(n: int, block: int, resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """Moving-block bootstrap (Künsch 1989) of N frames in time order: (resamples, N) int frame indices.
+
+    Each row is ceil(N / block) blocks of ``block`` consecutive frames
+    (start uniform in 0 .. N - block, drawn with replacement), concatenated
+    and cut to N, so neighbours, which are alike, stay together. ``block``
+    is clipped to 1 .. N; block 1 is the ordinary bootstrap.
+    """
+    if n < 1:
+        raise ValueError("no frames to resample")
+    block = int(min(max(1, block), n))
+    count = -(-n // block)
+    starts = rng.integers(0, n - block + 1, size=(resamples, count))
+    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n]
+    return index
+
+
+def ratio_of_means(numerator: np.ndarray, denominator: np.ndarray) -> float:
+    """sum(numerator) / sum(denominator) over the frames where both are finite; NaN if the denominator sums to 0."""
+    num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
+    ok = np.isfinite(num) & np.isfinite(den)
+    bottom = den[ok].sum()
+    return float(num[ok].sum() / bottom) if ok.any() and bottom > 0 else math.nan
+
+
+def ratio_interval(numerator: np.ndarray, denominator: np.ndarray, block: int, resamples: int = RESAMPLES,
+                   seed: int = SEED, level: float = LEVEL) -> tuple[float, float]:
+    """Percentile interval of the ratio of means sum(numerator) / sum(denominator) under a block bootstrap.
+
+    numerator, denominator: (N,) per frame in time order; a frame with NaN in
+    either is not counted but keeps its place, so blocks stay contiguous in
+    time. Each resample (``block_bootstrap_indices``, seeded) gives the
+    ratio of the sums over the frames it drew. Returns (lo, hi) at
+    ``level``; (NaN, NaN) when fewer than 2 frames count or more than
+    (1 - level) / 2 of the resamples have nothing in the denominator (then a
+    bound would fall among undefined ratios).
+    """
+    num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
+    ok = np.isfinite(num) & np.isfinite(den)
+    if ok.sum() < 2:
+        return math.nan, math.nan
+    num, den = np.where(ok, num, 0.0), np.where(ok, den, 0.0)
+    index = block_bootstrap_indices(len(num), block, resamples, np.random.default_rng(seed))
+    top, bottom = num[index].sum(axis=1), den[index].sum(axis=1)
+    defined = bottom > 0
+    if (~defined).mean() > (1 - level) / 2:
+        return math.nan, math.nan
+    ratios = top[defined] / bottom[defined]
+    lo, hi = np.quantile(ratios, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def verdict(lo: float, hi: float) -> str:
+    """What an interval of observed / null lets one say: below 1 looks away, above 1 looks at, else nothing."""
+    if hi < 1:
+        return LOOKS_AWAY
+    if lo > 1:
+        return LOOKS_AT
+    return NO_EVIDENCE  # the interval holds 1, or is undefined (NaN)
+
+
 def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target: str = "t_norm",
                    min_area: float = MIN_AREA, progress: bool = False) -> pd.DataFrame | None:
-    """Per frame of ``seq``: the distractor area and, per run, the saliency share and ratio; None without masks."""
+    """Per frame of ``seq``: the distractor area, the block length and, per run, the observed share, both
+    location-matched nulls and the three ratios (``ratio_uniform`` = share / area); None without masks."""
     labels = run_labels(runs)
     refs = [open_sequence(run, seq) for run in runs]
     for run, ref in zip(runs[1:], refs[1:]):
@@ -72,55 +248,131 @@ def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target
     if notes is None:
         log.info(no_annotations_message(refs[0]))
         return None
-    table = None
+    maps, masks = {}, {}
     for run, label, ref in zip(runs, labels, refs):
-        masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)
-        maps = sequence_saliency(ref, method, target, progress=progress)
-        share, area = distractor_share(maps, masks)
-        if table is None:
-            table = pd.DataFrame({"sequence": ref.label, "frame": np.arange(len(ref)),
-                                  "frame_id": ref.index.sequences[0].frame_ids, "distractor_area": area})
+        masks[label] = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)
+        maps[label] = sequence_saliency(ref, method, target, progress=progress)
+    return share_table(refs[0].label, refs[0].index.sequences[0].frame_ids, maps, masks, min_area)
+
+
+def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray], masks: dict[str, np.ndarray],
+                min_area: float = MIN_AREA) -> pd.DataFrame:
+    """``sequence_table`` from arrays: maps and masks (N, H, W) per run label, frames in time order.
+
+    One block length for the sequence, for every run (the same resampling
+    and the same far frames): ``block_length`` of the first run's area and
+    every run's observed share. ``distractor_area`` is the first run's.
+    """
+    labels = list(maps)
+    cross = {label: cross_shares(maps[label], masks[label]) for label in labels}
+    areas = {label: masks[label].astype(np.float64).mean(axis=(1, 2)) for label in labels}
+    block = block_length(areas[labels[0]], *(np.diag(c) for c in cross.values()))
+    table = pd.DataFrame({"sequence": sequence, "frame": np.arange(len(frame_ids)), "frame_id": frame_ids,
+                          "distractor_area": areas[labels[0]], "block_length": block})
+    for label in labels:
+        c, area = cross[label], areas[label]
+        share = np.diag(c).copy()
+        permutation, mean_map = location_nulls(c, area, block)
         table[f"share_{label}"] = share
-        table[f"ratio_{label}"] = share_ratio(share, area, min_area)
+        table[f"null_permutation_{label}"] = permutation
+        table[f"null_mean_map_{label}"] = mean_map
+        table[f"ratio_uniform_{label}"] = share_ratio(share, area, min_area)
+        table[f"ratio_permutation_{label}"] = frame_ratio(share, permutation, area, min_area)
+        table[f"ratio_mean_map_{label}"] = frame_ratio(share, mean_map, area, min_area)
     return table
 
 
-def summarise(table: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
-    """One row per run: frames counted, mean distractor area, mean share and mean ratio (with its std)."""
+def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA, resamples: int = RESAMPLES,
+              seed: int = SEED, level: float = LEVEL) -> pd.DataFrame:
+    """One row per run of one sequence's ``sequence_table``: frames counted, the means, the ratios of means
+    observed / null for the three nulls with their block-bootstrap intervals, the verdicts, and the old
+    mean ± std of the per-frame uniform ratios (``mean_ratio_uniform``, ``std_ratio_uniform``)."""
     rows = []
+    area = table["distractor_area"].to_numpy(np.float64)
+    block = int(table["block_length"].iloc[0])
     for label in labels:
-        ratio = table[f"ratio_{label}"]
-        counted = ratio.notna()
-        rows.append({"sequence": table["sequence"].iloc[0], "run": label, "frames": int(counted.sum()),
-                     "mean_area": float(table.loc[counted, "distractor_area"].mean()),
-                     "mean_share": float(table.loc[counted, f"share_{label}"].mean()),
-                     "mean_ratio": float(ratio.mean()), "std_ratio": float(ratio.std())})
+        share = table[f"share_{label}"].to_numpy(np.float64)
+        counted = (area >= min_area) & np.isfinite(share)
+        nulls = {"uniform": area, "permutation": table[f"null_permutation_{label}"].to_numpy(np.float64),
+                 "mean_map": table[f"null_mean_map_{label}"].to_numpy(np.float64)}
+        observed = np.where(counted, share, np.nan)
+        row = {"sequence": table["sequence"].iloc[0], "run": label, "frames": int(counted.sum()),
+               "block_length": block, "mean_area": float(np.mean(area[counted])) if counted.any() else math.nan,
+               "mean_share": float(np.nanmean(observed)) if counted.any() else math.nan}
+        for name, null in nulls.items():
+            kept = np.where(counted & np.isfinite(null), null, np.nan)
+            row[f"mean_null_{name}"] = float(np.nanmean(kept)) if np.isfinite(kept).any() else math.nan
+        for name, null in nulls.items():
+            kept = np.where(counted, null, np.nan)
+            row[f"ratio_{name}"] = ratio_of_means(observed, kept)
+            row[f"ratio_{name}_lo"], row[f"ratio_{name}_hi"] = ratio_interval(observed, kept, block, resamples,
+                                                                              seed, level)
+        for name in ("permutation", "mean_map"):
+            row[f"verdict_{name}"] = verdict(row[f"ratio_{name}_lo"], row[f"ratio_{name}_hi"])
+        # a claim needs both location-matched nulls to say the same
+        row["verdict"] = row["verdict_permutation"] if row["verdict_permutation"] == row["verdict_mean_map"] \
+            else NO_EVIDENCE
+        ratio = table[f"ratio_uniform_{label}"]
+        row["mean_ratio_uniform"], row["std_ratio_uniform"] = float(ratio.mean()), float(ratio.std())
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
+def verdict_lines(summary: pd.DataFrame) -> list[str]:
+    """One line per run and sequence: both location-matched ratios with their intervals, and the verdict."""
+    out = []
+    for _, r in summary.iterrows():
+        out.append(f"{r['sequence']}, {r['run']}: observed / permutation null {r['ratio_permutation']:.2f} "
+                   f"[{r['ratio_permutation_lo']:.2f}, {r['ratio_permutation_hi']:.2f}], observed / mean-map "
+                   f"null {r['ratio_mean_map']:.2f} [{r['ratio_mean_map_lo']:.2f}, {r['ratio_mean_map_hi']:.2f}] "
+                   f"({r['frames']} frames, blocks of {r['block_length']}): {r['verdict']}")
+    return out
+
+
+def frame_caption(table: pd.DataFrame, summary: pd.DataFrame, label: str, frame: int) -> str:
+    """The app's words for one frame and run: observed share, the three nulls, and the sequence's ratios."""
+    row = table.iloc[int(frame)]
+    seq = summary[summary["run"] == label].iloc[0]
+    pct = lambda v: "n/a" if not np.isfinite(v) else f"{v:.1%}"  # noqa: E731
+    return (f"saliency on distractors {pct(row[f'share_{label}'])} of the mass; nulls: uniform (their area) "
+            f"{pct(row['distractor_area'])}, permutation {pct(row[f'null_permutation_{label}'])}, mean map "
+            f"{pct(row[f'null_mean_map_{label}'])}. Sequence, observed / null: permutation "
+            f"{seq['ratio_permutation']:.2f} [{seq['ratio_permutation_lo']:.2f}, {seq['ratio_permutation_hi']:.2f}], "
+            f"mean map {seq['ratio_mean_map']:.2f} [{seq['ratio_mean_map_lo']:.2f}, {seq['ratio_mean_map_hi']:.2f}]"
+            f" (95%, {seq['frames']} frames): {seq['verdict']}")
+
+
 def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list[str], title: str = "") -> Figure:
-    """Left: the mean ratio per sequence and run (1 = no preference). Right: share against area per frame."""
+    """Left: observed / null per sequence, run and null with its 95% block-bootstrap interval (1 = as the null).
+    Right: the observed share against the permutation null, per frame."""
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     ax_bar, ax_pts = fig.subplots(1, 2)
     seqs = list(dict.fromkeys(summary["sequence"]))
-    width = 0.8 / max(1, len(labels))
-    for k, label in enumerate(labels):
+    groups = [(label, null) for label in labels for null in NULLS]
+    width = 0.8 / max(1, len(groups))
+    markers = {"uniform": "s", "permutation": "o", "mean_map": "^"}
+    for k, (label, null) in enumerate(groups):
         rows = summary[summary["run"] == label].set_index("sequence").reindex(seqs)
-        ax_bar.bar(np.arange(len(seqs)) + k * width, rows["mean_ratio"], width, yerr=rows["std_ratio"],
-                   capsize=3, label=label)
+        mid = rows[f"ratio_{null}"].to_numpy(np.float64)
+        err = np.abs(np.vstack([mid - rows[f"ratio_{null}_lo"], rows[f"ratio_{null}_hi"] - mid]))
+        ax_bar.errorbar(np.arange(len(seqs)) + k * width, mid, yerr=np.nan_to_num(err), fmt=markers[null],
+                        color=f"C{labels.index(label)}", capsize=3, label=f"{label}, {null.replace('_', '-')} null",
+                        alpha=0.5 if null == "uniform" else 1.0)
     ax_bar.axhline(1.0, color="k", lw=0.8, ls="--")
-    ax_bar.set_xticks(np.arange(len(seqs)) + width * (len(labels) - 1) / 2, [s.split(" ")[0] for s in seqs])
-    ax_bar.set_ylabel("saliency share / distractor area")
-    ax_bar.set_title("mean ratio per sequence (1 = blind to distractors)")
-    ax_bar.legend()
+    ax_bar.set_xticks(np.arange(len(seqs)) + width * (len(groups) - 1) / 2, [s.split(" ")[0] for s in seqs])
+    ax_bar.set_ylabel("observed share / null share")
+    ax_bar.set_title("ratio of means per sequence, 95% block bootstrap")
+    ax_bar.legend(fontsize=7)
     table = pd.concat(tables)
     for label in labels:
-        keep = table[f"ratio_{label}"].notna()
-        ax_pts.scatter(table.loc[keep, "distractor_area"], table.loc[keep, f"share_{label}"], s=6, alpha=0.5,
-                       label=label)
-    top = float(np.nanmax(table["distractor_area"])) if len(table) else 1.0
-    ax_pts.plot([0, top], [0, top], "k--", lw=0.8, label="share = area")
-    ax_pts.set_xlabel("distractor share of the crop")
+        keep = table[f"ratio_permutation_{label}"].notna()
+        ax_pts.scatter(table.loc[keep, f"null_permutation_{label}"], table.loc[keep, f"share_{label}"], s=6,
+                       alpha=0.5, label=label)
+    top = float(np.nanmax([np.nanmax(table[f"null_permutation_{label}"]) for label in labels])) \
+        if len(table) and np.isfinite(table[[f"null_permutation_{label}" for label in labels]].to_numpy()).any() \
+        else 1.0
+    ax_pts.plot([0, top], [0, top], "k--", lw=0.8, label="share = null")
+    ax_pts.set_xlabel("permutation null (share under other frames' masks)")
     ax_pts.set_ylabel("saliency share on distractors")
     ax_pts.set_title("per frame")
     ax_pts.legend()
@@ -131,8 +383,9 @@ def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list
 
 def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: str = "gradxinput",
          target: str = "t_norm", checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
-         min_area: float = MIN_AREA, progress: bool = True) -> Path | None:
-    """Write the per-frame CSV, the summary CSV and the plot; returns the summary CSV (None: no masks anywhere)."""
+         min_area: float = MIN_AREA, resamples: int = RESAMPLES, seed: int = SEED, progress: bool = True
+         ) -> Path | None:
+    """Write the per-frame CSV, the summary CSV and JSON and the plot; returns the summary CSV (None: no masks)."""
     check_choice(method, target)
     opened = open_runs(runs, checkpoint, root)
     labels = run_labels(opened)
@@ -142,7 +395,7 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
     if not tables:
         print(f"no sequence of {', '.join(names)} has distractor masks (real datasets have none): nothing written")
         return None
-    summary = pd.concat([summarise(t, labels) for t in tables], ignore_index=True)
+    summary = pd.concat([summarise(t, labels, min_area, resamples, seed) for t in tables], ignore_index=True)
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "distractors"
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{method}_{target}"
@@ -150,10 +403,28 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
         pd.concat(tables).to_csv(tmp, index=False)
     with atomic_path(out / f"summary_{stem}.csv") as tmp:
         summary.to_csv(tmp, index=False)
+    rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
+            for r in summary.to_dict(orient="records")]
+    write_json_atomic(out / f"summary_{stem}.json", {
+        "method": method, "target": target, "runs": labels, "min_area": min_area, "resamples": resamples,
+        "seed": seed, "level": LEVEL, "nulls": {
+            "uniform": "the distractors' area a_i (right only for a map spread evenly over the crop)",
+            "permutation": "a_i * sum_j C[i, j] / sum_j a_j over frames j with |i - j| >= block_length: "
+                           "this frame's map under the other frames' masks, scaled to this frame's area",
+            "mean_map": "mean over frames j with |i - j| >= block_length of C[j, i]: the share of the mean of "
+                        "the other frames' unit-mass maps under this frame's mask"},
+        "ratio": "sum(observed) / sum(null) over the counted frames (area >= min_area), with a 95% percentile "
+                 "interval from a moving-block bootstrap (blocks of block_length consecutive frames)",
+        "verdict": f"'{LOOKS_AWAY}' / '{LOOKS_AT}' only when both location-matched intervals lie below / above 1",
+        "summary": rows})
     with atomic_path(out / f"share_{stem}.png") as tmp:
         share_figure(tables, summary, labels, f"{method} saliency of {target} on distractors").savefig(tmp, dpi=110)
-    print(summary.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    print(f"wrote {out / f'frames_{stem}.csv'}, {out / f'summary_{stem}.csv'}, {out / f'share_{stem}.png'}")
+    shown = summary[["sequence", "run", "frames", "block_length", "mean_area", "mean_share", "mean_null_permutation",
+                     "mean_null_mean_map", "ratio_uniform", "ratio_permutation", "ratio_mean_map"]]
+    print(shown.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print("\n".join(verdict_lines(summary)))
+    print(f"wrote {out / f'frames_{stem}.csv'}, {out / f'summary_{stem}.csv'} (and .json), "
+          f"{out / f'share_{stem}.png'}")
     return out / f"summary_{stem}.csv"
 
 
@@ -165,7 +436,10 @@ def build_parser(prog: str = "python -m explain.distractors") -> argparse.Argume
     parser.add_argument("--target", default="t_norm", help=f"one of {', '.join(TARGETS)}")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/distractors)")
     parser.add_argument("--min-area", type=float, default=MIN_AREA,
-                        help="frames with less distractor area are left out of the ratio")
+                        help="frames with less distractor area are left out of the ratios")
+    parser.add_argument("--resamples", type=positive_int, default=RESAMPLES,
+                        help=f"block-bootstrap resamples of the intervals (default {RESAMPLES})")
+    parser.add_argument("--seed", type=non_negative_int, default=SEED, help=f"the bootstrap's seed (default {SEED})")
     add_progress_argument(parser)
     return parser
 

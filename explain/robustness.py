@@ -6,13 +6,30 @@ frame of the chosen sequences falls in one bin; a bin reports its frame
 count and each run's median and mean position and rotation errors (the same
 frames for every run, from the cached forward passes of ``explain.cache``).
 
-Generated scenes (``explain.annotations``): ``distractor_fraction`` (share of
-the image covered by cars and pedestrians), ``light_level`` (sun or lamp
-strength), ``exposure`` and ``glare_strength`` (0: no lens flare). Real data
-has no such annotations and is binned by what exists: ``route_position_m``
-(the place along the route, arc length on the first training sequence's
-path, as ``explain.embeddings``) and ``speed`` (m/s from the ground truth and
-the RobotCar timestamps; m per frame for 7-Scenes, which has none).
+Generated scenes (``explain.annotations``), each condition with its
+``source``: of the ``crop`` the network sees (the test-time resize and centre
+crop of the images) or of the whole ``render``:
+
+- ``distractor_fraction`` (crop): share of the crop covered by cars and
+  pedestrians, the mean of ``SequenceAnnotations.crop_masks`` (the render's
+  share, the annotations' per-frame value, stays in the frame CSV as
+  ``distractor_fraction_render``, not binned);
+- ``light_level`` (render): sun or lamp strength, one number for the scene;
+- ``exposure`` (render): the camera's gain, the same factor on every pixel,
+  so the crop's gain is the render's; ``crop_brightness`` (crop): the mean
+  grey level (0-1) of the test-time crop, which exposure, light and what is
+  in view make together;
+- ``glare_strength`` (render): the lens flare's strength (0: none), from the
+  source's angle to the optical axis; ``glare_crop`` (crop): that strength
+  times how much brighter the flare is on the crop than on the whole render
+  (``SequenceAnnotations.crop_glare``), so a flare whose blob the crop leaves
+  out counts for less.
+
+Real data has no such annotations and is binned by what exists (source
+``pose``): ``route_position_m`` (the place along the route, arc length on
+the first training sequence's path, as ``explain.embeddings``) and ``speed``
+(m/s from the ground truth and the RobotCar timestamps; m per frame for
+7-Scenes, which has none).
 
 Errors in one bin come from its places along the route as well as from its
 condition: compare runs within a bin, and bins with care.
@@ -36,8 +53,9 @@ from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arg
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
-from explain.annotations import sequence_annotations
-from explain.cache import SequenceRef, open_runs, open_sequence, run_labels, sequence_features, split_sequences
+from explain.annotations import SequenceAnnotations, sequence_annotations
+from explain.cache import (SequenceRef, frame_batches, open_runs, open_sequence, run_labels, sequence_features,
+                           split_sequences)
 from explain.route import is_loop, route_position
 
 log = logging.getLogger(__name__)
@@ -53,20 +71,25 @@ class Condition:
     edges: tuple[float, ...] | None = None
     quantiles: int | None = None
     labels: tuple[str, ...] | None = None  # one per bin, for fixed edges
+    source: str = "render"  # what the value describes: "crop" (what the network sees), "render" or "pose"
 
 
+GLARE_LABELS = ("none", "weak (< 0.2)", "strong (>= 0.2)")
 #: Conditions of generated scenes (their annotations), with the bins the study reads.
 ANNOTATED = {
-    "distractor_fraction": Condition("share of the image covered by distractors", (0.0, 0.05, 0.10, 0.20, INF)),
+    "distractor_fraction": Condition("share of the crop covered by distractors", (0.0, 0.05, 0.10, 0.20, INF),
+                                     source="crop"),
     "light_level": Condition("light level (sun / lamp strength)", (0.0, 0.6, 0.8, 0.95, INF)),
-    "exposure": Condition("exposure", (0.0, 0.8, 0.95, 1.05, 1.2, INF)),
-    "glare_strength": Condition("glare strength", (0.0, 1e-6, 0.2, INF), labels=("none", "weak (< 0.2)",
-                                                                              "strong (>= 0.2)")),
+    "exposure": Condition("exposure (camera gain)", (0.0, 0.8, 0.95, 1.05, 1.2, INF)),
+    "crop_brightness": Condition("mean brightness of the crop", quantiles=4, source="crop"),
+    "glare_strength": Condition("glare strength (render)", (0.0, 1e-6, 0.2, INF), labels=GLARE_LABELS),
+    "glare_crop": Condition("glare strength on the crop", (0.0, 1e-6, 0.2, INF), labels=GLARE_LABELS,
+                            source="crop"),
 }
 #: Conditions any dataset has (computed from the ground truth).
 GEOMETRIC = {
-    "route_position_m": Condition("place along the route (m)", quantiles=6),
-    "speed": Condition("speed", quantiles=4),
+    "route_position_m": Condition("place along the route (m)", quantiles=6, source="pose"),
+    "speed": Condition("speed", quantiles=4, source="pose"),
 }
 CONDITIONS = {**ANNOTATED, **GEOMETRIC}
 #: The error columns each bin summarises.
@@ -137,6 +160,31 @@ def frame_speed(ref: SequenceRef, t_true: np.ndarray) -> tuple[np.ndarray, str]:
     return (padded[:-1] + padded[1:]) / 2, unit
 
 
+def crop_brightness(ref: SequenceRef) -> np.ndarray:
+    """The mean grey level (0-1) of each test-time crop of ``ref``: (N,) float64."""
+    out = np.empty(len(ref))
+    for rows, images, _ in frame_batches(ref):
+        out[rows] = images.double().mean(dim=(1, 2, 3)).numpy() / 255.0
+    return out
+
+
+def annotated_conditions(notes: SequenceAnnotations, ref: SequenceRef) -> dict[str, np.ndarray]:
+    """The ``ANNOTATED`` conditions of one sequence, those of the crop on ``ref``'s run's crop, plus
+    ``distractor_fraction_render`` (the annotations' own value, for comparison): name -> (N,) float64."""
+    data = ref.run.config.data
+    out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}
+    if "distractor_fraction" in notes.values:
+        out["distractor_fraction_render"] = notes.values["distractor_fraction"].astype(np.float64)
+    for k in ("light_level", "exposure", "glare_strength"):
+        if k in notes.values:
+            out[k] = notes.values[k].astype(np.float64)
+    out["crop_brightness"] = crop_brightness(ref)
+    glare = notes.crop_glare(data.resize, data.crop_size)
+    if glare is not None:
+        out["glare_crop"] = glare
+    return out
+
+
 def frame_table(runs: list[Run], seqs: list[str], progress: bool = False
                 ) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
     """Per frame of ``seqs``: sequence, frame, every condition that exists, each run's errors.
@@ -146,6 +194,10 @@ def frame_table(runs: list[Run], seqs: list[str], progress: bool = False
     labels = run_labels(runs)
     parts, units = [], {}
     reference = None
+    geometry = lambda run: (run.config.data.resize, run.config.data.crop_size)  # noqa: E731
+    if any(geometry(run) != geometry(runs[0]) for run in runs[1:]):
+        log.warning("the runs resize or crop differently: the crop's conditions are %s's (resize %d, crop %d)",
+                    runs[0].dir.path, *geometry(runs[0]))
     for seq in seqs:
         refs = [open_sequence(run, seq) for run in runs]
         feats = [sequence_features(run, ref, progress=progress) for run, ref in zip(runs, refs)]
@@ -156,10 +208,9 @@ def frame_table(runs: list[Run], seqs: list[str], progress: bool = False
         ref, first = refs[0], feats[0]
         part = pd.DataFrame({"sequence": ref.label, "frame": np.arange(len(first)), "frame_id": first.frame_ids})
         notes = sequence_annotations(ref)
-        if notes is not None:
-            for k in ANNOTATED:
-                if k in notes.values:
-                    part[k] = notes.values[k].astype(np.float64)
+        if notes is not None:  # the crop's conditions on the first run's geometry (its frames are every run's)
+            for k, v in annotated_conditions(notes, ref).items():
+                part[k] = v
         if reference is None:  # the first training lap's ground truth, from its pose files (no forward pass)
             train = split_sequences(runs[0], "train")
             reference = runs[0].index("test", train[:1], require_images=False).poses[:, :3, 3] if train \
@@ -182,6 +233,7 @@ def robustness_tables(table: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
         errors = {label: {col: table[f"{col}_{label}"].to_numpy() for col in ERROR_COLUMNS} for label in labels}
         binned = bin_errors(table[name].to_numpy(), errors, condition)
         binned.insert(0, "condition", name)
+        binned.insert(1, "source", condition.source)
         out.append(binned)
     if not out:
         raise AtLocError("no condition to bin by")
@@ -206,7 +258,7 @@ def robustness_figure(binned: pd.DataFrame, labels: list[str], units: dict[str, 
         counts = part.drop_duplicates("bin").set_index("bin").loc[bins, "frames"]
         ax.set_xticks(x, [f"{b}\nn={n}" for b, n in zip(bins, counts)], fontsize=7)
         unit = f" ({units[name]})" if name in units else ""
-        ax.set_title(CONDITIONS[name].title + unit, fontsize=9)
+        ax.set_title(f"{CONDITIONS[name].title}{unit} [{CONDITIONS[name].source}]", fontsize=9)
         ax.set_ylabel("median position error (m)", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
     for ax in axes[len(conditions):]:
@@ -234,12 +286,14 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, checkpoin
     with atomic_path(out / f"bins_{stem}.csv") as tmp:
         binned.to_csv(tmp, index=False)
     seq_labels = list(dict.fromkeys(table["sequence"]))
+    sources = {k: CONDITIONS[k].source for k in dict.fromkeys(binned["condition"])}
     write_json_atomic(out / f"bins_{stem}.json", {"sequences": seq_labels, "runs": labels, "units": units,
-                                                  "bins": binned.to_dict(orient="records")})
+                                                  "sources": sources, "bins": binned.to_dict(orient="records")})
     with atomic_path(out / f"bins_{stem}.png") as tmp:
         robustness_figure(binned, labels, units, f"errors by condition on {', '.join(seq_labels)}").savefig(
             tmp, dpi=100)
-    shown = binned[["condition", "bin", "frames", "run", "median_t_error_m", "mean_t_error_m", "median_r_error_deg"]]
+    shown = binned[["condition", "source", "bin", "frames", "run", "median_t_error_m", "mean_t_error_m",
+                    "median_r_error_deg"]]
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
     if not any(k in table for k in ANNOTATED):
         print("no annotations (real data): binned by place along the route and speed only")

@@ -1,7 +1,9 @@
-"""The distractor share (known answers, masks on the crop, real data without masks) and the attention summaries."""
+"""The distractor share on runs (masks on the crop, the CLI's outputs, real data without masks) and the attention
+summaries; the nulls and the bootstrap on hand-made data are in test_distractor_nulls.py."""
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -57,13 +59,38 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
     summary = pd.read_csv(folder / "summary_gradxinput_t_norm.csv")
     assert set(summary["run"]) == {"atloc", "atloc-basic"} and len(summary) == 4  # LOOP1, LOOP2 x 2 runs
     frames = pd.read_csv(folder / "frames_gradxinput_t_norm.csv")
-    # the summary is the mean of the per-frame ratios, recomputed here from the shares and areas
+    for label in ("atloc", "atloc-basic"):
+        assert {f"{c}_{label}" for c in ("share", "null_permutation", "null_mean_map", "ratio_uniform",
+                                         "ratio_permutation", "ratio_mean_map")} <= set(frames.columns)
+    # the old number, the mean of the per-frame share / area, is kept as the uniform null's
     loop1 = frames[frames["sequence"].str.startswith("LOOP1")]
     counted = loop1["distractor_area"] >= dis.MIN_AREA
     want = (loop1.loc[counted, "share_atloc"] / loop1.loc[counted, "distractor_area"]).mean()
-    got = summary[(summary["run"] == "atloc") & summary["sequence"].str.startswith("LOOP1")]["mean_ratio"].item()
-    assert got == pytest.approx(want)
+    row = summary[(summary["run"] == "atloc") & summary["sequence"].str.startswith("LOOP1")].iloc[0]
+    assert row["mean_ratio_uniform"] == pytest.approx(want)
+    # the ratios are of means over the counted frames, recomputed from the frame CSV, inside their intervals
+    for name, null in (("uniform", "distractor_area"), ("permutation", "null_permutation_atloc"),
+                       ("mean_map", "null_mean_map_atloc")):
+        keep = counted & loop1[null].notna()
+        assert row[f"ratio_{name}"] == pytest.approx(loop1.loc[keep, "share_atloc"].sum() / loop1.loc[keep, null].sum())
+        assert row[f"ratio_{name}_lo"] <= row[f"ratio_{name}"] <= row[f"ratio_{name}_hi"]
+    assert row["verdict"] in (dis.LOOKS_AWAY, dis.LOOKS_AT, dis.NO_EVIDENCE)
+    assert row["block_length"] == loop1["block_length"].iloc[0] >= 1
+    found = json.loads((folder / "summary_gradxinput_t_norm.json").read_text())
+    assert len(found["summary"]) == 4 and found["resamples"] == dis.RESAMPLES
+    assert found["summary"][0]["ratio_permutation_lo"] == pytest.approx(summary.iloc[0]["ratio_permutation_lo"])
+    out = capsys.readouterr().out
+    assert out.count("observed / permutation null") == 4 and "LOOP1" in out
     assert (folder / "share_gradxinput_t_norm.png").stat().st_size > 10_000
+
+
+def test_summary_is_seeded(atloc_run):
+    run = open_run(atloc_run)
+    table = dis.sequence_table([run], "LOOP1")
+    a, b = dis.summarise(table, ["atloc"], resamples=300), dis.summarise(table, ["atloc"], resamples=300)
+    pd.testing.assert_frame_equal(a, b)
+    c = dis.summarise(table, ["atloc"], resamples=300, seed=1)
+    assert c.iloc[0]["ratio_permutation"] == a.iloc[0]["ratio_permutation"]  # the point estimate has no seed
 
 
 def test_real_data_without_masks_is_reported_not_an_error(atloc_run, basic_run, tmp_path, capsys):

@@ -13,7 +13,9 @@ import pytest
 from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain import robustness as rob
+from explain.annotations import sequence_annotations
 from explain.cache import open_sequence, sequence_features
+from explain.saliency import sequence_images
 
 
 def test_bins_of_a_toy_set():
@@ -69,8 +71,8 @@ def test_cli_on_two_runs(atloc_run, basic_run, tmp_path, capsys):
     out = rob.main([atloc_run, basic_run], ["LOOP1", "LOOP2"], out=tmp_path / "rob")
     bins = pd.read_csv(next(out.glob("bins_*.csv")))
     frames = pd.read_csv(next(out.glob("frames_*.csv")))
-    assert {"distractor_fraction", "light_level", "exposure", "glare_strength", "route_position_m",
-            "speed"} <= set(bins["condition"])
+    assert {"distractor_fraction", "light_level", "exposure", "crop_brightness", "glare_strength", "glare_crop",
+            "route_position_m", "speed"} <= set(bins["condition"])
     assert set(bins["run"]) == {"atloc", "atloc-basic"}
     # every condition's bins count every frame once
     for condition, part in bins.groupby("condition"):
@@ -82,9 +84,33 @@ def test_cli_on_two_runs(atloc_run, basic_run, tmp_path, capsys):
     row = bins[(bins["condition"] == "distractor_fraction") & (bins["run"] == "atloc") & (bins["frames"] > 0)].iloc[0]
     pick = (frames["distractor_fraction"] >= row["lo"]) & (frames["distractor_fraction"] < row["hi"])
     assert row["median_t_error_m"] == pytest.approx(np.median(errors[pick]))
-    assert json.loads(next(out.glob("bins_*.json")).read_text())["runs"] == ["atloc", "atloc-basic"]
+    found = json.loads(next(out.glob("bins_*.json")).read_text())
+    assert found["runs"] == ["atloc", "atloc-basic"]
+    # each condition says whether it is of the crop the network sees or of the whole render
+    want = {"distractor_fraction": "crop", "crop_brightness": "crop", "glare_crop": "crop", "light_level": "render",
+            "exposure": "render", "glare_strength": "render", "route_position_m": "pose", "speed": "pose"}
+    assert found["sources"] == want
+    assert dict(bins.drop_duplicates("condition")[["condition", "source"]].to_numpy()) == want
     assert next(out.glob("bins_*.png")).stat().st_size > 10_000
     assert "wrote frames" in capsys.readouterr().out
+
+
+def test_distractor_fraction_is_the_crops(atloc_run):
+    run = open_run(atloc_run)
+    table, _, _ = rob.frame_table([run], ["LOOP1", "LOOP2"])
+    for seq in ("LOOP1", "LOOP2"):
+        ref = open_sequence(run, seq)
+        notes = sequence_annotations(ref)
+        part = table[table["sequence"] == ref.label]
+        masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)
+        np.testing.assert_allclose(part["distractor_fraction"], masks.mean(axis=(1, 2)), atol=1e-7)
+        render = notes.values["distractor_fraction"]
+        np.testing.assert_allclose(part["distractor_fraction_render"], render)
+        assert np.abs(render - masks.mean(axis=(1, 2))).max() > 0.01  # the two differ on these frames
+        # the crop's brightness is that of the crops the network sees
+        crops = sequence_images(ref, np.arange(len(ref))).astype(np.float64)
+        np.testing.assert_allclose(part["crop_brightness"], crops.mean(axis=(1, 2, 3)) / 255)
+    assert "distractor_fraction_render" not in rob.CONDITIONS  # kept for comparison, not binned
 
 
 def test_real_data_is_binned_by_place_and_speed(atloc_run, tmp_path, capsys):
