@@ -14,10 +14,9 @@ from app.runs import OpenedRun
 from atloc.errors import AtLocError
 from atloc.models.attention import UNIFORM_ROW_ENTROPY
 from atloc.runs import RunDir
-from explain import attention, curves, embeddings, feature_distance, neighbours, saliency
+from explain import attention, curves, distractors, embeddings, feature_distance, neighbours, render, saliency
 from explain.annotations import sequence_annotations
 from explain.cache import is_cached, open_sequence, run_labels, sequence_features, split_sequences
-from explain.distractors import distractor_share
 
 
 def _error_box(fn):
@@ -127,28 +126,43 @@ def frames_view(opened: list[OpenedRun]) -> None:
     refs = [open_sequence(r, seq) for r in runs]
     _forward_passes(runs, lambda r: [seq] + split_sequences(r, "train"))
     n = len(refs[0])
-    c1, c2, c3 = st.columns([3, 2, 2])
+    c1, c2, c3, c4, c5 = st.columns([3, 2, 2, 2, 2])
     frame = c1.slider("frame", 0, n - 1, min(n - 1, st.session_state.get("frame", 0)), key="frame")
     method = c2.selectbox("method", saliency.METHODS, key="method")
     target = c3.selectbox("target", saliency.TARGETS, index=saliency.TARGETS.index("t_norm"), key="target")
+    show = c4.selectbox("show", ["overlay", "raw map"], key="saliency_show",
+                        help="the map over the dimmed crop, or the map alone (its crop pixels, no blur)")
+    blur = c5.number_input("blur σ (crop px)", 0.0, 4.0, 0.0, 0.5, key="saliency_blur",
+                           help="Gaussian blur of the drawn map, in crop pixels (display only; 0: none)")
+    display = render.Display(blur_sigma=float(blur), raw=show == "raw map")  # as the PNGs and Rerun draw it
     images = saliency.sequence_images(refs[0], np.array([frame]))
     cols = st.columns(1 + len(runs))
-    cols[0].image(images[0], caption=f"{refs[0].label}, frame {frame}", width="stretch", clamp=True)
+    cols[0].image(render.upsampled_images(images, display)[0], caption=f"{refs[0].label}, frame {frame}",
+                  width="stretch", clamp=True)
     notes = sequence_annotations(refs[0])
     feats = [sequence_features(run, ref) for run, ref in zip(runs, refs)]  # each cached pass read once
+    if notes is not None:  # the nulls need every frame's map (cached in the run once computed)
+        with st.spinner(f"{method} saliency of {target} on every frame, for the distractor nulls"):
+            shares = distractors.sequence_table(runs, seq, method, target)
+            share_summary = distractors.summarise(shares, labels)
     for col, run, ref, label, f in zip(cols[1:], runs, refs, labels, feats):
         with st.spinner(f"{method} saliency of {target} ({label})"):
             maps = saliency.sequence_saliency(ref, method, target, frames=[frame])
-        col.image(saliency.overlay(images, saliency.stretch(maps))[0], caption=f"{label}: {method} of {target}",
-                  width="stretch")
+        what = saliency.method_caption(method, target, run.config.data.crop_size)
+        col.image(render.saliency_panels(images, maps, display, with_image=False)[0],
+                  caption=f"{label}: {what}; {display.caption()}", width="stretch")
         text = f"error {f.t_error_m[frame]:.2f} m, {f.r_error_deg[frame]:.1f}°"
         if notes is not None:
-            masks = notes.crop_masks(run.config.data.resize, run.config.data.crop_size, [frame])
-            share, area = distractor_share(maps, masks)
-            text += f"; saliency on distractors {share[0]:.1%} of the mass, {area[0]:.1%} of the area"
+            text += "; " + distractors.frame_caption(shares, share_summary, label, frame)
         col.caption(text)
     if notes is None:
         st.caption("This dataset has no distractor masks (only generated scenes do).")
+    else:
+        st.caption("Null shares: uniform = the distractors' area; permutation = this frame's map under the other "
+                   "frames' masks (frames a block length or more away, scaled to this frame's area); mean map = "
+                   "this frame's mask under the mean of the other frames' maps. Sequence ratios are of means "
+                   f"over frames with at least {distractors.MIN_AREA:.0%} distractors, with 95% block-bootstrap "
+                   "intervals; 'looks away' needs both intervals below 1.")
     left, right = st.columns(2)
     with left:
         st.subheader("Place on the route")

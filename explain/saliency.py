@@ -6,8 +6,12 @@ Methods (``METHODS``):
   channels (x the normalised input), in one batched backward pass;
 - ``saliency``, ``integrated_gradients``, ``smoothgrad``, ``gradcam``:
   captum's Saliency, IntegratedGradients (zero baseline = the training mean
-  image, ``internal_batch_size``), NoiseTunnel over Saliency, and
-  LayerGradCam on the last ResNet block, upsampled to the input.
+  image, ``internal_batch_size``), NoiseTunnel over Saliency (SmoothGrad,
+  its noise seeded by ``MethodOptions.seed``: the same frame and seed give
+  the same map), and LayerGradCam upsampled to the input, on the deepest
+  ResNet stage whose map is at least 7x7 for the crop (``gradcam_layer``:
+  layer1 at 32x32 crops, layer2 at 64x64, layer4 at 224 and 256; layer4
+  at 64x64 is 2x2, a nearly constant map).
 
 Targets (``TARGETS``) are scalars per frame computed from the network
 output: the position components and their norm (normalised units, so
@@ -15,10 +19,11 @@ relative to the training mean), the log-quaternion components, the rotation
 magnitude, and the pose error against the ground truth.
 
 Every map is (N, S, S) in [0, 1], divided by its frame's maximum. Maps are
-cached per sequence, method, target and checkpoint (``explain.cache``).
-Overlays are drawn on the test-time crop itself (uint8 RGB as stored, so no
-un-normalisation and no channel swap: the original release swapped red and
-blue and un-normalised with the variance).
+cached per sequence, method, target and checkpoint (``explain.cache``), and
+Grad-CAM's layer and the costlier methods' options (the seed among them).
+
+Maps are drawn one way everywhere (``explain.render``: the app's Frames
+view, the PNGs and WebM written here, the Rerun recording).
 
     python -m explain.saliency --run runs/demo/atloc --seq LOOP1 --method gradxinput --target t_norm
 """
@@ -27,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -35,16 +41,32 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from matplotlib import colormaps
 from torch import nn
 from tqdm import tqdm
 
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, positive_int,
-                           run_cli)
+from atloc.console import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    non_negative_int,
+    positive_int,
+    run_cli,
+)
 from atloc.errors import AtLocError
+from atloc.fileio import atomic_path
 from atloc.runs import open_run
-from explain.cache import (SequenceRef, cache_key, check_frames, frame_batches, open_sequence, read_cached,
-                           sequence_dir, split_sequences, write_cached)
+from explain.cache import (
+    SequenceRef,
+    cache_key,
+    check_frames,
+    frame_batches,
+    open_sequence,
+    read_cached,
+    sequence_dir,
+    split_sequences,
+    write_cached,
+)
+from explain.render import Display, saliency_panels, write_video
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +91,7 @@ class MethodOptions:
     smoothgrad_samples: int = 16
     smoothgrad_stdev: float = 0.5  # in normalised input units (about 0.12 of a channel's range)
     internal_batch_size: int = 64
+    seed: int = 0  # SmoothGrad's noise: each frame's draws start from it, so a call gives the same maps again
 
 
 def target_values(outputs: torch.Tensor, target: str, truth: torch.Tensor | None = None) -> torch.Tensor:
@@ -86,10 +109,118 @@ def target_values(outputs: torch.Tensor, target: str, truth: torch.Tensor | None
     raise AtLocError(f"target {target!r} does not exist; targets: {', '.join(TARGETS)}")
 
 
-def last_block(model: nn.Module) -> nn.Module:
-    """The last ResNet block (``layer4``) of an AtLoc-family model, for GradCAM."""
+#: The ResNet34 stages of the AtLoc encoder (``feature_extractor.layerN``), shallow to deep (strides 4, 8, 16, 32).
+RESNET_LAYERS = ("layer1", "layer2", "layer3", "layer4")
+#: Grad-CAM's coarse map needs this many cells on each side to say where in the crop (ResNet's 7x7 at 224 px).
+GRADCAM_MIN_SIDE = 7
+
+
+def resnet_map_size(height: int, width: int, layer: str) -> tuple[int, int]:
+    """(h, w) of a torchvision ResNet stage's output for a height x width input.
+
+    conv1 (7x7, stride 2, padding 3) and the max pool (3x3, 2, 1) lead to
+    layer1 (/4); layer2..4 each halve again (3x3, stride 2, padding 1), so
+    every step rounds up: 64 -> 16, 8, 4, 2; 224 -> 56, 28, 14, 7.
+    """
+    if layer not in RESNET_LAYERS:
+        raise AtLocError(f"layer {layer!r} does not exist; layers: {', '.join(RESNET_LAYERS)}")
+
+    def halve(n: int, kernel: int, pad: int) -> int:
+        return (n + 2 * pad - kernel) // 2 + 1
+
+    sides = []
+    for n in (height, width):
+        n = halve(halve(n, 7, 3), 3, 1)
+        for _ in range(RESNET_LAYERS.index(layer)):
+            n = halve(n, 3, 1)
+        sides.append(n)
+    return sides[0], sides[1]
+
+
+@dataclass(frozen=True)
+class CamLayer:
+    """The ResNet stage Grad-CAM runs on, its map's size, and whether it is the layer1 fallback."""
+
+    name: str
+    size: tuple[int, int]
+    fallback: bool = False
+
+    def describe(self) -> str:
+        """``layer2 (8x8)``; the fallback says it is below the rule's 7x7."""
+        text = f"{self.name} ({self.size[0]}x{self.size[1]})"
+        return text + f", below {GRADCAM_MIN_SIDE}x{GRADCAM_MIN_SIDE}: no layer reaches it" if self.fallback else text
+
+
+_warned_fallback: set[tuple[int, int]] = set()
+
+
+def gradcam_layer(height: int, width: int) -> CamLayer:
+    """The deepest ResNet stage whose map is at least ``GRADCAM_MIN_SIDE`` on both sides for this input size.
+
+    32x32 crops: layer1 (8x8); 64x64: layer2 (8x8; layer3 is 4x4, layer4
+    2x2); 224: layer4 (7x7); 256: layer4 (8x8). Where none reaches it (inputs
+    under 25 px, which the model refuses anyway) it falls back to layer1, the
+    finest, and says so (a warning, and ``CamLayer.describe``).
+    """
+    for name in reversed(RESNET_LAYERS):
+        size = resnet_map_size(height, width, name)
+        if min(size) >= GRADCAM_MIN_SIDE:
+            return CamLayer(name, size)
+    size = resnet_map_size(height, width, "layer1")
+    if (height, width) not in _warned_fallback:
+        _warned_fallback.add((height, width))
+        log.warning("Grad-CAM at %dx%d: no ResNet layer's map is %dx%d or more; using layer1 (%dx%d)", height, width,
+                    GRADCAM_MIN_SIDE, GRADCAM_MIN_SIDE, *size)
+    return CamLayer("layer1", size, fallback=True)
+
+
+def resnet_layer(model: nn.Module, name: str) -> nn.Module:
+    """The ResNet stage ``name`` (``layer1``..``layer4``) of an AtLoc-family model's encoder."""
     inner = getattr(model, "atlocplus", model)
-    return inner.feature_extractor.layer4
+    return getattr(inner.feature_extractor, name)
+
+
+def method_label(method: str, crop: int) -> str:
+    """The method as outputs name it: ``gradcam@layer2`` for Grad-CAM (its layer at this crop), else the method."""
+    return f"gradcam@{gradcam_layer(crop, crop).name}" if method == "gradcam" else method
+
+
+def method_caption(method: str, target: str, crop: int, options: MethodOptions = MethodOptions()) -> str:
+    """``gradxinput of t_norm``; Grad-CAM names its layer (``gradcam of t_norm on layer2 (8x8)``), SmoothGrad
+    its seed: what captions and the printed line say a map is."""
+    text = f"{method} of {target}"
+    if method == "gradcam":
+        text += f" on {gradcam_layer(crop, crop).describe()}"
+    if method == "smoothgrad":
+        text += f", seed {options.seed}"
+    return text
+
+
+def key_options(method: str, options: MethodOptions, crop: int) -> dict:
+    """What a method's maps depend on beyond method and target, for the cache key: Grad-CAM's layer at this
+    crop, the costlier methods' options (SmoothGrad's seed among them); nothing for the others."""
+    if method == "gradcam":
+        return {"layer": gradcam_layer(crop, crop).name}
+    if method in ("integrated_gradients", "smoothgrad"):
+        return vars(options)
+    return {}
+
+
+def saliency_key(ref: SequenceRef, method: str, target: str, options: MethodOptions = MethodOptions()) -> dict:
+    """The cache key of ``ref``'s ``method`` maps of ``target``: the one place it is built, for the writer
+    (``sequence_saliency``) and the readers (``views.trajectory``) alike (``explain.cache_key``)."""
+    return cache_key(ref, kind="saliency", method=method, target=target,
+                     options=key_options(method, options, ref.run.config.data.crop_size))
+
+
+@contextlib.contextmanager
+def seeded(seed: int, device: torch.device) -> Iterator[None]:
+    """torch's random numbers start from ``seed`` inside the block; torch's global state is as before after it."""
+    devices = [device.index if device.index is not None else torch.cuda.current_device()] \
+        if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(seed)
+        yield
 
 
 @contextlib.contextmanager
@@ -131,7 +262,8 @@ def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: s
         elif method == "gradcam":
             from captum.attr import LayerAttribution, LayerGradCam
 
-            cam = LayerGradCam(forward, last_block(model))
+            layer = gradcam_layer(*x.shape[-2:])
+            cam = LayerGradCam(forward, resnet_layer(model, layer.name))
             coarse = cam.attribute(x, additional_forward_args=(truth,), relu_attributions=True)
             raw = LayerAttribution.interpolate(coarse, tuple(x.shape[-2:]), "bilinear")[:, 0].clamp_min(0)
         else:
@@ -151,10 +283,18 @@ def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: 
         return IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=options.ig_steps,
                                                       internal_batch_size=options.internal_batch_size,
                                                       additional_forward_args=extra)
+    # SmoothGrad, one frame at a time with its noise seeded: a frame's map depends on the frame and the seed
+    # alone (not on the batch it came in, nor on torch's global random state, which is left as it was)
     tunnel = NoiseTunnel(Saliency(forward))
-    return tunnel.attribute(x, nt_type="smoothgrad", nt_samples=options.smoothgrad_samples,
-                            nt_samples_batch_size=max(1, options.internal_batch_size // len(x)),
-                            stdevs=options.smoothgrad_stdev, abs=True, additional_forward_args=extra)
+    maps = []
+    for i in range(len(x)):
+        with seeded(options.seed, x.device):
+            maps.append(tunnel.attribute(
+                x[i:i + 1].detach(), nt_type="smoothgrad", nt_samples=options.smoothgrad_samples,
+                nt_samples_batch_size=max(1, min(options.smoothgrad_samples, options.internal_batch_size)),
+                stdevs=options.smoothgrad_stdev, abs=True,
+                additional_forward_args=(None if truth is None else truth[i:i + 1],)))
+    return torch.cat(maps)
 
 
 def check_choice(method: str, target: str) -> None:
@@ -184,8 +324,7 @@ def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str 
     """
     check_choice(method, target)
     rows = check_frames(ref, frames)
-    key = cache_key(ref, kind="saliency", method=method, target=target,
-                    options=vars(options) if method in ("integrated_gradients", "smoothgrad") else {})
+    key = saliency_key(ref, method, target, options)
     path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"
     held = None if overwrite else read_cached(path, key)
     if held is not None and np.isin(rows, held["rows"]).all():
@@ -202,83 +341,56 @@ def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str 
     return new["maps"][[where[int(r)] for r in rows]].astype(np.float32)
 
 
-def heatmap(maps: np.ndarray, colormap: str = "jet") -> np.ndarray:
-    """(N, H, W) in [0, 1] -> (N, H, W, 3) uint8 RGB through a matplotlib colour map."""
-    return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255).round().astype(np.uint8)
-
-
-def stretch(maps: np.ndarray, percentile: float = 99.0) -> np.ndarray:
-    """For display: each map divided by its ``percentile``-th value and clipped to [0, 1]. (N, H, W) -> (N, H, W).
-
-    Gradient maps are sparse: divided by the maximum, a few pixels reach 1
-    and the rest is too faint to see; the stored maps keep the maximum.
-    """
-    top = np.percentile(maps.reshape(len(maps), -1), percentile, axis=1)
-    return np.clip(maps / np.maximum(top, np.finfo(np.float32).tiny)[:, None, None], 0, 1).astype(np.float32)
-
-
-def overlay(images: np.ndarray, maps: np.ndarray, alpha: float = 0.6, colormap: str = "jet") -> np.ndarray:
-    """Saliency drawn over RGB images: (N, H, W, 3) uint8, (N, H, W) [0, 1] -> (N, H, W, 3) uint8 RGB.
-
-    Each pixel blends toward the colour map by ``alpha`` times its saliency, so
-    a pixel of zero saliency keeps its colour exactly.
-    """
-    if images.shape[:3] != maps.shape:
-        raise ValueError(f"images {images.shape} and maps {maps.shape} differ in size")
-    weight = (alpha * np.clip(maps, 0, 1))[..., None]
-    out = images.astype(np.float32) * (1 - weight) + heatmap(maps, colormap).astype(np.float32) * weight
-    return out.round().clip(0, 255).astype(np.uint8)
-
-
 def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
     """The test-time crops of the given frames: (N, S, S, 3) uint8 RGB."""
     return np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows])
 
 
-def write_video(path: Path, frames: np.ndarray, fps: float = 10.0) -> Path:
-    """RGB frames (N, H, W, 3) uint8 as a VP9 WebM (browsers play it; OpenCV here has no H.264 writer)."""
-    n, h, w, _ = frames.shape
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.webm")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"VP09"), fps, (w, h))
-    if not writer.isOpened():
-        raise AtLocError(f"{path}: OpenCV cannot write VP9 WebM here")
-    try:
-        for frame in frames:
-            writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))  # OpenCV writes BGR
-    finally:
-        writer.release()
-    tmp.replace(path)
-    return path
-
-
-def side_by_side(images: np.ndarray, overlays: np.ndarray, scale: int = 2) -> np.ndarray:
-    """[image | overlay] per frame, enlarged ``scale`` times (nearest): (N, sH, 2sW, 3)."""
-    pair = np.concatenate([images, overlays], axis=2)
-    return pair.repeat(scale, axis=1).repeat(scale, axis=2)
-
-
 def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: str = "t_norm", frames: list[int] | None = None,
          checkpoint: str = "auto", root: Path | None = None, out: Path | None = None, batch_size: int = 32,
-         video: bool = True, pngs: int = 8, overwrite: bool = False, progress: bool = True) -> Path:
-    """Saliency of one sequence: cache the maps, write overlay PNGs and a WebM video; returns the output folder."""
+         video: bool = True, pngs: int = 8, seed: int = 0, display_size: int = 256, blur: float = 0.0,
+         raw: bool = False, overwrite: bool = False, progress: bool = True) -> Path:
+    """Saliency of one sequence: cache the maps, write PNGs, a WebM video and ``saliency.json`` (what was drawn and
+    how); returns the output folder (``RUN/explain/saliency/<seq>/<method>_<target>``, Grad-CAM as
+    ``gradcam@<layer>``)."""
     check_choice(method, target)
+    display = Display(size=display_size, blur_sigma=blur, raw=raw)
+    options = MethodOptions(seed=seed)
     opened = open_run(run, checkpoint, root)
     ref = open_sequence(opened, seq or split_sequences(opened, "test")[0])
     rows = check_frames(ref, frames)
-    maps = sequence_saliency(ref, method, target, rows, batch_size, overwrite=overwrite, progress=progress)
+    crop = opened.config.data.crop_size
+    maps = sequence_saliency(ref, method, target, rows, batch_size, options=options, overwrite=overwrite,
+                             progress=progress)
     images = sequence_images(ref, rows)
-    over = overlay(images, stretch(maps))
-    out = Path(out) if out is not None else opened.dir.path / "explain" / "saliency" / ref.stem / f"{method}_{target}"
+    name, what = method_label(method, crop), method_caption(method, target, crop, options)
+    out = Path(out) if out is not None else opened.dir.path / "explain" / "saliency" / ref.stem / f"{name}_{target}"
     out.mkdir(parents=True, exist_ok=True)
     shown = rows[np.linspace(0, len(rows) - 1, min(pngs, len(rows))).round().astype(int)] if pngs else []
     where = {int(r): i for i, r in enumerate(rows)}
-    for r in tqdm(shown, disable=not progress, desc="overlay PNGs", leave=False):
-        pair = side_by_side(images[where[int(r)]][None], over[where[int(r)]][None], scale=4)[0]
-        cv2.imwrite(str(out / f"frame_{int(r):05d}.png"), cv2.cvtColor(pair, cv2.COLOR_RGB2BGR))
-    print(f"{ref.label}: {method} saliency of {target} on {len(rows)} frames; {len(shown)} overlay PNGs in {out}")
+    for r in tqdm(shown, disable=not progress, desc="saliency PNGs", leave=False):
+        k = where[int(r)]
+        panel = saliency_panels(images[k:k + 1], maps[k:k + 1], display,
+                                titles=[[f"{ref.label}, frame {int(r)}: {what}", display.caption()]])[0]
+        cv2.imwrite(str(out / f"frame_{int(r):05d}.png"), cv2.cvtColor(panel, cv2.COLOR_RGB2BGR))
+    meta = {"sequence": ref.label, "method": method, "target": target, "frames": len(rows),
+            "pngs": [int(r) for r in shown],
+            "crop": crop, "options": key_options(method, options, crop), "display": vars(display),
+            "caption": f"{what}; {display.caption()}"}
+    if method == "gradcam":
+        layer = gradcam_layer(crop, crop)
+        meta["gradcam_layer"] = {"name": layer.name, "size": list(layer.size), "fallback": layer.fallback}
+    with atomic_path(out / "saliency.json") as tmp:
+        tmp.write_text(json.dumps(meta, indent=1) + "\n")
+    print(f"{ref.label}: {what} on {len(rows)} frames; {len(shown)} PNGs in {out}")
     if video:
-        path = write_video(out / "overlay.webm", side_by_side(images, over))
+        def panels(chunk: int = 64) -> Iterator[np.ndarray]:  # drawn 64 frames at a time
+            for start in range(0, len(rows), chunk):
+                part = slice(start, start + chunk)
+                yield from saliency_panels(images[part], maps[part], display,
+                                           titles=[[f"{ref.label}, frame {int(r)}: {what}"] for r in rows[part]])
+
+        path = write_video(out / "saliency.webm", panels())
         print(f"video: {path}")
     return out
 
@@ -295,7 +407,12 @@ def build_parser(prog: str = "python -m explain.saliency") -> argparse.ArgumentP
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/saliency/...)")
     parser.add_argument("--batch-size", type=positive_int, default=32)
     parser.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write the WebM video")
-    parser.add_argument("--pngs", type=non_negative_int, default=8, help="overlay PNGs to write, spread over the frames")
+    parser.add_argument("--pngs", type=non_negative_int, default=8, help="PNGs to write, spread over the frames")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="SmoothGrad's noise seed (default 0)")
+    parser.add_argument("--display-size", type=positive_int, default=256, help="side of the drawn maps in pixels")
+    parser.add_argument("--blur", type=float, default=0.0,
+                        help="Gaussian blur of the drawn maps, sigma in crop pixels (default 0: none)")
+    parser.add_argument("--raw", action="store_true", help="draw the raw map alone instead of over the crop")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps")
     add_progress_argument(parser)
     return parser

@@ -35,7 +35,7 @@ MUTATIONS = {
     "ddp-nan-per-rank": ("atloc/train/loop.py", "if env.any(not bool(torch.isfinite(terms.total.detach()))):", "if not bool(torch.isfinite(terms.total.detach())):", "tests/atloc/train/test_distributed.py -k non_finite"),
     "no-time-cap": ("atloc/train/loop.py", "cfg.max_minutes is not None and (time.perf_counter() - start_wall) / 60 >= cfg.max_minutes)", "False)", "tests/atloc/train/test_train.py -k zero_time_cap"),
     "cosine-off": ("atloc/train/loop.py", "    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))", "    return 1.0", "tests/atloc/train/test_train.py -k lr_factor"),
-    "store-key-no-mtime": ("atloc/data/image_store.py", 'h.update(f"{os.path.abspath(p)}|{st.st_size}|{st.st_mtime_ns}\\n".encode())', 'h.update(f"{os.path.abspath(p)}|{st.st_size}\\n".encode())', "tests/atloc/data/test_image_store.py"),
+    "store-key-no-mtime": ("atloc/data/image_store.py", "{st.st_size}|{st.st_mtime_ns}|{st.st_ctime_ns}", "{st.st_size}|{st.st_ctime_ns}", "tests/atloc/data/test_image_store.py"),
     "heads-bf16": ("atloc/models/atloc.py", "with torch.autocast(device_type=h.device.type, enabled=False):", "with contextlib.nullcontext():", "tests/atloc/test_models.py -k fp32"),
     "relative-pose-normalised": ("atloc/losses.py", "        t = t * t_std\n", "        pass\n", "tests/atloc/test_losses.py"),
     "imagenet-heads-kept": ("atloc/models/atloc.py", "[self.feature_extractor.fc, self.fc_xyz, self.fc_wpqr] if self.pretrained", "[self.feature_extractor.fc] if self.pretrained", "tests/atloc/test_models.py -k imagenet"),
@@ -53,10 +53,18 @@ MUTATIONS = {
     "plan-cuts-slow": ("atloc/demo/plan.py", "                epochs = needed\n", "", "tests/atloc/demo/test_plan.py"),
     "saliency-no-times-input": ("explain/saliency.py", "raw = (grad * x).abs().amax(dim=1)", "raw = grad.abs().amax(dim=1)", "tests/explain/test_saliency.py -k exact"),
     "saliency-channel-sum": ("explain/saliency.py", "raw = captum_attributions(forward, x, method, truth, options).abs().amax(dim=1)", "raw = captum_attributions(forward, x, method, truth, options).abs().sum(dim=1)", "tests/explain/test_saliency.py -k exact"),
-    "overlay-bgr": ("explain/saliency.py", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255)", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., 2::-1] * 255)", "tests/explain/test_saliency.py -k overlay"),
-    "video-no-bgr": ("explain/saliency.py", "writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))", "writer.write(frame)", "tests/explain/test_saliency.py -k video"),
+    "overlay-bgr": ("explain/render.py", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255)", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., 2::-1] * 255)", "tests/explain/test_render.py -k render"),
+    "video-no-bgr": ("explain/render.py", "writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))", "writer.write(frame)", "tests/explain/test_render.py -k video"),
     # (the digest and the target are in a cache file's path and in its key: removing either alone changes nothing)
     "saliency-path-no-target": ("explain/saliency.py", 'path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"', 'path = sequence_dir(ref) / f"saliency_{method}.npz"', "tests/explain/test_saliency.py -k cached"),
+    # issue 22: Grad-CAM's layer rule, SmoothGrad's seed, both in the key; the one rendering
+    "gradcam-layer4": ("explain/saliency.py", "            cam = LayerGradCam(forward, resnet_layer(model, layer.name))", "            cam = LayerGradCam(forward, resnet_layer(model, \"layer4\"))", "tests/explain/test_saliency.py -k gradcam_is_exact"),
+    "smoothgrad-unseeded": ("explain/saliency.py", "        torch.manual_seed(seed)\n", "        pass\n", "tests/explain/test_saliency.py -k seeded_frame_by_frame"),
+    "gradcam-layer-not-in-key": ("explain/saliency.py", '        return {"layer": gradcam_layer(crop, crop).name}', "        return {}", "tests/explain/test_saliency.py -k gradcams_layer_is_in_the_cache_key"),
+    "smoothgrad-seed-not-in-key": ("explain/saliency.py", "        return vars(options)\n", '        return {k: v for k, v in vars(options).items() if k != "seed"}\n', "tests/explain/test_saliency.py -k seed_is_in_the_cache_key"),
+    "render-ignores-value": ("explain/render.py", "    weight = (display.alpha * values)[..., None]", "    weight = np.full_like(values, display.alpha)[..., None]", "tests/explain/test_render.py -k render"),
+    "render-not-upsampled-smoothly": ("explain/render.py", "cv2.INTER_NEAREST if display.raw else cv2.INTER_CUBIC", "cv2.INTER_NEAREST", "tests/explain/test_render.py -k upsamples_smoothly"),
+    "rerun-saliency-not-rendered": ("views/trajectory.py", "        return saliency_panels(images(kept), maps, Display(), with_image=False), mask", "        return np.repeat((maps[..., None] * 255).astype(np.uint8), 3, axis=-1), mask", "tests/views/test_trajectory.py -k predictions_csv"),
     # issue 13: the attention's init, the training diagnostics, robustness bins, retrieval, curves
     "identity-init-ignored": ("atloc/models/atloc.py", "            self.att.zero_output()\n", "            pass\n", "tests/atloc/test_attention_init.py"),
     "identity-keeps-weight": ("atloc/models/attention.py", "        nn.init.zeros_(self.W.weight)\n", "", "tests/atloc/test_attention_init.py -k exactly"),
@@ -75,8 +83,13 @@ MUTATIONS = {
     "checkpoint-write-uncaught": ("atloc/runs/checkpoint.py", "    except (OSError, RuntimeError) as exc:  # torch's", "    except ZeroDivisionError as exc:  # torch's", "tests/faults/test_full_disk.py"),
     "features-no-attention-stats": ("explain/cache.py", "            stats = attention_statistics(f.attention, f.encoder, f.attended)", "            stats = attention_statistics(f.attention, f.encoder, f.encoder)", "tests/explain/test_cache.py -k forward_pass"),
     "share-whole-map": ("explain/distractors.py", "    on = (maps * masks).sum(axis=(1, 2))", "    on = maps.sum(axis=(1, 2)) * masks.mean(axis=(1, 2))", "tests/explain/test_distractors_and_attention.py -k share"),
-    "crop-masks-uncropped": ("explain/annotations.py", "            out[i] = m[top:top + crop, left:left + crop]", "            out[i] = cv2.resize(m, (crop, crop), interpolation=cv2.INTER_AREA)", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
+    "crop-masks-uncropped": ("explain/annotations.py", "        out[i] = m[top:top + crop, left:left + crop]", "        out[i] = cv2.resize(m, (crop, crop), interpolation=cv2.INTER_AREA)", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
     "annotations-misaligned": ("explain/annotations.py", "    rows = np.array([row_of[int(f)] for f in frame_ids])", "    rows = np.arange(len(frame_ids))[::-1]", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
+    # issue 22: the distractor share's location-matched nulls, the block bootstrap, robustness on the crop
+    "null-permutation-own-mask": ("explain/distractors.py", "under_others = np.where(other_area > 0, (far * c).sum(axis=1) / other_area, np.nan)", "under_others = np.where(area > 0, np.diag(c) / area, np.nan)", "tests/explain/test_distractor_nulls.py -k definitions"),
+    "bootstrap-single-frames": ("explain/distractors.py", "    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n]", "    index = rng.integers(0, n, size=(resamples, n))", "tests/explain/test_distractor_nulls.py -k contiguous"),
+    "crop-masks-linear": ("explain/annotations.py", "    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
+    "robustness-render-fraction": ("explain/robustness.py", 'out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}', 'out = {"distractor_fraction": notes.values["distractor_fraction"].astype(np.float64)}', "tests/explain/test_robustness.py -k crops"),
     # the viewers
     "north-east-not-swapped": ("views/frames.py", "NEA_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])", "NEA_TO_ENU = np.eye(3)", "tests/views/test_frames.py tests/views/test_rerun_view.py -k paths_and_series"),
     "north-east-swap-in-trajectory": ("views/frames.py", "    return _check(nea, (3,), \"nea\") @ NEA_TO_ENU.T", "    return _check(nea, (3,), \"nea\")", "tests/views/test_trajectory.py -k direction_of_travel"),
@@ -120,7 +133,7 @@ MUTATIONS = {
     "sweep-live-writers": ("atloc/fileio.py", "(host or _HOST) != _HOST or _process_alive(int(pid))", "(host or _HOST) != _HOST", "tests/atloc/test_fileio.py"),
     "store-meta-not-restored": ("atloc/data/image_store.py", "                    if not store.meta:", "                    if False:", "tests/atloc/data/test_image_store.py -k description"),
     "robustness-out-in-cwd": ("explain/robustness.py", 'out = Path(out) if out is not None else opened[0].dir.path / "explain" / "robustness"', 'out = Path(out) if out is not None else Path("robustness")', "tests/faults/test_outputs_stay_in_the_run.py"),
-    "saliency-writes-into-data": ("explain/saliency.py", 'opened.dir.path / "explain" / "saliency" / ref.stem / f"{method}_{target}"', 'opened.data_root / "saliency" / ref.stem / f"{method}_{target}"', "tests/faults/test_outputs_stay_in_the_run.py"),
+    "saliency-writes-into-data": ("explain/saliency.py", 'opened.dir.path / "explain" / "saliency" / ref.stem / f"{name}_{target}"', 'opened.data_root / "saliency" / ref.stem / f"{name}_{target}"', "tests/faults/test_outputs_stay_in_the_run.py"),
     "streamlit-config-public": (".streamlit/config.toml", 'address = "127.0.0.1"', 'address = "0.0.0.0"', "tests/faults/test_servers.py -k readme"),
     "rerun-serve-public": ("views/rerun_view.py", 'cmd = [rerun_command(), "--serve-web", "--bind", host,', 'cmd = [rerun_command(), "--serve-web", "--bind", "0.0.0.0",', "tests/faults/test_servers.py -k rerun"),
     "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True)', 'return torch.load(path, map_location="cpu", weights_only=False)', "tests/faults/test_checkpoint_safety.py"),
@@ -136,6 +149,11 @@ MUTATIONS = {
     "explain-imports-views": ("explain/feature_distance.py", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n    from views import frames  # noqa\n", "tests/test_layers.py -k upward"),
     "sequence-names-no-aliases": ("atloc/data/readers.py", "    return [a for f in folders if (a := alias_of(f, aliases))] + folders\n", "    return folders\n", "tests/explain/test_cache.py -k unknown"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
+    # issue 22: a cache key that cannot go stale (explain/cache_key.py; the image store's file identity)
+    "store-key-no-ctime-ino": ("atloc/data/image_store.py", "|{st.st_mtime_ns}|{st.st_ctime_ns}|{st.st_ino}\\n", "|{st.st_mtime_ns}\\n", "tests/atloc/data/test_image_store.py -k in_place"),
+    "cache-key-no-frames": ("explain/cache_key.py", " images=frames_identity(ref),", "", "tests/explain/test_cache_key.py -k rewritten_in_place"),
+    "cache-key-no-annotations": ("explain/cache_key.py", " annotations=annotations_digest(ref),", "", "tests/explain/test_cache_key.py -k annotations"),
+    "cache-code-constant": ("explain/cache_key.py", "    return source_digest(source_files(kind))\n", '    return "1"\n', "tests/explain/test_cache_key.py -k code_version_changes"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

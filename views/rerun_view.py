@@ -15,7 +15,6 @@ also ``time``, the image timestamp)::
     world/camera                   Transform3D per frame: the ground-truth camera (optical camera-to-world)
     world/camera/image             Pinhole (static; the dataset's intrinsics, of the crop shown) + the
                                    image, every ``image_every``-th frame
-    world/camera/image/saliency    the saliency overlay, when the explain cache holds it
     world/camera_pred              Transform3D per frame: the predicted camera
     world/camera_pred/frustum      LineStrips3D, static: its frustum, in camera coordinates
     world/error                    LineStrips3D per frame: the segment from the true to the predicted position
@@ -23,6 +22,10 @@ also ``time``, the image timestamp)::
     errors/rotation_deg            Scalars per frame
     attention/<summary>            Scalars per frame (row_entropy, row_max, branch_ratio) when cached
     legend, legend/colorbar        TextDocument and colour bar of the error colours
+    saliency                       the saliency of the frame's image, when the explain cache holds it: an image
+                                   of its own 2D space (drawn larger than the crop, by
+                                   ``explain.render.saliency_panels`` as the app and the PNGs draw it, with its
+                                   colour bar), so not under the crop's pinhole
 
 Camera convention: the Pinhole's ``camera_xyz`` is RDF (x right, y down, z
 forward), and the Transform3D of ``world/camera`` maps those optical axes
@@ -102,8 +105,7 @@ def blueprint(view: SequenceView):
 
     side = [rrb.Spatial2DView(name="camera image", origin="world/camera/image", contents=["$origin"])]
     if view.saliency_name:
-        side.append(rrb.Spatial2DView(name=f"saliency ({view.saliency_name})", origin="world/camera/image",
-                                      contents=["$origin/saliency"]))
+        side.append(rrb.Spatial2DView(name=f"saliency ({view.saliency_name})", origin="saliency"))
     images = rrb.Horizontal(*side) if len(side) > 1 else side[0]
     plots = []
     if view.has_prediction:
@@ -115,8 +117,7 @@ def blueprint(view: SequenceView):
     if view.has_prediction:
         right.append(rrb.Horizontal(rrb.TextDocumentView(name="legend", origin="legend", contents=["$origin"]),
                                     rrb.Spatial2DView(name="colour bar", origin="legend/colorbar")))
-    scene = rrb.Spatial3DView(name=f"{view.label}: trajectory", origin="world",
-                              contents=["+ $origin/**", "- world/camera/image/saliency"])
+    scene = rrb.Spatial3DView(name=f"{view.label}: trajectory", origin="world", contents=["+ $origin/**"])
     return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(*right), column_shares=[3, 2]),
                          rrb.TimePanel(state="expanded"), collapse_panels=False)
 
@@ -198,7 +199,7 @@ def log_sequence(rec, view: SequenceView, image_every: int | None = None, progre
                 rec.log("world/camera/image", rr.EncodedImage(contents=_encode_jpeg(imgs[k]), media_type="image/jpeg"))
                 counts["images"] += 1
                 if held[k]:
-                    rec.log("world/camera/image/saliency",
+                    rec.log("saliency",
                             rr.EncodedImage(contents=_encode_jpeg(next(over_iter)), media_type="image/jpeg"))
                     counts["saliency"] += 1
             bar.update(len(chunk))

@@ -188,7 +188,8 @@ class SequenceView:
         return self._images(np.asarray(rows, np.int64))
 
     def saliency(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Saliency overlays of the rows the cache holds: (overlays (K, H, W, 3) uint8, held (M,) bool)."""
+        """Saliency of the rows the cache holds, drawn by ``explain.render.saliency_panels`` (the map over the
+        dimmed crop at the display size, over its colour bar): (panels (K, H, W, 3) uint8, held (M,) bool)."""
         rows = np.asarray(rows, np.int64)
         if self._saliency is None:
             return np.zeros((0, 1, 1, 3), np.uint8), np.zeros(len(rows), bool)
@@ -286,7 +287,7 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
     = (method, target) when cached). Raises AtLocError (one line) for an
     unknown sequence (listing those there are) or a missing predictions CSV.
     """
-    from explain.cache import cache_key, open_sequence, read_cached, sequence_dir
+    from explain.cache import features_key, open_sequence, read_cached, sequence_dir
 
     opened = _open(run, checkpoint, root)
     ref = open_sequence(opened, seq)
@@ -312,10 +313,10 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
                         origin=origin, up=fr.up_vector(kind, truth))
     _check_metrics_checkpoint(opened, csv_path, hint)
 
-    # the explain cache is keyed by the checkpoint's content hash: read it only if it is there
+    # the explain cache, keyed by all it was computed from (explain.cache_key): read it only if it is there
     explain_dir = opened.dir.path / "explain"
     if explain_dir.is_dir():
-        feats = read_cached(sequence_dir(ref) / "features.npz", cache_key(ref, kind="features"))
+        feats = read_cached(sequence_dir(ref) / "features.npz", features_key(ref))
         if feats is not None:
             view.attention = {k: np.asarray(feats[k], np.float64) for k in ATTENTION_KEYS
                               if k in feats and np.isfinite(feats[k]).all()}
@@ -359,24 +360,26 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
     view._images = images
     if saliency is None:
         return
-    from explain.cache import cache_key, read_cached, sequence_dir
+    from explain.cache import read_cached, sequence_dir
+    from explain.saliency import saliency_key
 
     method, target = saliency
-    key = cache_key(ref, kind="saliency", method=method, target=target, options={})
+    key = saliency_key(ref, method, target)  # the key explain writes the maps of the default options under
     held = read_cached(sequence_dir(ref) / f"saliency_{method}_{target}.npz", key)
     if held is None:
         return
     where = {int(r): i for i, r in enumerate(held["rows"])}
 
     def overlays(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from explain.saliency import overlay, stretch
+        from explain.render import Display, saliency_panels
 
         mask = np.array([int(r) in where for r in rows], bool)
         kept = rows[mask]
         if not len(kept):
-            return np.zeros((0, data.crop_size, data.crop_size, 3), np.uint8), mask
+            return np.zeros((0, 1, 1, 3), np.uint8), mask
         maps = held["maps"][[where[int(r)] for r in kept]].astype(np.float32)
-        return overlay(images(kept), stretch(maps)), mask
+        # drawn as the app and explain.saliency draw it: the map over the dimmed crop at display size, its colour bar
+        return saliency_panels(images(kept), maps, Display(), with_image=False), mask
 
     view._saliency = overlays
     view.saliency_name = f"{method}_{target}"

@@ -1,6 +1,9 @@
-"""Saliency: exact on a model with a known gradient, shapes and ranges on the real one, colours, caching, CLI."""
+"""Saliency: every method and target exact on models with known gradients, Grad-CAM's layer rule, seeding,
+shapes and ranges on the real model, the rendering, caching, CLI."""
 
 from __future__ import annotations
+
+import json
 
 import cv2
 import numpy as np
@@ -36,31 +39,131 @@ def expected(weights_image: torch.Tensor, x: torch.Tensor, times_input: bool) ->
     return raw / raw.flatten(1).amax(dim=1)[:, None, None]
 
 
-@pytest.mark.parametrize("target,k", [("x", 0), ("z", 2), ("wy", 4)])
-def test_gradient_methods_are_exact_on_a_linear_model(toy, target, k):
+#: The targets that are one output component: linear in the input for ``LinearPose``.
+COMPONENT = {"x": 0, "y": 1, "z": 2, "wx": 3, "wy": 4, "wz": 5}
+
+
+def analytic_gradient(model: LinearPose, x: torch.Tensor, target: str, truth: torch.Tensor) -> torch.Tensor:
+    """d target / d x of ``LinearPose`` worked out by hand (chain rule through the norms): (B, 3, 8, 8)."""
+    W = model.W.detach()
+    with torch.no_grad():
+        out = model(x)
+    t, w = out[:, :3], out[:, 3:]
+    unit = lambda v: v / v.norm(dim=1, keepdim=True)  # noqa: E731
+    if target in COMPONENT:
+        g = W[COMPONENT[target]].expand(len(x), -1)
+    elif target == "t_norm":
+        g = unit(t) @ W[:3]
+    elif target == "rotation":
+        g = unit(w) @ W[3:]
+    else:  # pose_error = |t - t_true| + |w - w_true|
+        g = torch.cat([unit(t - truth[:, :3]), unit(w - truth[:, 3:])], 1) @ W
+    return g.reshape(-1, 3, 8, 8)
+
+
+@pytest.mark.parametrize("target", sal.TARGETS)
+def test_gradient_maps_are_exact_on_a_linear_model_for_every_target(toy, target):
     model, x = toy
-    w = model.W[k].detach().reshape(1, 3, 8, 8)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "gradxinput", target), expected(w, x, True), atol=1e-6)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "saliency", target), expected(w, x, False), atol=1e-6)
-    # IntegratedGradients from a zero baseline on a linear model is exactly gradient x input
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "integrated_gradients", target), expected(w, x, True),
+    with torch.no_grad():
+        truth = model(x) + torch.randn(len(x), 6, generator=torch.Generator().manual_seed(5))
+    g = analytic_gradient(model, x, target, truth)
+    np.testing.assert_allclose(sal.saliency_maps(model, x, "gradxinput", target, truth), expected(g, x, True),
+                               atol=1e-5)
+    np.testing.assert_allclose(sal.saliency_maps(model, x, "saliency", target, truth), expected(g, x, False),
                                atol=1e-5)
 
 
-def test_norm_and_error_targets_have_their_analytic_gradients(toy):
+@pytest.mark.parametrize("target", list(COMPONENT))
+def test_integrated_gradients_and_smoothgrad_are_exact_on_a_linear_model(toy, target):
     model, x = toy
-    with torch.no_grad():
-        out = model(x)
-    t = out[:, :3]
-    grad_t_norm = ((t / t.norm(dim=1, keepdim=True)) @ model.W[:3].detach()).reshape(-1, 3, 8, 8)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "gradxinput", "t_norm"),
-                               expected(grad_t_norm, x, True), atol=1e-5)
-    truth = out + torch.randn_like(out)
-    d_t, d_w = out[:, :3] - truth[:, :3], out[:, 3:] - truth[:, 3:]
-    grad = (torch.cat([d_t / d_t.norm(dim=1, keepdim=True), d_w / d_w.norm(dim=1, keepdim=True)], 1)
-            @ model.W.detach()).reshape(-1, 3, 8, 8)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "gradxinput", "pose_error", truth),
-                               expected(grad, x, True), atol=1e-5)
+    w = model.W[COMPONENT[target]].detach().reshape(1, 3, 8, 8)
+    # IntegratedGradients from a zero baseline on a linear model: exactly w * x (gradient x input)
+    np.testing.assert_allclose(sal.saliency_maps(model, x, "integrated_gradients", target), expected(w, x, True),
+                               atol=1e-5)
+    # SmoothGrad on a linear model: |w| whatever the noise (every noisy sample has the same gradient)
+    for seed in (0, 7):
+        options = sal.MethodOptions(smoothgrad_samples=3, smoothgrad_stdev=3.0, seed=seed)
+        np.testing.assert_allclose(sal.saliency_maps(model, x, "smoothgrad", target, options=options),
+                                   expected(w, x, False), atol=1e-5)
+
+
+class PooledPose(nn.Module):
+    """Looks like the AtLoc family to Grad-CAM: ``feature_extractor.layer1..4`` are average pools to the sizes of
+    ResNet34's stages (the input / 4, 8, 16, 32) and the pose is linear in layer4's mean.
+
+    So every stage's output A_L is known (``avg_pool2d(x, stride_L)``) and so is the gradient: d y_k / d A_L[c]
+    is W[k, c] / (cells of A_L) at every cell. Grad-CAM's channel weights are then W[k] / cells and its map is
+    relu(sum_c W[k, c] A_L[c]), upsampled bilinearly to the input.
+    """
+
+    def __init__(self, seed: int = 0):
+        super().__init__()
+        self.feature_extractor = nn.Module()
+        for name, k in zip(sal.RESNET_LAYERS, (4, 2, 2, 2)):
+            setattr(self.feature_extractor, name, nn.AvgPool2d(k))
+        self.W = nn.Parameter(torch.randn(6, 3, generator=torch.Generator().manual_seed(seed)))
+
+    def forward(self, x):
+        for name in sal.RESNET_LAYERS:
+            x = getattr(self.feature_extractor, name)(x)
+        return x.mean(dim=(2, 3)) @ self.W.T
+
+
+@pytest.mark.parametrize("size,layer,stride", [(32, "layer1", 4), (64, "layer2", 8)])
+@pytest.mark.parametrize("target", ["x", "wz"])
+def test_gradcam_is_exact_on_the_layer_the_rule_picks(size, layer, stride, target):
+    assert sal.gradcam_layer(size, size).name == layer
+    model = PooledPose()
+    x = torch.randn(3, 3, size, size, generator=torch.Generator().manual_seed(2))
+    A = torch.nn.functional.avg_pool2d(x, stride)  # the chosen stage's output, (3, 3, size/stride, size/stride)
+    cam = torch.einsum("c,bchw->bhw", model.W[COMPONENT[target]].detach(), A).clamp_min(0)
+    up = torch.nn.functional.interpolate(cam[:, None], size=(size, size), mode="bilinear", align_corners=False)[:, 0]
+    want = up.clamp_min(0) / up.flatten(1).amax(1)[:, None, None]
+    got = sal.saliency_maps(model, x, "gradcam", target)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert float(got.flatten(1).std(1).min()) > 0.05  # a map that varies (layer4 at these sizes: 1x1 or 2x2)
+
+
+def test_gradcam_layer_rule_against_the_real_encoder_at_several_crops(caplog):
+    """The deepest stage whose map is at least 7x7, its sizes read from the real encoder by forward hooks."""
+    from atloc.models.atloc import AtLoc
+
+    model = AtLoc("attention", pretrained=False).eval()
+    seen = {}
+    for name in sal.RESNET_LAYERS:
+        sal.resnet_layer(model, name).register_forward_hook(
+            lambda mod, inp, out, name=name: seen.__setitem__(name, tuple(out.shape[-2:])))
+    picks = {32: ("layer1", 8), 64: ("layer2", 8), 224: ("layer4", 7), 256: ("layer4", 8)}
+    for size, (name, side) in picks.items():
+        with torch.no_grad():
+            model(torch.zeros(1, 3, size, size))
+        assert seen == {n: sal.resnet_map_size(size, size, n) for n in sal.RESNET_LAYERS}, size
+        layer = sal.gradcam_layer(size, size)
+        assert (layer.name, layer.size, layer.fallback) == (name, (side, side), False), size
+        deeper = sal.RESNET_LAYERS[sal.RESNET_LAYERS.index(name) + 1:]
+        assert all(min(seen[d]) < sal.GRADCAM_MIN_SIDE for d in deeper), (size, seen)
+    assert seen["layer3"] == (16, 16) and sal.resnet_map_size(64, 64, "layer3") == (4, 4)  # not layer3 at 64
+    assert sal.gradcam_layer(64, 128).name == "layer2"  # both sides count: layer3 would be 4x8
+    with caplog.at_level("WARNING"):
+        small = sal.gradcam_layer(20, 20)
+    assert (small.name, small.size, small.fallback) == ("layer1", (5, 5), True)
+    assert "below 7x7" in small.describe() and "using layer1" in caplog.text
+    assert sal.method_caption("gradcam", "x", 64) == "gradcam of x on layer2 (8x8)"
+
+
+def test_smoothgrad_is_seeded_frame_by_frame(toy):
+    model, x = toy  # t_norm is not linear in x: the noise changes the gradient
+    options = sal.MethodOptions(smoothgrad_samples=4, smoothgrad_stdev=1.0)
+    state = torch.random.get_rng_state()
+    first = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options)
+    again = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options)
+    torch.testing.assert_close(first, again, rtol=0, atol=0)  # the same call, the same maps
+    assert torch.equal(torch.random.get_rng_state(), state)  # and torch's own random state left alone
+    other = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=sal.MethodOptions(
+        smoothgrad_samples=4, smoothgrad_stdev=1.0, seed=1))
+    assert (other - first).abs().amax(dim=(1, 2)).min() > 1e-3  # another seed, other maps (every frame)
+    alone = sal.saliency_maps(model, x[2:3], "smoothgrad", "t_norm", options=options)
+    torch.testing.assert_close(alone, first[2:3], rtol=0, atol=1e-6)  # a frame's map does not depend on its batch
 
 
 def test_weights_keep_requiring_gradients_and_stay_unchanged(toy):
@@ -89,35 +192,6 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
     torch.testing.assert_close(batched, single, atol=2e-3, rtol=0)
 
 
-def test_overlay_keeps_unsalient_pixels_and_colours_in_rgb():
-    red = np.zeros((2, 4, 4, 3), np.uint8)
-    red[..., 0] = 200
-    none = np.zeros((2, 4, 4), np.float32)
-    np.testing.assert_array_equal(sal.overlay(red, none), red)  # no saliency: the image itself, still red
-    hot = sal.overlay(np.zeros_like(red), np.ones_like(none), alpha=1.0)
-    assert (hot[..., 0] > 100).all() and (hot[..., 2] < 50).all()  # jet's top is red, not blue
-    cold = sal.heatmap(np.zeros((1, 2, 2)))
-    assert (cold[..., 2] > 100).all() and (cold[..., 0] < 50).all()
-    with pytest.raises(ValueError, match="differ in size"):
-        sal.overlay(red, none[:, :2])
-
-
-def test_video_is_vp9_webm_in_rgb(tmp_path):
-    frames = np.zeros((6, 32, 48, 3), np.uint8)
-    frames[..., 0] = 220  # red
-    path = sal.write_video(tmp_path / "v.webm", frames)
-    cap = cv2.VideoCapture(str(path))
-    read = []
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        read.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
-    assert len(read) == 6 and read[0].shape == (32, 48, 3)
-    assert read[2][..., 0].mean() > 180 and read[2][..., 2].mean() < 40
-    assert path.read_bytes()[:4] == b"\x1a\x45\xdf\xa3"  # EBML: Matroska/WebM
-
-
 def test_sequence_maps_are_cached_per_method_target_and_frames(atloc_run, monkeypatch):
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
@@ -143,10 +217,57 @@ def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, caps
     out = capsys.readouterr().out
     assert code == 0
     folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/gradxinput_t_norm"))
-    assert len(list(folder.glob("frame_*.png"))) == 3 and (folder / "overlay.webm").stat().st_size > 0
+    assert len(list(folder.glob("frame_*.png"))) == 3 and (folder / "saliency.webm").stat().st_size > 0
     assert str(folder) in out
     png = cv2.imread(str(next(folder.glob("frame_*.png"))))
-    assert png.shape == (32 * 4, 32 * 8, 3)
+    bar = sal.colorbar_image(sal.Display(), 256)
+    assert png.shape[1] == 256 + 4 + 256 and png.shape[0] > 256 + bar.shape[0]  # [crop | map] at 256 px, bar, title
+    meta = json.loads((folder / "saliency.json").read_text())
+    assert meta["display"]["colormap"] == "inferno" and meta["frames"] == 12 and len(meta["pngs"]) == 3
+
+
+def test_cli_names_gradcams_layer_in_the_folder_the_metadata_and_the_printed_line(atloc_run, capsys):
+    assert sal.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "1", "--no-video", "--method", "gradcam",
+                    "--frames", "0", "1", "--blur", "1"]) == 0
+    out = capsys.readouterr().out
+    folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/gradcam@layer1_t_norm"))
+    assert "gradcam of t_norm on layer1 (8x8)" in out
+    meta = json.loads((folder / "saliency.json").read_text())
+    assert meta["gradcam_layer"] == {"name": "layer1", "size": [8, 8], "fallback": False}
+    assert meta["options"] == {"layer": "layer1"} and "blur sigma 1 crop px" in meta["caption"]
+
+
+def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
+    """A map of another layer (the old rule: layer4, 1x1 at 32x32) is not read back as this rule's."""
+    ref = open_sequence(open_run(atloc_run), "LOOP1")
+    computed = []
+    real = sal.compute_sequence_saliency
+    monkeypatch.setattr(sal, "compute_sequence_saliency",
+                        lambda ref, m, t, rows, *a: computed.append(m) or real(ref, m, t, rows, *a))
+    rule = sal.gradcam_layer
+    monkeypatch.setattr(sal, "gradcam_layer", lambda h, w: sal.CamLayer("layer4", sal.resnet_map_size(h, w, "layer4")))
+    old = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
+    monkeypatch.setattr(sal, "gradcam_layer", rule)
+    new = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
+    assert computed == ["gradcam", "gradcam"]
+    assert np.ptp(old, axis=(1, 2)).max() < 1e-3 < np.ptp(new, axis=(1, 2)).min()  # 1x1 is flat; 8x8 is not
+    sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
+    assert len(computed) == 2
+
+
+def test_smoothgrad_seed_is_in_the_cache_key_and_the_maps_repeat(atloc_run, monkeypatch):
+    ref = open_sequence(open_run(atloc_run), "LOOP1")
+    computed = []
+    real = sal.compute_sequence_saliency
+    monkeypatch.setattr(sal, "compute_sequence_saliency",
+                        lambda ref, m, t, rows, *a: computed.append(a[-2].seed) or real(ref, m, t, rows, *a))
+    options = sal.MethodOptions(smoothgrad_samples=2)
+    first = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options)
+    again = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options, overwrite=True)
+    np.testing.assert_array_equal(first, again)
+    other = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=sal.MethodOptions(
+        smoothgrad_samples=2, seed=1))
+    assert computed == [0, 0, 1] and not np.array_equal(first, other)
 
 
 @pytest.mark.parametrize("args,message", [
@@ -154,18 +275,9 @@ def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, caps
     (["--target", "speed"], "target 'speed' does not exist; targets: x, y, z, t_norm"),
     (["--seq", "LOOP9"], "sequence 'LOOP9' is not in"),
     (["--frames", "0", "999"], "frame 999 is out of range"),
+    (["--blur", "-1"], "blur sigma -1"),
 ])
 def test_bad_choices_are_one_line_errors(atloc_run, capsys, args, message):
     code = sal.cli(["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
-
-
-def test_display_stretch_lifts_faint_maps_and_keeps_their_order():
-    maps = np.linspace(0, 1, 200, dtype=np.float32).reshape(2, 10, 10) ** 4
-    shown = sal.stretch(maps, percentile=90)
-    assert shown.max() == 1 and (shown >= maps).all()
-    flat, orig = shown.reshape(2, -1), maps.reshape(2, -1)
-    assert (np.diff(flat, axis=1) >= 0).all() and (np.diff(orig, axis=1) >= 0).all()  # order kept
-    assert (flat[:, -10:] == 1).all() and (flat[:, :-10] < 1).all()  # the top 10% saturate, the rest do not
-    assert (sal.stretch(np.zeros((1, 3, 3))) == 0).all()

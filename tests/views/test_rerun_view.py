@@ -23,9 +23,9 @@ def loop1_rrd(views_runs, tmp_path_factory):
 
 
 EXPECTED = {"/world", "/world/truth", "/world/prediction", "/world/prediction/frames", "/world/camera",
-            "/world/camera/image", "/world/camera/image/saliency", "/world/camera_pred", "/world/camera_pred/frustum",
+            "/world/camera/image", "/world/camera_pred", "/world/camera_pred/frustum",
             "/world/error", "/errors/position_m", "/errors/rotation_deg", "/attention/row_entropy",
-            "/attention/row_max", "/attention/branch_ratio", "/legend", "/legend/colorbar"}
+            "/attention/row_max", "/attention/branch_ratio", "/legend", "/legend/colorbar", "/saliency"}
 
 
 def test_the_file_verifies_and_lists_the_expected_entities(loop1_rrd):
@@ -104,8 +104,13 @@ def test_images_are_logged_every_kth_frame(views_runs, tmp_path):
     view = open_run_view(views_runs["atloc"], "LOOP1")
     path = rerun_view.write_recording(view, tmp_path / "k.rrd", image_every=5, progress=False)
     assert len(logged(path, "/world/camera/image", "EncodedImage:blob")) == len(range(0, len(view), 5))
-    saliency = logged(path, "/world/camera/image/saliency", "EncodedImage:blob")
+    saliency = logged(path, "/saliency", "EncodedImage:blob")
     assert len(saliency) == len([i for i in range(0, len(view), 5) if i % 2 == 0])  # cached for even frames
+    # drawn as the app draws it (explain.render.saliency_panels): the map at 256 px over its colour bar, in a
+    # 2D space of its own (under the crop's 32x32 pinhole the viewer would show only its corner)
+    first = cv2.imdecode(np.frombuffer(bytes(saliency[0][0]), np.uint8), cv2.IMREAD_COLOR)
+    assert first.shape[1] == 256 and first.shape[0] > 256
+    assert not any(e.startswith("/world/camera/image/") for e in rrd_entities(path))
     assert rerun_view.default_image_every(35_000) == 35 and rerun_view.default_image_every(200) == 1
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from atloc.errors import AtLocError
 from atloc.evaluate import read_predictions_csv
+from atloc.runs import open_run
 from views import frames as fr
 from views.trajectory import (ErrorScale, nice_ceiling, open_dataset_view, open_run_view, predicted_sequences,
                               strided_rows)
@@ -41,7 +42,17 @@ def test_run_view_holds_truth_prediction_and_errors_of_the_predictions_csv(views
     over, held = view.saliency(np.arange(n))
     np.testing.assert_array_equal(held, np.arange(n) % 2 == 0)
     images = view.images(np.array([0, 3]))
-    assert images.shape == (2, 32, 32, 3) and images.dtype == np.uint8 and over.shape == (held.sum(), 32, 32, 3)
+    assert images.shape == (2, 32, 32, 3) and images.dtype == np.uint8
+    # the saliency is drawn as the app and explain.saliency draw it: the same function, at the display size
+    from explain.cache import open_sequence
+    from explain.render import Display, saliency_panels
+    from explain.saliency import sequence_saliency
+
+    ref = open_sequence(open_run(views_runs["atloc"]), "LOOP1")
+    kept = np.arange(n)[held]
+    np.testing.assert_array_equal(over, saliency_panels(view.images(kept), sequence_saliency(ref, frames=kept),
+                                                        Display(), with_image=False))
+    assert over.shape[:3] == (held.sum(), over.shape[1], 256) and over.shape[1] > 256
     assert (view.intrinsics.width, view.intrinsics.height) == (32, 32)
 
 
