@@ -22,7 +22,7 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
@@ -164,7 +164,7 @@ def build_parser(prog: str = "python -m explain.attention") -> argparse.Argument
     parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
-    parser.add_argument("--frames", type=non_negative_int, nargs="+", default=None,
+    parser.add_argument("--frames", type=int, nargs="+", default=None,
                         help="frames whose matrices to save (default: 8 spread over each sequence)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/attention)")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached matrices")

@@ -34,7 +34,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # the Agg canvas, attached per figure: no pyplot
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run
@@ -379,7 +379,7 @@ def build_parser(prog: str = "python -m explain.feature_distance") -> argparse.A
     parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--seq", required=True, help="sequence folder or alias (LOOP1, PROBE_STATIC, PROBE_LIGHT, ...)")
     add_run_arguments(parser, many=True)
-    parser.add_argument("--start", type=non_negative_int, default=0, help="the frame (row in the sequence) to measure from")
+    parser.add_argument("--start", type=int, default=0, help="the frame (row in the sequence) to measure from")
     parser.add_argument("--feature", default="attended",
                         help=f"which feature: {', '.join(FEATURE_KINDS)} (attended: what the pose heads see)")
     parser.add_argument("--normalise", default="train", choices=NORMALISE_CHOICES,

@@ -16,8 +16,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, non_negative_int, positive_int,
-                           run_cli)
+from atloc.console import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    positive_int,
+    run_cli,
+)
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run, open_run
@@ -63,7 +68,7 @@ def build_parser(prog: str = "python -m explain.neighbours") -> argparse.Argumen
     parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
     add_run_arguments(parser)
     parser.add_argument("--seq", required=True, help="sequence or alias")
-    parser.add_argument("--frame", type=non_negative_int, required=True, help="frame (row in the sequence)")
+    parser.add_argument("--frame", type=int, required=True, help="frame (row in the sequence)")
     parser.add_argument("--k", type=positive_int, default=5, help="how many training frames")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
     add_progress_argument(parser)

@@ -403,7 +403,7 @@ def build_parser(prog: str = "python -m explain.saliency") -> argparse.ArgumentP
     parser.add_argument("--seq", default=None, help="sequence or alias (default: the test split's first)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
     parser.add_argument("--target", default="t_norm", help=f"one of {', '.join(TARGETS)}")
-    parser.add_argument("--frames", type=non_negative_int, nargs="+", default=None, help="frame rows (default: all)")
+    parser.add_argument("--frames", type=int, nargs="+", default=None, help="frame rows (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/saliency/...)")
     parser.add_argument("--batch-size", type=positive_int, default=32)
     parser.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="write the WebM video")

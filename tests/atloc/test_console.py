@@ -79,9 +79,9 @@ def test_atloc_explain_calls_main_with_the_module_parsers_values(monkeypatch, tm
 
 
 def test_atloc_explain_errors_are_one_line_with_its_own_name(capsys):
-    assert atloc_main(["explain", "neighbours", "--run", "r", "--seq", "L", "--frame", "-1"]) == 2
+    assert atloc_main(["explain", "neighbours", "--run", "r", "--seq", "L", "--frame", "3", "--k", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("atloc explain neighbours: error: argument --frame: -1 is below 0")
+    assert len(err) == 1 and err[0].startswith("atloc explain neighbours: error: argument --k: 0 is below 1")
     assert atloc_main(["explain", "nope"]) == 2
     assert "invalid choice: 'nope'" in capsys.readouterr().err
     assert atloc_main(["explain"]) == 2  # no analysis: the list, not a traceback

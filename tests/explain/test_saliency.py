@@ -11,6 +11,7 @@ import pytest
 import torch
 from torch import nn
 
+import explain.render as render
 import explain.saliency as sal
 from atloc.runs import open_run
 from explain.cache import open_sequence, sequence_dir
@@ -220,7 +221,7 @@ def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, caps
     assert len(list(folder.glob("frame_*.png"))) == 3 and (folder / "saliency.webm").stat().st_size > 0
     assert str(folder) in out
     png = cv2.imread(str(next(folder.glob("frame_*.png"))))
-    bar = sal.colorbar_image(sal.Display(), 256)
+    bar = render.colorbar_image(render.Display(), 256)
     assert png.shape[1] == 256 + 4 + 256 and png.shape[0] > 256 + bar.shape[0]  # [crop | map] at 256 px, bar, title
     meta = json.loads((folder / "saliency.json").read_text())
     assert meta["display"]["colormap"] == "inferno" and meta["frames"] == 12 and len(meta["pngs"]) == 3
