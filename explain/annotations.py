@@ -10,10 +10,9 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
-from atloc.data.image_store import resized_shape
+from atloc.data.image_store import resize_short_side, resized_shape
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.annotations import load_annotations
 from atloc.data.synth.light import add_flare
@@ -83,11 +82,8 @@ def crop_maps(maps: np.ndarray, resize: int, crop: int, clip: bool = True) -> np
     nh, nw = resized_shape(h, w, resize)
     top, left = crop_origin(nh, nw, crop, train=False)
     out = np.empty((n, crop, crop), np.float32)
-    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
     for i in range(n):
-        m = maps[i].astype(np.float32)
-        if (nh, nw) != (h, w):
-            m = cv2.resize(m, (nw, nh), interpolation=interp)
+        m = resize_short_side(maps[i].astype(np.float32), resize)  # as the images were stored
         out[i] = m[top:top + crop, left:left + crop]
     return np.clip(out, 0.0, 1.0) if clip else out
 

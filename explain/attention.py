@@ -27,8 +27,9 @@ from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
 from atloc.runs import Run, open_run
-from explain.cache import (SequenceRef, cache_key, cached, check_frames, frame_batches, open_sequence,
-                           sequence_dir, sequence_features, split_sequences)
+from explain.cache import (SequenceRef, cached, check_frames, frame_batches, open_sequence, sequence_dir,
+                           sequence_features, split_sequences)
+from explain.cache_key import cache_key
 
 SUMMARY_COLUMNS = ("row_entropy", "row_max", "branch_ratio")
 

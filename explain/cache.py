@@ -40,7 +40,7 @@ from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
 from atloc.runs import Run, open_run
-from explain.cache_key import PRECISION, cache_key  # noqa: F401 (explain.cache.cache_key: the readers' name)
+from explain.cache_key import cache_key
 
 log = logging.getLogger(__name__)
 

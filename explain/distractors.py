@@ -86,8 +86,7 @@ def distractor_share(maps: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, n
 
 def share_ratio(share: np.ndarray, area: np.ndarray, min_area: float = MIN_AREA) -> np.ndarray:
     """share / area per frame (the uniform null), NaN where distractors cover less than ``min_area``. (N,) -> (N,)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(area >= min_area, share / area, np.nan)
+    return frame_ratio(share, area, area, min_area)
 
 
 def frame_ratio(share: np.ndarray, null: np.ndarray, area: np.ndarray, min_area: float = MIN_AREA) -> np.ndarray:

@@ -17,7 +17,8 @@ import numpy as np
 
 from atloc.errors import AtLocError
 from atloc.runs import Run
-from explain.cache import FEATURE_KINDS, SequenceRef, cache_key, sequence_features, split_sequences
+from explain.cache import FEATURE_KINDS, SequenceRef, sequence_features, split_sequences
+from explain.cache_key import cache_key
 
 SPLITS = ("test", "train")
 

@@ -57,7 +57,6 @@ from atloc.fileio import atomic_path
 from atloc.runs import open_run
 from explain.cache import (
     SequenceRef,
-    cache_key,
     check_frames,
     frame_batches,
     open_sequence,
@@ -66,6 +65,7 @@ from explain.cache import (
     split_sequences,
     write_cached,
 )
+from explain.cache_key import cache_key
 from explain.render import Display, saliency_panels, write_video
 
 log = logging.getLogger(__name__)

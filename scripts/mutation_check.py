@@ -88,7 +88,7 @@ MUTATIONS = {
     # issue 22: the distractor share's location-matched nulls, the block bootstrap, robustness on the crop
     "null-permutation-own-mask": ("explain/distractors.py", "under_others = np.where(other_area > 0, (far * c).sum(axis=1) / other_area, np.nan)", "under_others = np.where(area > 0, np.diag(c) / area, np.nan)", "tests/explain/test_distractor_nulls.py -k definitions"),
     "bootstrap-single-frames": ("explain/distractors.py", "    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n]", "    index = rng.integers(0, n, size=(resamples, n))", "tests/explain/test_distractor_nulls.py -k contiguous"),
-    "crop-masks-linear": ("explain/annotations.py", "    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
+    "crop-masks-linear": ("atloc/data/image_store.py", "    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
     "robustness-render-fraction": ("explain/robustness.py", 'out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}', 'out = {"distractor_fraction": notes.values["distractor_fraction"].astype(np.float64)}', "tests/explain/test_robustness.py -k crops"),
     # the viewers
     "north-east-not-swapped": ("views/frames.py", "NEA_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])", "NEA_TO_ENU = np.eye(3)", "tests/views/test_frames.py tests/views/test_rerun_view.py -k paths_and_series"),

@@ -443,3 +443,14 @@ def loop_poses(n: int = 40, radius: float = 10.0, phase: float = 0.0) -> tuple[n
     t = np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(n)], axis=1)
     q = matrix_to_quat(euler_zyx_to_matrix(np.zeros(n), np.zeros(n), a + np.pi / 2))
     return t, q
+
+
+def count_calls(monkeypatch, calls: dict[str, int], key: str, owner, name: str) -> None:
+    """Replace ``owner.name`` by a wrapper that counts its calls in ``calls[key]`` (and still calls it)."""
+    real = getattr(owner, name)
+
+    def counted(*args, **kwargs):
+        calls[key] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(owner, name, counted)

@@ -13,8 +13,8 @@ dataset therefore gets a new key and is never served stale, even one
 rewritten in place with the old names, sizes and modification times (``cp``
 then ``os.utime``, as re-processing a dataset may): the rewrite sets the
 status-change time, which no call can set back, or makes a new inode.
-Reading the files' bytes instead would cost about 1 ms per 1280x960 PNG
-(seconds per sequence) where a ``stat`` costs microseconds.
+A ``stat`` rather than a hash of the bytes, which would cost a thousandfold
+more per frame each time a key is made (docs/benchmarks.md).
 
 Files are written to a temporary name and renamed, so an interrupted build
 leaves no half-written store behind (and the next build removes a killed

@@ -24,7 +24,7 @@ import explain.saliency as sal
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.runs import open_run
 from atloc.runs.config import DataConfig
-from tests.helpers import link_copy
+from tests.helpers import count_calls, link_copy
 
 SEQ = "LOOP1"
 
@@ -45,18 +45,8 @@ def data(tiny_street, tmp_path) -> Path:
 def counting(monkeypatch) -> dict[str, int]:
     """How many times the forward pass and the saliency maps were computed."""
     calls = {"features": 0, "saliency": 0}
-    features, maps = cache.compute_features, sal.compute_sequence_saliency
-
-    def count_features(*a, **k):
-        calls["features"] += 1
-        return features(*a, **k)
-
-    def count_maps(*a, **k):
-        calls["saliency"] += 1
-        return maps(*a, **k)
-
-    monkeypatch.setattr(cache, "compute_features", count_features)
-    monkeypatch.setattr(sal, "compute_sequence_saliency", count_maps)
+    count_calls(monkeypatch, calls, "features", cache, "compute_features")
+    count_calls(monkeypatch, calls, "saliency", sal, "compute_sequence_saliency")
     return calls
 
 
@@ -193,7 +183,7 @@ def test_the_readers_key_is_the_writers(atloc_run, method):
                              sal.saliency_key(reader, method, "x"), arrays=False) == {}
     assert cache.read_cached(cache.sequence_dir(reader) / "features.npz", cache.features_key(reader),
                              arrays=False) == {}
-    assert cache.features_key(reader) == cache.cache_key(reader, kind="features")
+    assert cache.features_key(reader) == ck.cache_key(reader, kind="features")
 
 
 # ---------------------------------------------------------------- each field of the key
@@ -286,17 +276,17 @@ def test_every_field_of_the_key_is_tested():
 def test_each_field_of_the_key_follows_what_it_stands_for(atloc_run, data, tmp_path, monkeypatch,
                                                           fresh_code_version, field):
     ref = cache.open_sequence(open_run(atloc_run, root=data), SEQ)
-    base = cache.cache_key(ref, kind="features")
+    base = ck.cache_key(ref, kind="features")
     assert set(base) == set(FIELD_CHANGES)
-    changed = cache.cache_key(FIELD_CHANGES[field](ref, data, tmp_path, monkeypatch), kind="features")
+    changed = ck.cache_key(FIELD_CHANGES[field](ref, data, tmp_path, monkeypatch), kind="features")
     assert changed[field] != base[field]
     assert changed != base
 
 
 def test_kind_and_options_are_in_the_key(atloc_run):
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
-    keys = [cache.cache_key(ref, kind="features"), cache.cache_key(ref, kind="attention", rows=[0]),
-            cache.cache_key(ref, kind="attention", rows=[1]), sal.saliency_key(ref, "gradxinput", "x"),
+    keys = [ck.cache_key(ref, kind="features"), ck.cache_key(ref, kind="attention", rows=[0]),
+            ck.cache_key(ref, kind="attention", rows=[1]), sal.saliency_key(ref, "gradxinput", "x"),
             sal.saliency_key(ref, "gradxinput", "y"), sal.saliency_key(ref, "saliency", "x"),
             sal.saliency_key(ref, "smoothgrad", "x"),
             sal.saliency_key(ref, "smoothgrad", "x", sal.MethodOptions(smoothgrad_samples=3))]
@@ -318,8 +308,8 @@ def test_each_data_field_in_the_key_changes_it(atloc_run, tmp_path, name):
     other = {"dataset": "7scenes", "root": tmp_path, "scene": "elsewhere", "ins_rows": "good",
              "camera_models": camera_models(tmp_path), "resize": 40, "crop_size": 40}
     assert set(other) == set(ck.data_options(ref.run.config.data))  # a new field needs a value here
-    base = cache.cache_key(ref, kind="features")
-    changed = cache.cache_key(with_data(ref, **{name: other[name]}), kind="features")
+    base = ck.cache_key(ref, kind="features")
+    changed = ck.cache_key(with_data(ref, **{name: other[name]}), kind="features")
     assert changed["data"][name] != base["data"][name]
     if name == "camera_models":  # the undistortion table is part of the images' identity
         assert changed["images"] != base["images"]
@@ -335,17 +325,17 @@ def test_only_fields_that_cannot_change_the_frames_are_left_out():
 
 def test_reader_part_holds_the_coverage_policy_and_ground_truth_rows(atloc_run):
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
-    assert cache.cache_key(ref)["reader"] == {"max_gap_s": 5.0, "max_extrapolation_s": 1.0, "ins_rows": "all"}
+    assert ck.cache_key(ref)["reader"] == {"max_gap_s": 5.0, "max_extrapolation_s": 1.0, "ins_rows": "all"}
 
 
 def test_an_opened_sequence_keys_the_images_it_reads(atloc_run, data):
     """A ref whose images are opened keys what it reads; a fresh ref sees the rewritten files."""
     ref = cache.open_sequence(open_run(atloc_run, root=data), SEQ)
-    before = cache.cache_key(ref)["images"]
+    before = ck.cache_key(ref)["images"]
     assert ref.dataset.store.key == before
     rewrite_in_place(data)
-    assert cache.cache_key(ref)["images"] == before
-    assert cache.cache_key(cache.open_sequence(open_run(atloc_run, root=data), SEQ))["images"] != before
+    assert ck.cache_key(ref)["images"] == before
+    assert ck.cache_key(cache.open_sequence(open_run(atloc_run, root=data), SEQ))["images"] != before
 
 
 # ---------------------------------------------------------------- the code version
@@ -386,6 +376,6 @@ def test_code_version_changes_when_a_computing_module_changes(atloc_run, tmp_pat
     ck.code_version.cache_clear()
     after = ck.code_version("features")
     assert after != before
-    assert cache.cache_key(cache.open_sequence(run, SEQ), kind="features")["code"] == after
+    assert ck.cache_key(cache.open_sequence(run, SEQ), kind="features")["code"] == after
     cache.sequence_features(run, SEQ)
     assert counting["features"] == 2  # computed again by the changed code

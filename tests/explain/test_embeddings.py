@@ -16,7 +16,7 @@ from atloc.runs import open_run
 from explain import embeddings as emb
 from explain.features import split_features
 
-from tests.helpers import link_copy, loop_poses
+from tests.helpers import count_calls, link_copy, loop_poses
 
 # ---------------------------------------------------------------- pure functions, known answers
 
@@ -95,19 +95,14 @@ def runs(trained_run, trained_basic_run, tmp_path_factory):
 def counting(monkeypatch):
     """Counts of t-SNE fits and metric computations made through explain.embeddings."""
     calls = {"tsne": 0, "metrics": 0}
-    real_tsne, real_retrieval = emb.TSNE, emb.retrieval_errors
 
-    class CountingTSNE(real_tsne):
+    class CountingTSNE(emb.TSNE):
         def fit_transform(self, *args, **kwargs):
             calls["tsne"] += 1
             return super().fit_transform(*args, **kwargs)
 
-    def counting_retrieval(*args, **kwargs):
-        calls["metrics"] += 1
-        return real_retrieval(*args, **kwargs)
-
     monkeypatch.setattr(emb, "TSNE", CountingTSNE)
-    monkeypatch.setattr(emb, "retrieval_errors", counting_retrieval)
+    count_calls(monkeypatch, calls, "metrics", emb, "retrieval_errors")
     return calls
 
 

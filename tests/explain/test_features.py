@@ -7,7 +7,8 @@ import pytest
 
 from atloc.errors import AtLocError
 from atloc.runs import open_run
-from explain.cache import cache_key, sequence_features, split_sequences
+from explain.cache import sequence_features, split_sequences
+from explain.cache_key import cache_key
 from explain.features import check_feature, check_split, split_features
 
 
