@@ -18,10 +18,10 @@ the key of a result over one sequence, holds:
   ``annotations``, a digest of the sequence's ``atloc_annotations.npz`` (None
   without one);
 - ``data``: every field of the run's ``DataConfig`` that can change what the
-  frames are (all but ``DATA_NOT_IN_KEY``: dataset, root, scene, ``ins_rows``,
+  frames are (all but ``DATA_NOT_IN_KEY``: dataset, root, scene, ``ground_truth``,
   ``camera_models``, resize, crop), and ``reader``: every option of the
   dataset's reader with its defaults (``atloc.runs.data.reader_settings``:
-  RobotCar's coverage policy and ground-truth rows, 7-Scenes' focal length);
+  RobotCar's coverage policy and ground truth, 7-Scenes' focal length);
 - ``precision``, ``kind`` and the computation's own options (method, target,
   method options, rows, ...).
 

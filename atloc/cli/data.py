@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import typing
 from pathlib import Path
 from typing import Any
 
+from atloc.cli.dataclass_args import add_retired_flag
 from atloc.data.aliases import SPLITS
 from atloc.data.index import DATASET_KINDS
+from atloc.runs.config import DataConfig
+
+#: What ``--ins-rows`` (before the ground truths had names) became.
+INS_ROWS_HINT = "use --ground-truth sdk (was all), sdk-good (was good) or release"
+#: The RobotCar ground truths, as the run config types them (``atloc.data.robotcar.GROUND_TRUTHS``).
+GROUND_TRUTH_CHOICES: tuple[str, ...] = typing.get_args(typing.get_type_hints(DataConfig)["ground_truth"])
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,13 +38,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="train", choices=SPLITS)
     p.add_argument("--seq", dest="sequences", nargs="+", metavar="NAME",
                    help="sequence folders or aliases (LOOP1, seq-03) to read instead of the split")
-    p.add_argument("--ins-rows", choices=("all", "good"), default=None,
-                   help="RobotCar: ground truth from every INS row (default, the SDK's protocol) or only "
-                        "INS_SOLUTION_GOOD rows")
+    p.add_argument("--ground-truth", choices=GROUND_TRUTH_CHOICES, default=None,
+                   help="RobotCar: sdk (default: every INS row, the SDK's interpolation), sdk-good "
+                        "(INS_SOLUTION_GOOD rows only) or release (what the AtLoc release computed)")
+    add_retired_flag(p, "--ins-rows", INS_ROWS_HINT)
     p.add_argument("--max-gap", type=float, metavar="S",
-                   help="RobotCar: drop frames in gaps between the INS rows used longer than S seconds (default 5)")
+                   help="RobotCar, sdk and sdk-good: drop frames in gaps between the INS rows used longer than "
+                        "S seconds (default 5)")
     p.add_argument("--max-extrapolation", type=float, metavar="S",
-                   help="RobotCar: extrapolate at most S seconds beyond the INS rows used (default 1)")
+                   help="RobotCar, sdk and sdk-good: extrapolate at most S seconds beyond the INS rows used "
+                        "(default 1)")
     p.add_argument("--focal", type=float, help="7-Scenes: focal length in pixels at 640x480 (default 525)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_inspect)
@@ -46,13 +57,17 @@ def _inspect(args: argparse.Namespace) -> int:
     from atloc.data.stats import main
     from atloc.errors import AtLocError
 
-    if args.dataset != "robotcar" and (args.max_gap is not None or args.max_extrapolation is not None
-                                       or args.ins_rows is not None):
-        raise AtLocError("--ins-rows, --max-gap and --max-extrapolation apply to --dataset robotcar only")
+    coverage = [f for f, v in (("--max-gap", args.max_gap), ("--max-extrapolation", args.max_extrapolation))
+                if v is not None]
+    if args.dataset != "robotcar" and (coverage or args.ground_truth is not None):
+        raise AtLocError("--ground-truth, --max-gap and --max-extrapolation apply to --dataset robotcar only")
+    if args.ground_truth == "release" and coverage:
+        raise AtLocError(f"{' and '.join(coverage)}: the release ground truth has no coverage policy (it holds the "
+                         f"last GOOD row and drops no frame); use --ground-truth sdk or sdk-good")
     if args.dataset != "7scenes" and args.focal is not None:
         raise AtLocError("--focal applies to --dataset 7scenes only")
     given = {"max_gap_s": args.max_gap, "max_extrapolation_s": args.max_extrapolation, "focal": args.focal,
-             "ins_rows": args.ins_rows}
+             "ground_truth": args.ground_truth}
     options: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     summary = main(args.dataset, args.root, args.scene, args.split, args.sequences, **options)
     print(json.dumps(summary) if args.json else format_summary(summary))

@@ -66,6 +66,22 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, path: tu
         group.add_argument(_flag(f.name), help=help_, **kwargs)
 
 
+class _RetiredFlag(argparse.Action):
+    """A flag that was renamed: giving it is a one-line usage error that names the flag now."""
+
+    def __init__(self, option_strings, dest, hint: str = "", **kwargs):
+        super().__init__(option_strings, dest, nargs="?", help=argparse.SUPPRESS, **kwargs)
+        self.hint = hint
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is gone: {self.hint}")
+
+
+def add_retired_flag(parser: argparse.ArgumentParser, flag: str, hint: str) -> None:
+    """Refuse ``flag`` (hidden from --help) with ``hint``, saying what replaced it."""
+    parser.add_argument(flag, action=_RetiredFlag, hint=hint, dest=argparse.SUPPRESS, default=argparse.SUPPRESS)
+
+
 def dataclass_from_args(cls: type, args: argparse.Namespace, base: Any = None) -> Any:
     """Build ``cls`` from the flags given on the command line over ``base`` (default: ``cls()``)."""
     obj = base if base is not None else cls()

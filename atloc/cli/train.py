@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
+from atloc.cli.dataclass_args import add_dataclass_arguments, add_retired_flag, dataclass_from_args
 from atloc.runs.config import TrainConfig
 
 
@@ -29,4 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "trains on the embedded street scene (generated into data/embedded if absent). Run on "
                     "several processes with: torchrun --nproc_per_node N -m atloc train ...")
     add_dataclass_arguments(p, TrainConfig)
+    from atloc.cli.data import INS_ROWS_HINT
+
+    add_retired_flag(p, "--ins-rows", INS_ROWS_HINT)
     p.set_defaults(func=run)

@@ -62,7 +62,7 @@ def open_index(
     """Read one split of one scene with the reader for ``kind`` (``7scenes`` or ``robotcar``).
 
     ``options`` go to the reader: ``focal`` for 7-Scenes; ``max_gap_s``,
-    ``max_extrapolation_s``, ``ins_rows`` for RobotCar.
+    ``max_extrapolation_s``, ``ground_truth`` for RobotCar.
     """
     if kind not in DATASET_KINDS:
         raise DatasetError(f"unknown dataset kind {kind!r}; valid kinds: {', '.join(DATASET_KINDS)}")

@@ -13,20 +13,22 @@ scenes ``loop`` and ``full``. Generated datasets (``atloc synth street``) are
 written in the same format and load through this very reader; their
 ``atloc_dataset.json`` declares intrinsics and aliases (LOOP1, ...).
 
-Ground truth (docs/design.md §4). Image ``i`` gets the INS pose interpolated at its
-own timestamp (no one-frame lag, docs/design.md §9). Position ``(northing, easting,
-altitude)`` is interpolated linearly, rotation ``R = Rz(yaw) Ry(pitch)
-Rx(roll)`` by slerp. The pose is body-to-world: the INS pose is the camera
-pose, as in the papers. Which rows (``ins_rows``):
+Ground truth (``ground_truth``, docs/data.md; ``GROUND_TRUTHS``). Image ``i`` gets a pose at its own
+timestamp (no one-frame lag, docs/design.md §9); the pose is body-to-world, rotation ``R = Rz(yaw) Ry(pitch)
+Rx(roll)``, position ``(northing, easting, altitude)`` in absolute UTM: the INS pose is the camera pose, as in
+the papers.
 
-- ``"all"`` (default, the official protocol): **every** row of ``ins.csv``,
+- ``"sdk"`` (default, the official protocol): **every** row of ``ins.csv``,
   whatever its ``ins_status``, as the dataset SDK's ``interpolate_ins_poses``
-  (which the original release calls) does. The papers' LOOP and FULL test
-  sets are over all images. A row used must hold finite numbers.
-- ``"good"``: only ``INS_SOLUTION_GOOD`` rows; images in the stretches
-  between them are interpolated across short gaps and dropped in long ones.
+  reads them; position interpolated linearly, rotation by slerp. The papers'
+  LOOP and FULL test sets are over all images. A row used must hold finite numbers.
+- ``"sdk-good"``: the same over ``INS_SOLUTION_GOOD`` rows only; images in the
+  stretches between them are interpolated across short gaps and dropped in long ones.
+- ``"release"``: what the AtLoc release computed (``release_ins_poses``): the
+  pose of the last GOOD row at or before the image (a zero-order hold), nothing
+  dropped, no coverage policy.
 
-Coverage policy (what happens to images the rows used do not bracket):
+Coverage policy of ``sdk`` and ``sdk-good`` (what happens to images the rows used do not bracket):
 
 - **Gaps.** An image inside a gap between consecutive rows used longer than
   ``max_gap_s`` (default 5 s) is dropped; shorter gaps are interpolated
@@ -42,7 +44,8 @@ Coverage policy (what happens to images the rows used do not bracket):
 - An image exactly at a row's timestamp gets that row's pose.
 
 Dropped frames are counted in ``Sequence.dropped`` and reported by one
-warning per sequence. Nothing wraps around or shifts by an index.
+warning per sequence. Nothing wraps around or shifts by an index, except
+where ``release`` reproduces the release's own wrap (``release_ins_poses``).
 """
 
 from __future__ import annotations
@@ -69,8 +72,12 @@ from atloc.data.rigid import euler_zyx_to_matrix, make_pose
 log = logging.getLogger(__name__)
 
 INS_GOOD = "INS_SOLUTION_GOOD"
-#: Which INS rows give the ground truth: every row (the SDK's protocol) or only GOOD ones.
+#: Which INS rows ``read_ins`` keeps: every row or only GOOD ones.
 INS_ROWS: tuple[str, ...] = ("all", "good")
+#: The ground truths (module docstring): the SDK's interpolation over every row or over GOOD rows, or the release's.
+GROUND_TRUTHS: tuple[str, ...] = ("sdk", "sdk-good", "release")
+#: The INS rows each ground truth reads.
+ROWS_OF: dict[str, str] = {"sdk": "all", "sdk-good": "good", "release": "good"}
 #: Columns of ins.csv the reader uses; the others of the published header are ignored.
 INS_COLUMNS: tuple[str, ...] = (
     "timestamp", "ins_status", "northing", "easting", "altitude",
@@ -201,7 +208,8 @@ def read_ins(path: Path, rows: str = "all") -> InsLog:
     line_no = np.flatnonzero(used).astype(np.int64) + 2
     finite = np.isfinite(values).all(axis=1)
     if not finite.all():
-        what = "a GOOD row" if rows == "good" else "a row (every row is used; --ins-rows good uses GOOD rows only)"
+        what = "a GOOD row" if rows == "good" else \
+            "a row (ground truth sdk uses every row; --ground-truth sdk-good or release use GOOD rows only)"
         raise DatasetError(f"NaN or inf in {what}", path, int(line_no[np.argmin(finite)]))
     north, east, alt, vn, ve, vd, roll, pitch, yaw = np.ascontiguousarray(values.T)
     return InsLog(
@@ -280,7 +288,67 @@ def interpolate_ins(
     return make_pose(rot, pos), keep
 
 
+def release_ins_poses(ins: InsLog, timestamps: np.ndarray) -> np.ndarray:
+    """The poses the AtLoc release computed at ``timestamps`` from the GOOD rows of ``ins`` (docs/data.md).
+
+    The release calls ``interpolate_ins_poses`` of the samarth-robo fork of the
+    SDK under Python 2.7, where ``/`` on int64 arrays is floor division and
+    ``x / 0`` is 0. With ``upper`` the first row after ``t`` (bisect) and
+    ``lower = upper - 1``, the fraction ``(t - t_lower) / (t_upper - t_lower)``
+    is then a whole number:
+
+    - inside the log it is 0: the last row at or before ``t`` (a zero-order hold);
+    - past the last row ``upper`` is clamped to it, ``0 / 0 = 0``: the last row;
+    - before the first row ``lower = -1`` indexes the last row *read* (the
+      fork stops at the first GOOD row at or after the latest timestamp), and
+      the fraction is ``floor((t_last - t) / (t_last - t_first))``: 1 (the
+      first row) unless ``t`` lies more than the log's span before it, when
+      the pose is extrapolated along the line and arc as the fork's formulas do.
+
+    Args:
+        ins: the GOOD rows of an INS log (``read_ins(path, "good")``).
+        timestamps: (M,) int64 microseconds.
+
+    Returns:
+        (M, 4, 4) float64 body-to-world poses, absolute UTM (the version of the
+        fork the release pins reports them so: docs/data.md).
+    """
+    t = np.asarray(timestamps, dtype=np.int64)
+    read = int(np.searchsorted(ins.timestamps, t.max(), side="left")) + 1  # the rows the fork reads
+    rows = ins.timestamps[:read]
+    upper = np.minimum(np.searchsorted(rows, t, side="right"), len(rows) - 1)
+    lower = np.searchsorted(rows, t, side="right") - 1  # -1 before the first row: Python's last element
+    lower_ts = rows[lower]
+    span = rows[upper] - lower_ts
+    fraction = np.where(span == 0, 0, (t - lower_ts) // np.where(span == 0, 1, span))  # floor, x / 0 = 0
+    lo, up = lower % len(rows), upper
+    f = fraction.astype(np.float64)[:, None]
+    pos = (1 - f) * ins.positions[lo] + f * ins.positions[up]
+    rot = ins.rotations[lo].copy()
+    rot[fraction == 1] = ins.rotations[up[fraction == 1]]
+    far = (fraction != 0) & (fraction != 1)
+    if far.any():  # slerp beyond its ends: along the shorter arc from the lower row, ``fraction`` times over
+        r_lo = Rotation.from_matrix(ins.rotations[lo[far]])
+        step = (r_lo.inv() * Rotation.from_matrix(ins.rotations[up[far]])).as_rotvec()
+        rot[far] = (r_lo * Rotation.from_rotvec(step * f[far])).as_matrix()
+    return make_pose(rot, pos)
+
+
 # ---------------------------------------------------------------- index
+
+
+def check_ground_truth(ground_truth: str, max_gap_s: float = MAX_GAP_S,
+                       max_extrapolation_s: float = MAX_EXTRAPOLATION_S) -> None:
+    """DatasetError (one line) for an unknown ground truth, or a coverage option given with ``release``."""
+    if ground_truth not in GROUND_TRUTHS:
+        raise DatasetError(f"ground truth must be one of {', '.join(GROUND_TRUTHS)}, got {ground_truth!r}")
+    if ground_truth == "release":
+        given = [f"{name} {value:g}" for name, value, default in (
+            ("max_gap_s", max_gap_s, MAX_GAP_S), ("max_extrapolation_s", max_extrapolation_s, MAX_EXTRAPOLATION_S))
+            if value != default]
+        if given:
+            raise DatasetError(f"{', '.join(given)}: the release ground truth has no coverage policy (it holds "
+                               f"the last GOOD row and drops no frame); use sdk or sdk-good")
 
 
 def read_sequence(
@@ -288,25 +356,30 @@ def read_sequence(
     require_images: bool = True,
     max_gap_s: float = MAX_GAP_S,
     max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
-    ins_rows: str = "all",
+    ground_truth: str = "sdk",
 ) -> Sequence:
-    """One sequence folder: image timestamps with their interpolated INS poses."""
+    """One sequence folder: image timestamps with their ground-truth INS poses (module docstring)."""
+    check_ground_truth(ground_truth, max_gap_s, max_extrapolation_s)
     if not seq_dir.is_dir():
         raise DatasetError("sequence folder not found", seq_dir)
     stamps = read_timestamps(seq_dir / "stereo.timestamps")
-    ins = read_ins(seq_dir / "gps" / "ins.csv", ins_rows)
-    poses, keep = interpolate_ins(ins, stamps, max_gap_s, max_extrapolation_s)
+    ins = read_ins(seq_dir / "gps" / "ins.csv", ROWS_OF[ground_truth])
+    if ground_truth == "release":
+        poses, keep = release_ins_poses(ins, stamps), np.ones(len(stamps), dtype=bool)
+    else:
+        poses, keep = interpolate_ins(ins, stamps, max_gap_s, max_extrapolation_s)
     dropped = int((~keep).sum())
     if dropped == len(stamps):
         raise DatasetError(
             f"no image timestamp lies within the INS coverage ({ins.timestamps[0]}..{ins.timestamps[-1]}, "
-            f"{ins_rows} rows)",
+            f"ground truth {ground_truth})",
             seq_dir / "stereo.timestamps",
         )
     if dropped:
         log.warning(
-            "%s: %d of %d frames dropped (outside the INS coverage of %s rows: gap > %g s or more than %g s "
-            "beyond the rows)", seq_dir.name, dropped, len(stamps), ins_rows, max_gap_s, max_extrapolation_s,
+            "%s: %d of %d frames dropped (outside the INS coverage of ground truth %s: gap > %g s or more than "
+            "%g s beyond the rows)", seq_dir.name, dropped, len(stamps), ground_truth, max_gap_s,
+            max_extrapolation_s,
         )
     ids = stamps[keep]
     centre = seq_dir / "stereo" / "centre"
@@ -327,7 +400,7 @@ def read_robotcar(
     require_images: bool = True,
     max_gap_s: float = MAX_GAP_S,
     max_extrapolation_s: float = MAX_EXTRAPOLATION_S,
-    ins_rows: str = "all",
+    ground_truth: str = "sdk",
 ) -> DatasetIndex:
     """Index of one split (or of the named ``sequences``) of a RobotCar scene.
 
@@ -337,20 +410,23 @@ def read_robotcar(
         split: ``train`` or ``test``.
         sequences: folder names or aliases (LOOP1, ...) to read instead of the split.
         require_images: check that every kept frame's PNG exists.
-        max_gap_s, max_extrapolation_s: the coverage policy (module docstring).
-        ins_rows: ``"all"`` (every INS row, the SDK's protocol) or ``"good"`` (INS_SOLUTION_GOOD rows only).
+        max_gap_s, max_extrapolation_s: the coverage policy of ``sdk`` and ``sdk-good`` (module docstring);
+            ``release`` has none, and refuses other values than the defaults.
+        ground_truth: ``"sdk"`` (every INS row, the SDK's protocol), ``"sdk-good"`` (INS_SOLUTION_GOOD rows
+            only) or ``"release"`` (what the AtLoc release computed), module docstring.
 
     Returns:
         A ``DatasetIndex`` whose frame ids are the image timestamps (int64 us).
     """
     root = Path(root)
+    check_ground_truth(ground_truth, max_gap_s, max_extrapolation_s)
     scene_dir, meta = open_scene(root, scene, split, "robotcar")
     declared = dict(meta.aliases) if meta else {}
     paper = PAPER_SPLITS[scene][split] if scene in PAPER_SPLITS else None
     wanted = wanted_sequences(sequences, scene_dir / SPLIT_FILES[split], read_split, paper,
                               f"{scene!r} has no paper split")
     folders = resolve_sequences([w[0] for w in wanted], declared)
-    seqs = [read_sequence(d, require_images, max_gap_s, max_extrapolation_s, ins_rows)
+    seqs = [read_sequence(d, require_images, max_gap_s, max_extrapolation_s, ground_truth)
             for d in sequence_dirs(scene_dir, wanted, folders,
                                    named_missing="split names sequence {shown}, which does not exist in {scene_dir}",
                                    missing="sequence {shown} not found")]
@@ -366,6 +442,14 @@ def load_image(path: Path) -> np.ndarray:
 
     16-bit PNGs are demosaiced at 16 bits, then scaled to 8 (65535 -> 255).
     """
+    rgb = demosaic_gbrg(read_bayer(path))
+    if rgb.dtype == np.uint16:
+        rgb = np.round(rgb / 257.0).astype(np.uint8)
+    return rgb
+
+
+def read_bayer(path: Path) -> np.ndarray:
+    """A centre-camera PNG's raw mosaic, (H, W) uint8 or uint16; DatasetError naming the file otherwise."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError("image file not found", path)
@@ -376,10 +460,7 @@ def load_image(path: Path) -> np.ndarray:
         raise DatasetError(f"expected a single-channel Bayer image, got shape {raw.shape}", path)
     if raw.dtype not in (np.uint8, np.uint16):
         raise DatasetError(f"unsupported pixel type {raw.dtype}", path)
-    rgb = demosaic_gbrg(raw)
-    if rgb.dtype == np.uint16:
-        rgb = np.round(rgb / 257.0).astype(np.uint8)
-    return rgb
+    return raw
 
 
 class RobotCarImageLoader:

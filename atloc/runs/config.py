@@ -7,7 +7,9 @@ The demo sets its own values (``atloc.demo``).
 ``validate()`` checks every value before anything is written, so a bad flag
 is one line naming it. ``schema`` says which version of this file a run
 wrote: runs from before schema 2 validated on the test split and recorded
-the data root as typed (possibly relative).
+the data root as typed (possibly relative); before schema 3 the RobotCar
+ground truth was ``ins_rows`` (``all``, ``good``), read now as
+``ground_truth`` ``sdk``, ``sdk-good`` (``RENAMED``).
 """
 
 from __future__ import annotations
@@ -23,7 +25,11 @@ from atloc.errors import AtLocError
 from atloc.fileio import write_json_atomic
 
 #: The config.json schema written now (see the module docstring).
-SCHEMA = 2
+SCHEMA = 3
+#: Keys older config.json files wrote, by dataclass: old key -> (the key now, old value -> value now).
+RENAMED: dict[str, dict[str, tuple[str, dict]]] = {
+    "DataConfig": {"ins_rows": ("ground_truth", {"all": "sdk", "good": "sdk-good"})},
+}
 #: The smallest image side ResNet34 accepts (five stride-2 stages).
 MIN_IMAGE_SIDE = 32
 
@@ -40,9 +46,10 @@ class DataConfig:
     val_fraction: float = field(default=0.1, metadata={
         "help": "without --val-seqs: share of each training sequence held out for validation, in blocks of "
                 "20 frames spread along it; 0: no validation (no best.pt)"})
-    ins_rows: Literal["all", "good"] = field(default="all", metadata={
-        "help": "RobotCar ground truth from every INS row (the SDK's interpolate_ins_poses) or only "
-                "INS_SOLUTION_GOOD rows, frames in gaps over 5 s dropped"})
+    ground_truth: Literal["sdk", "sdk-good", "release"] = field(default="sdk", metadata={
+        "help": "RobotCar ground truth: sdk (every INS row, position and slerp at each image, as the SDK's "
+                "interpolate_ins_poses), sdk-good (INS_SOLUTION_GOOD rows only, frames in gaps over 5 s dropped) "
+                "or release (what the AtLoc release computed: the last GOOD row at or before each image)"})
     camera_models: Optional[Path] = field(default=None, metadata={
         "help": "RobotCar: the dataset SDK's models/ folder; images are undistorted with its look-up table"})
     resize: int = field(default=256, metadata={"help": "short side of the stored images, pixels"})
@@ -129,6 +136,8 @@ class TrainConfig:
                "in [0, 0.5]")
         if d.camera_models is not None and d.dataset not in (None, "robotcar"):
             raise AtLocError("--camera-models applies to --dataset robotcar only")
+        if d.ground_truth != "sdk" and d.dataset not in (None, "robotcar"):
+            raise AtLocError(f"--ground-truth {d.ground_truth}: applies to --dataset robotcar only")
         from atloc.data.transforms import ColorJitter
 
         ColorJitter(d.jitter_brightness, d.jitter_contrast, d.jitter_saturation, d.jitter_hue)  # range checks
@@ -189,9 +198,28 @@ def _value_problem(value, hint) -> str | None:
     return None
 
 
+def _renamed(cls, d: dict) -> dict:
+    """``d`` with the keys an older schema wrote under their names now (``RENAMED``)."""
+    renames = RENAMED.get(cls.__name__, {})
+    if not renames.keys() & d.keys():
+        return d
+    d = dict(d)
+    for old, (new, values) in renames.items():
+        if old not in d:
+            continue
+        if new in d:
+            raise ValueError(f"both {old} (before schema 3) and {new}")
+        value = d.pop(old)
+        if value not in values:
+            raise ValueError(f"{old} {value!r}: must be one of {', '.join(values)}")
+        d[new] = values[value]
+    return d
+
+
 def _from_dict(cls, d: dict):
     if not isinstance(d, dict):
         raise TypeError(f"{cls.__name__} is {type(d).__name__}, not an object")
+    d = _renamed(cls, d)
     known = {f.name: f for f in fields(cls)}
     unknown = set(d) - set(known)
     if unknown:

@@ -72,8 +72,8 @@ def resolve_dataset(data: DataConfig, generate: bool = True) -> tuple[str, Path,
 
 
 def reader_options(data: DataConfig, kind: str) -> dict:
-    """Reader keyword arguments the config sets (``ins_rows`` for RobotCar)."""
-    return {"ins_rows": data.ins_rows} if kind == "robotcar" else {}
+    """Reader keyword arguments the config sets (``ground_truth`` for RobotCar)."""
+    return {"ground_truth": data.ground_truth} if kind == "robotcar" else {}
 
 
 def reader_settings(data: DataConfig, kind: str) -> dict:

@@ -26,6 +26,8 @@ TRAIN_CASES = [
     (["--model", "posenet"], "'posenet'"),
     (["--val-seqs", "LOOP1"], "--val-seqs LOOP1"),  # a test sequence
     (["--batch-size", "200"], "--batch-size 200"),  # more than the training frames: no step would train
+    (["--ins-rows", "good"], "--ins-rows is gone: use --ground-truth"),
+    (["--ground-truth", "all"], "invalid choice: 'all'"),
 ]
 
 

@@ -119,7 +119,7 @@ def test_images_rewritten_in_place_are_computed_again(atloc_run, trained_run, da
 
 
 def mark_ins_rows_bad(root: Path) -> None:
-    """Half of LOOP1's INS rows not INS_SOLUTION_GOOD (positions kept): ``ins_rows good`` then gives other poses."""
+    """Half of LOOP1's INS rows not INS_SOLUTION_GOOD (positions kept): ``sdk-good`` then gives other poses."""
     path = sequence_folder(root) / "gps" / "ins.csv"
     lines = path.read_text().splitlines()
     for i in range(10, len(lines) - 10, 2):
@@ -137,22 +137,22 @@ def rewrite_annotations(root: Path) -> None:
     np.savez_compressed(path, **arrays)
 
 
-@pytest.mark.parametrize("change", ["crop", "resize", "ins_rows", "annotations"])
+@pytest.mark.parametrize("change", ["crop", "resize", "ground_truth", "annotations"])
 def test_a_changed_option_or_annotation_computes_the_forward_pass_again(atloc_run, data, counting, change):
-    mark_ins_rows_bad(data)  # changes nothing under the run's ins_rows "all"
+    mark_ins_rows_bad(data)  # changes nothing under the run's ground truth "sdk" (every row)
     old = cache.sequence_features(open_run(atloc_run, root=data), SEQ)
     assert counting["features"] == 1
     if change == "crop":
         edit_config(atloc_run, crop_size=40)
     elif change == "resize":
         edit_config(atloc_run, resize=40)
-    elif change == "ins_rows":
-        edit_config(atloc_run, ins_rows="good")
+    elif change == "ground_truth":
+        edit_config(atloc_run, ground_truth="sdk-good")
     else:
         rewrite_annotations(data)
     new = cache.sequence_features(open_run(atloc_run, root=data), SEQ)
     assert counting["features"] == 2  # the old entry was not read
-    if change == "ins_rows":
+    if change == "ground_truth":
         assert np.abs(new.t_true - old.t_true).max() > 1e-4
     elif change in ("crop", "resize"):
         assert not np.allclose(new.encoder, old.encoder, atol=1e-4)
@@ -305,7 +305,7 @@ def test_annotations_key_is_none_without_the_file_and_follows_its_content(atloc_
 @pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(DataConfig) if f.name not in ck.DATA_NOT_IN_KEY])
 def test_each_data_field_in_the_key_changes_it(atloc_run, tmp_path, name):
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
-    other = {"dataset": "7scenes", "root": tmp_path, "scene": "elsewhere", "ins_rows": "good",
+    other = {"dataset": "7scenes", "root": tmp_path, "scene": "elsewhere", "ground_truth": "sdk-good",
              "camera_models": camera_models(tmp_path), "resize": 40, "crop_size": 40}
     assert set(other) == set(ck.data_options(ref.run.config.data))  # a new field needs a value here
     base = ck.cache_key(ref, kind="features")
@@ -319,13 +319,13 @@ def test_each_data_field_in_the_key_changes_it(atloc_run, tmp_path, name):
 
 def test_only_fields_that_cannot_change_the_frames_are_left_out():
     assert set(ck.DATA_NOT_IN_KEY) <= {f.name for f in dataclasses.fields(DataConfig)}
-    assert set(ck.DATA_NOT_IN_KEY).isdisjoint({"dataset", "root", "scene", "ins_rows", "camera_models", "resize",
+    assert set(ck.DATA_NOT_IN_KEY).isdisjoint({"dataset", "root", "scene", "ground_truth", "camera_models", "resize",
                                                 "crop_size"})
 
 
-def test_reader_part_holds_the_coverage_policy_and_ground_truth_rows(atloc_run):
+def test_reader_part_holds_the_coverage_policy_and_ground_truth(atloc_run):
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
-    assert ck.cache_key(ref)["reader"] == {"max_gap_s": 5.0, "max_extrapolation_s": 1.0, "ins_rows": "all"}
+    assert ck.cache_key(ref)["reader"] == {"max_gap_s": 5.0, "max_extrapolation_s": 1.0, "ground_truth": "sdk"}
 
 
 def test_an_opened_sequence_keys_the_images_it_reads(atloc_run, data):

@@ -70,6 +70,25 @@ def test_cli_coverage_options(tmp_path, capsys):
     assert rc == 2 and len(err.strip().splitlines()) == 1
 
 
+def test_cli_ground_truth(tmp_path, capsys):
+    circle = Circle()
+    ins = make_ins(circle, np.arange(1.0, 3.0, 0.02))
+    write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5]), ins, images=False)
+    (tmp_path / "s" / "train_split.txt").write_text("a\n")
+    base = ("data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path), "--json")
+    # 1.5 s before the log: dropped by the SDK's coverage policy, held at the first row by the release's
+    assert json.loads(_cli(capsys, *base, "--ground-truth", "sdk-good")[1])["dropped"] == 1
+    assert json.loads(_cli(capsys, *base, "--ground-truth", "release")[1])["dropped"] == 0
+    for extra, named in ((("--ground-truth", "release", "--max-gap", "1"), "--max-gap: the release ground truth"),
+                         (("--ins-rows", "good"), "--ins-rows is gone: use --ground-truth sdk (was all), sdk-good"),
+                         (("--ground-truth", "good"), "invalid choice: 'good'")):
+        rc, out, err = _cli(capsys, *base, *extra)
+        assert rc == 2 and out == "" and err.count("\n") == 1 and named in err and "Traceback" not in err, err
+    rc, _, err = _cli(capsys, "data", "inspect", "--dataset", "7scenes", "--root", str(tmp_path),
+                      "--ground-truth", "sdk-good")
+    assert rc == 2 and "apply to --dataset robotcar only" in err
+
+
 def test_cli_error_is_one_line_without_traceback(tmp_path, capsys):
     rc, out, err = _cli(capsys, "data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path / "absent"))
     assert rc == 2 and out == ""
@@ -121,7 +140,7 @@ def test_inspect_real_loop_train(real_robotcar_root):
     assert s["frames"] == 6204 and s["dropped"] == 0
     assert 50 < s["t_std"][0] < 500 and 50 < s["t_std"][1] < 500 and s["t_std"][2] < 10
     assert 300 < s["extent_m"] < 700
-    strict = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0, ins_rows="good")
+    strict = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0, ground_truth="sdk-good")
     assert [q["dropped"] for q in strict["sequences"]] == [248, 100]
     # every row (the default) has no gap of a second: the limit drops nothing
     every = inspect_main("robotcar", real_robotcar_root, "loop", "train", max_gap_s=1.0)

@@ -38,7 +38,7 @@ def _interp_rows(df: pd.DataFrame, stamps: np.ndarray) -> np.ndarray:
 
 def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar):
     root, stamps = robotcar
-    idx = read_robotcar(root, "loop", "train", ins_rows="good")
+    idx = read_robotcar(root, "loop", "train", ground_truth="sdk-good")
     assert [s.name for s in idx.sequences] == [SEQ_A, SEQ_B]
     assert idx.intrinsics == DEFAULT_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
     circle = Circle()
@@ -174,11 +174,11 @@ def test_a_bad_stretch_is_followed_by_default_and_dropped_with_good_rows_only(tm
     offset = seq.poses[in_gap, :3, 3] - circle.position((stamps[in_gap] - T0) / 1e6)
     np.testing.assert_allclose(offset[5:-5], BAD_OFFSET_M, atol=0.01)
     # GOOD rows only: the frames in the stretch are dropped (the gap is over 5 s)
-    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ins_rows="good").sequences[0]
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ground_truth="sdk-good").sequences[0]
     assert seq.dropped == in_gap.sum() > 0 and len(seq) + seq.dropped == len(stamps)
     np.testing.assert_array_equal(seq.frame_ids, stamps[~in_gap])
     # ... and interpolated across the GOOD rows (not the BAD ones) with a wider gap limit
-    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ins_rows="good",
+    seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False, ground_truth="sdk-good",
                         max_gap_s=7.0).sequences[0]
     assert seq.dropped == 0 and len(seq) == len(stamps)
     good = rows[rows.ins_status == "INS_SOLUTION_GOOD"]
@@ -270,7 +270,7 @@ def test_ins_without_good_rows(robotcar):
     df = pd.read_csv(path)
     df["ins_status"] = "INS_BAD_GPS_AGREEMENT"
     df.to_csv(path, index=False)
-    assert "INS_SOLUTION_GOOD" in raises_dataset_error(path, read_robotcar, root, "loop", ins_rows="good")
+    assert "INS_SOLUTION_GOOD" in raises_dataset_error(path, read_robotcar, root, "loop", ground_truth="sdk-good")
     assert len(read_robotcar(root, "loop")) > 0  # every row is used by default, whatever its status
 
 
@@ -300,10 +300,10 @@ def test_nan_in_a_non_good_row(robotcar):
     bad = df.index[df.ins_status != "INS_SOLUTION_GOOD"][0]
     df.loc[bad, "yaw"] = np.nan
     df.to_csv(path, index=False)
-    idx = read_robotcar(root, "loop", ins_rows="good")  # a row the policy skips may hold anything
+    idx = read_robotcar(root, "loop", ground_truth="sdk-good")  # a row the policy skips may hold anything
     assert np.isfinite(idx.poses).all() and len(idx) == sum(len(v) for v in stamps.values())
     msg = raises_dataset_error(path, read_robotcar, root, "loop", line=int(bad) + 2)
-    assert "NaN" in msg and "--ins-rows good" in msg
+    assert "NaN" in msg and "--ground-truth sdk-good" in msg
 
 
 @pytest.mark.parametrize(
@@ -403,7 +403,7 @@ def test_real_trajectory_is_continuous(real_index, real_robotcar_root):
 
 
 @pytest.mark.parametrize("rows, count, not_good", [("all", 10219, 802), ("good", 9417, 0)])
-def test_real_interpolation_reproduces_ins_rows(real_robotcar_root, rows, count, not_good):
+def test_real_interpolation_reproduces_the_rows_read(real_robotcar_root, rows, count, not_good):
     ins = read_ins(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv", rows)
     df = pd.read_csv(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
     used = df if rows == "all" else df[df.ins_status == "INS_SOLUTION_GOOD"]
@@ -420,7 +420,7 @@ def test_real_bad_stretches_stay_near_the_line_between_good_rows(real_robotcar_r
     for name in (SEQ_A, SEQ_B):
         every = read_robotcar(real_robotcar_root, "loop", sequences=[name], require_images=False).sequences[0]
         good = read_robotcar(real_robotcar_root, "loop", sequences=[name], require_images=False,
-                             ins_rows="good").sequences[0]
+                             ground_truth="sdk-good").sequences[0]
         np.testing.assert_array_equal(every.frame_ids, good.frame_ids)
         gap = np.linalg.norm(every.poses[:, :3, 3] - good.poses[:, :3, 3], axis=1)
         assert 0.05 < gap.max() < 1.0, gap.max()
