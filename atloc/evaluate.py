@@ -10,6 +10,7 @@ localises at all.
 from __future__ import annotations
 
 import csv
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from atloc.device import autocast
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
 from atloc.fileio import atomic_path, file_digest, write_json_atomic
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
+
+log = logging.getLogger(__name__)
 
 
 def predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
@@ -164,14 +167,19 @@ def format_table(metrics: dict, title: str = "") -> str:
 
 
 def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "auto",
-                 root: Path | None = None, batch_size: int = 32, workers: int = 1, progress: bool = True) -> dict:
+                 root: Path | None = None, batch_size: int = 32, workers: int = 1, progress: bool = True,
+                 ground_truth: str | None = None, pairing: str = "exact") -> dict:
     """``atloc eval``: predict every frame of the split (or sequences), write metrics, CSVs and plots.
 
     ``checkpoint``: ``auto`` (best.pt when the run validated outside the test
     split, else last.pt), ``best``, ``last`` or a file; ``root``: the dataset
-    root when the data has moved since training. Returns the metrics dict
-    written to ``<run>/metrics.json``.
+    root when the data has moved since training; ``ground_truth``: RobotCar's
+    ground truth to score against instead of the run's (``sdk``, ``sdk-good``,
+    ``release``); ``pairing``: ``exact`` (each frame's own image) or ``release``
+    (the image the release scored the frame's pose with, ``atloc.data.pairing``).
+    Returns the metrics dict written to ``<run>/metrics.json``.
     """
+    from atloc.data.pairing import paired_index
     from atloc.device import default_device, resolve_precision
     from atloc.plots import plot_trajectory
     from atloc.runs import open_run
@@ -180,8 +188,11 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     opened = open_run(run, checkpoint, root=root)
     run_dir, cfg = opened.dir, opened.config
     run_dir.ensure_writable()
-    index = opened.index(split, sequences)
-    dataset = opened.dataset(index, progress=progress)
+    index = opened.index(split, sequences, ground_truth=ground_truth)
+    images = paired_index(index, pairing)  # each frame's pose with the image it is scored on
+    if pairing == "release" and index.kind != "robotcar":
+        log.info("7-Scenes: the release pairs each pose with its own image, so --pairing release is the exact one")
+    dataset = opened.dataset(images, progress=progress)
     device = default_device()
     precision = resolve_precision(cfg.precision, device)
     model = opened.model.to(device).to(memory_format=torch.channels_last)
@@ -192,7 +203,9 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     metrics = sequence_metrics(poses, index, opened.stats.train_mean_m)
     metrics.update(model=cfg.model, checkpoint=str(opened.checkpoint_path), checkpoint_epoch=opened.epoch + 1,
                    checkpoint_digest=opened.digest, split=split, precision=precision, dataset=index.kind,
-                   scene=index.scene, data_root=str(opened.data_root))
+                   scene=index.scene, data_root=str(opened.data_root),
+                   ground_truth=(ground_truth or cfg.data.ground_truth) if index.kind == "robotcar" else None,
+                   pairing=pairing)
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)

@@ -45,6 +45,7 @@ MUTATIONS = {
     "ground-truth-default-good": ("atloc/data/robotcar.py", '    ground_truth: str = "sdk",\n) -> DatasetIndex:', '    ground_truth: str = "sdk-good",\n) -> DatasetIndex:', "tests/atloc/data/test_robotcar.py"),
     "ground-truth-release-true-division": ("atloc/data/robotcar.py", "(t - lower_ts) // np.where(span == 0, 1, span)", "(t - lower_ts) / np.where(span == 0, 1, span)", "tests/atloc/data/test_robotcar_ground_truth.py"),
     "ground-truth-release-every-row": ("atloc/data/robotcar.py", '"release": "good"}', '"release": "all"}', "tests/atloc/data/test_robotcar_ground_truth.py"),
+    "pairing-release-no-insert": ("atloc/data/pairing.py", "np.cumsum(n + 1)[:-1]", "np.cumsum(n)[:-1]", "tests/atloc/data/test_pairing.py"),
     "undistort-xy-swapped": ("atloc/data/undistort.py", "return (lut[0].reshape(height, width).astype(np.float32), lut[1].reshape(height, width).astype(np.float32))", "return (lut[1].reshape(height, width).astype(np.float32), lut[0].reshape(height, width).astype(np.float32))", "tests/atloc/data/test_undistort.py"),
     "validate-skipped": ("atloc/train/loop.py", "    cfg.validate()\n", "", "tests/atloc/test_bad_command_lines.py -k train"),
     "demo-gamma-paper": ("atloc/demo/recipe.py", "    gamma: float = 0.0\n", "    gamma: float = -3.0\n", "tests/atloc/demo/test_recipe.py"),

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from atloc.cli.data import GROUND_TRUTH_CHOICES, INS_ROWS_HINT
+from atloc.cli.dataclass_args import add_retired_flag
 from atloc.console import add_progress_argument, non_negative_int, positive_int
+from atloc.data.pairing import PAIRINGS
 
 
 def run(args: argparse.Namespace) -> int:
@@ -13,9 +16,11 @@ def run(args: argparse.Namespace) -> int:
 
     metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
                            root=args.root, batch_size=args.batch_size, workers=args.workers,
-                           progress=args.progress)
+                           progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing)
+    scored = "".join([f", ground truth {metrics['ground_truth']}" if metrics.get("ground_truth") else "",
+                      f", {metrics['pairing']} pairing" if metrics["pairing"] != "exact" else ""])
     print(format_table(metrics, f"{metrics['model']} ({args.run}, {Path(metrics['checkpoint']).name} of epoch "
-                                f"{metrics['checkpoint_epoch']}, {metrics['split']} split)"))
+                                f"{metrics['checkpoint_epoch']}, {metrics['split']} split{scored})"))
     return 0
 
 
@@ -30,6 +35,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "best, last or a checkpoint file (default: auto)")
     p.add_argument("--root", type=Path, default=None,
                    help="the dataset root, when the data has moved since training")
+    p.add_argument("--ground-truth", choices=GROUND_TRUTH_CHOICES, default=None,
+                   help="RobotCar: score against this ground truth instead of the run's: sdk, sdk-good or release "
+                        "(what the AtLoc release computed)")
+    add_retired_flag(p, "--ins-rows", INS_ROWS_HINT)
+    p.add_argument("--pairing", choices=PAIRINGS, default="exact",
+                   help="exact (default): each frame's pose with its own image; release: with the image the AtLoc "
+                        "release paired it with (RobotCar: one frame more behind per sequence of the list; "
+                        "7-Scenes: the exact pairing)")
     p.add_argument("--batch-size", type=positive_int, default=32)
     p.add_argument("--workers", type=non_negative_int, default=1)
     add_progress_argument(p)

@@ -84,9 +84,17 @@ class Run:
         return scene_aliases(self.kind, self.scene_dir)
 
     def index(self, split: str = "test", sequences: list[str] | None = None,
-              require_images: bool = True) -> DatasetIndex:
-        """Frames of a split, or of named sequences (folders or aliases), of the run's dataset."""
-        return open_split(self.config.data, split, sequences, require_images)
+              require_images: bool = True, ground_truth: str | None = None) -> DatasetIndex:
+        """Frames of a split, or of named sequences (folders or aliases), of the run's dataset.
+
+        ``ground_truth``: RobotCar's ground truth to read instead of the run's (``atloc eval --ground-truth``).
+        """
+        data = self.config.data
+        if ground_truth is not None:
+            if self.kind != "robotcar":
+                raise AtLocError(f"--ground-truth {ground_truth}: applies to RobotCar runs only (this is {self.kind})")
+            data = replace(data, ground_truth=ground_truth)
+        return open_split(data, split, sequences, require_images)
 
     def images(self, index: DatasetIndex, progress: bool = True) -> ImageStore:
         """The resized images of an index, from the image cache (built on first use)."""

@@ -47,6 +47,9 @@ def test_bad_train_flags(tiny_street, cache_dir, tmp_path, capsys, extra, named)
     (["--checkpoint", "/nonexistent.pt"], "/nonexistent.pt: no such checkpoint"),
     (["--root", "/nonexistent-root"], "--root /nonexistent-root"),
     (["--seq", "LOOP9"], "LOOP9"),
+    (["--ins-rows", "all"], "--ins-rows is gone: use --ground-truth"),
+    (["--ground-truth", "good"], "invalid choice: 'good'"),
+    (["--pairing", "nearest"], "invalid choice: 'nearest'"),
 ])
 def test_bad_eval_flags(trained_run, capsys, extra, named):
     before = sorted(p.name for p in trained_run.iterdir())

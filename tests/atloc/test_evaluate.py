@@ -118,3 +118,42 @@ def test_the_bf16_fast_path_agrees_with_fp32(trained_basic_run):
     a = np.median(FramePoses.from_outputs(fp32, index, run.stats.pose).t_error_m)
     b = np.median(FramePoses.from_outputs(fast, index, run.stats.pose).t_error_m)
     assert abs(a - b) <= BF16_MEDIAN_TOLERANCE * a
+
+
+def test_eval_scores_each_pose_on_the_image_the_release_paired_it_with(trained_basic_run, copy_run):
+    """``--pairing release``: frame j of the k-th test sequence is predicted from the release's image for it and
+    scored against its own pose; ``--ground-truth`` changes only the poses scored against."""
+    import json
+
+    from atloc.data.pairing import release_pairing
+    from atloc.evaluate import evaluate_run
+    from atloc.runs import RunDir, open_run
+
+    run = RunDir(copy_run(trained_basic_run))
+    cfg = json.loads(run.config.read_text())
+    cfg["precision"] = "fp32"  # the same image gives the same prediction in any batch
+    run.config.write_text(json.dumps(cfg))
+
+    def predictions(metrics):
+        cols = [read_predictions_csv(run.predictions_csv(Path(s["predictions_file"]).stem)) for s in metrics["sequences"].values()]
+        pick = lambda *names: np.concatenate([np.stack([c[n] for n in names], 1) for c in cols])  # noqa: E731
+        return pick("tx_pred", "ty_pred", "tz_pred"), pick("tx", "ty", "tz")
+
+    exact = evaluate_run(run.path, workers=0, progress=False)
+    assert (exact["ground_truth"], exact["pairing"]) == ("sdk", "exact")
+    exact_pred, exact_true = predictions(exact)
+    paired = evaluate_run(run.path, workers=0, progress=False, ground_truth="release", pairing="release")
+    assert (paired["ground_truth"], paired["pairing"]) == ("release", "release")
+    paired_pred, paired_true = predictions(paired)
+
+    index = open_run(run.path, load_model=False).index("test", require_images=False)
+    lengths = [len(s) for s in index.sequences]
+    assert len(lengths) >= 2 and [m["frames"] for m in paired["sequences"].values()] == lengths
+    pairs = release_pairing(lengths)
+    image_row = np.concatenate([[0], np.cumsum(lengths)[:-1]])[pairs[:, 0]] + pairs[:, 1]
+    np.testing.assert_allclose(paired_pred, exact_pred[image_row], atol=1e-4)  # the paired image's prediction
+    assert np.abs(paired_pred - exact_pred).max() > 1e-3  # ... which is not the frame's own
+    release_truth = open_run(run.path, load_model=False).index("test", require_images=False,
+                                                             ground_truth="release").positions
+    np.testing.assert_allclose(paired_true, release_truth, atol=1e-5)  # scored against the frame's own pose
+    np.testing.assert_allclose(exact_true, index.positions, atol=1e-5)

@@ -1,0 +1,70 @@
+"""Which image each pose is scored with: its own (``exact``), or the one the AtLoc release paired it with.
+
+The release's RobotCar loader (``data/dataloaders.py`` of BingCS/AtLoc) passes
+each sequence's list of image timestamps to the SDK fork's
+``interpolate_poses``, which inserts the origin timestamp (the first image's)
+at the front of the caller's list. The loader then builds its image list from
+the mutated lists, ``[t0, t0, t1, ..., t_{n-1}]`` per sequence, concatenated
+over the split in split-file order, while the poses stay ``p0 .. p_{n-1}``; item
+``i`` of the dataset is (image ``i``, pose ``i``). So in the ``k``-th sequence
+(0-based) pose ``j`` is scored with image ``t_{j-k-1}`` for ``j >= k + 1``,
+``t0`` for ``j == k``, and one of the previous sequences' last images for
+``j < k``: each sequence lags by one frame more than the one before it
+(docs/data.md has the shift measured). 7-Scenes has no such shift (the
+release reads a pose and its image by the same frame number), so
+``release`` is the exact pairing there.
+
+Training keeps the exact pairing; ``atloc eval --pairing release`` scores a run
+as the release scored its models.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Sequence as Seq
+
+import numpy as np
+
+from atloc.data.index import DatasetIndex
+from atloc.errors import AtLocError
+
+PAIRINGS: tuple[str, ...] = ("exact", "release")
+
+
+def release_pairing(lengths: Seq[int]) -> np.ndarray:
+    """For each pose of sequences of ``lengths`` frames, concatenated, the image the release paired it with.
+
+    Returns:
+        (sum(lengths), 2) int64: (sequence index, frame index) of the image of each pose, in pose order.
+    """
+    n = np.asarray(lengths, dtype=np.int64).reshape(-1)
+    if (n < 1).any():
+        raise ValueError(f"every sequence needs a frame, got lengths {n.tolist()}")
+    starts = np.concatenate([[0], np.cumsum(n + 1)[:-1]])  # where each sequence's n + 1 images begin
+    image = np.arange(int(n.sum()))  # pose i goes with image i of the concatenated list
+    seq = np.searchsorted(starts, image, side="right") - 1
+    place = image - starts[seq]  # 0 and 1 are both t0: the inserted origin, then the list's own first
+    return np.stack([seq, np.maximum(place - 1, 0)], axis=1)
+
+
+def paired_index(index: DatasetIndex, pairing: str) -> DatasetIndex:
+    """``index`` with each frame's image path replaced by the image ``pairing`` scores its pose with.
+
+    Frame ids and poses are the frames' own; only ``image_paths`` change. ``release`` on RobotCar needs every
+    image of each sequence (the release drops none), so a sequence with dropped frames is refused.
+    """
+    if pairing not in PAIRINGS:
+        raise AtLocError(f"--pairing {pairing}: must be one of {', '.join(PAIRINGS)}")
+    if pairing == "exact" or index.kind != "robotcar":  # 7-Scenes: the release pairs by frame number
+        return index
+    dropped = [f"{s.name} ({s.dropped})" for s in index.sequences if s.dropped]
+    if dropped:
+        raise AtLocError(f"--pairing release pairs over every image of a sequence, and the ground truth dropped "
+                         f"frames of {', '.join(dropped)}; evaluate with --ground-truth release, which drops none")
+    pairs = release_pairing([len(s) for s in index.sequences])
+    paths = [index.sequences[k].image_paths[i] for k, i in pairs.tolist()]
+    sequences, start = [], 0
+    for s in index.sequences:
+        sequences.append(replace(s, image_paths=paths[start:start + len(s)]))
+        start += len(s)
+    return replace(index, sequences=sequences)
