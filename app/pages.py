@@ -129,7 +129,13 @@ def frames_view(opened: list[OpenedRun]) -> None:
     c1, c2, c3, c4, c5 = st.columns([3, 2, 2, 2, 2])
     frame = c1.slider("frame", 0, n - 1, min(n - 1, st.session_state.get("frame", 0)), key="frame")
     method = c2.selectbox("method", saliency.METHODS, key="method")
-    target = c3.selectbox("target", saliency.TARGETS, index=saliency.TARGETS.index("t_norm"), key="target")
+    if method == "release":  # its target is the method's own: shown, not chosen (a widget of its own key, so the
+        # targets' selector never sees its options change under it)
+        target = c3.selectbox("target", [saliency.RELEASE_TARGET], key="release_target", disabled=True,
+                              help="the release's map is of the mean of the six normalised outputs")
+    else:
+        target = c3.selectbox("target", saliency.TARGETS, index=saliency.TARGETS.index(saliency.DEFAULT_TARGET),
+                              key="target")
     show = c4.selectbox("show", ["overlay", "raw map"], key="saliency_show",
                         help="the map over the dimmed crop, or the map alone (its crop pixels, no blur)")
     blur = c5.number_input("blur σ (crop px)", 0.0, 4.0, 0.0, 0.5, key="saliency_blur",

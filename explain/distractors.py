@@ -52,7 +52,7 @@ from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
 from explain.annotations import no_annotations_message, sequence_annotations
 from explain.cache import open_runs, open_sequence, run_labels, split_sequences
-from explain.saliency import METHODS, TARGETS, check_choice, sequence_saliency
+from explain.saliency import DEFAULT_TARGET, METHODS, TARGETS, check_choice, sequence_saliency
 
 log = logging.getLogger(__name__)
 
@@ -233,7 +233,7 @@ def verdict(lo: float, hi: float) -> str:
     return NO_EVIDENCE  # the interval holds 1, or is undefined (NaN)
 
 
-def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target: str = "t_norm",
+def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target: str | None = None,
                    min_area: float = MIN_AREA, progress: bool = False) -> pd.DataFrame | None:
     """Per frame of ``seq``: the distractor area, the block length and, per run, the observed share, both
     location-matched nulls and the three ratios (``ratio_uniform`` = share / area); None without masks."""
@@ -381,11 +381,13 @@ def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list
 
 
 def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: str = "gradxinput",
-         target: str = "t_norm", checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
+         target: str | None = None, checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
          min_area: float = MIN_AREA, resamples: int = RESAMPLES, seed: int = SEED, progress: bool = True
          ) -> Path | None:
-    """Write the per-frame CSV, the summary CSV and JSON and the plot; returns the summary CSV (None: no masks)."""
-    check_choice(method, target)
+    """Write the per-frame CSV, the summary CSV and JSON and the plot; returns the summary CSV (None: no masks).
+
+    ``target`` None: the method's default (``explain.saliency.check_choice``)."""
+    target = check_choice(method, target)
     opened = open_runs(runs, checkpoint, root)
     labels = run_labels(opened)
     names = seq or split_sequences(opened[0], "test")
@@ -432,7 +434,8 @@ def build_parser(prog: str = "python -m explain.distractors") -> argparse.Argume
     add_run_arguments(parser, many=True)
     parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
-    parser.add_argument("--target", default="t_norm", help=f"one of {', '.join(TARGETS)}")
+    parser.add_argument("--target", default=None,
+                        help=f"one of {', '.join(TARGETS)} (default {DEFAULT_TARGET}); not with --method release")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/distractors)")
     parser.add_argument("--min-area", type=float, default=MIN_AREA,
                         help="frames with less distractor area are left out of the ratios")

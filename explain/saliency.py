@@ -11,14 +11,21 @@ Methods (``METHODS``):
   the same map), and LayerGradCam upsampled to the input, on the deepest
   ResNet stage whose map is at least 7x7 for the crop (``gradcam_layer``:
   layer1 at 32x32 crops, layer2 at 64x64, layer4 at 224 and 256; layer4
-  at 64x64 is 2x2, a nearly constant map).
+  at 64x64 is 2x2, a nearly constant map);
+- ``release``: the original AtLoc release's map (its ``tools/saliency_map.py``):
+  the gradient of the mean of the six normalised outputs (``pose.mean()``)
+  times the normalised input, |.| maximised over the channels, min-max
+  normalised per frame. Its target is fixed (``RELEASE_TARGET``); another
+  target is an error rather than silently ignored, so a map is never filed
+  under a target it was not computed for.
 
 Targets (``TARGETS``) are scalars per frame computed from the network
 output: the position components and their norm (normalised units, so
 relative to the training mean), the log-quaternion components, the rotation
 magnitude, and the pose error against the ground truth.
 
-Every map is (N, S, S) in [0, 1], divided by its frame's maximum. Maps are
+Every map is (N, S, S) in [0, 1], divided by its frame's maximum (``release``:
+min-max, as the release, so its minimum is 0). Maps are
 cached per sequence, method, target and checkpoint (``explain.cache``), and
 Grad-CAM's layer and the costlier methods' options (the seed among them).
 
@@ -70,9 +77,14 @@ from explain.render import Display, saliency_panels, write_video
 
 log = logging.getLogger(__name__)
 
-METHODS = ("gradxinput", "saliency", "integrated_gradients", "smoothgrad", "gradcam")
+METHODS = ("gradxinput", "saliency", "integrated_gradients", "smoothgrad", "gradcam", "release")
 #: The methods cheap enough for a whole sequence in the demo; the others run on request.
-CHEAP_METHODS = ("gradxinput", "saliency", "gradcam")
+CHEAP_METHODS = ("gradxinput", "saliency", "gradcam", "release")
+#: ``release``'s scalar, fixed by the method: the mean of a frame's six normalised outputs (the release's
+#: ``pose.mean()`` on a batch of one). Not in ``TARGETS``: the other methods do not take it.
+RELEASE_TARGET = "output_mean"
+#: The target of the methods that take one, when none is given.
+DEFAULT_TARGET = "t_norm"
 TARGETS = ("x", "y", "z", "t_norm", "wx", "wy", "wz", "rotation", "pose_error")
 TARGET_HELP = {
     "x": "predicted position x (normalised)", "y": "predicted position y", "z": "predicted position z",
@@ -99,7 +111,7 @@ def target_values(outputs: torch.Tensor, target: str, truth: torch.Tensor | None
     t, w = outputs[:, :3], outputs[:, 3:]
     simple = {"x": lambda: t[:, 0], "y": lambda: t[:, 1], "z": lambda: t[:, 2], "t_norm": lambda: t.norm(dim=1),
               "wx": lambda: w[:, 0], "wy": lambda: w[:, 1], "wz": lambda: w[:, 2],
-              "rotation": lambda: w.norm(dim=1)}
+              "rotation": lambda: w.norm(dim=1), RELEASE_TARGET: lambda: outputs.mean(dim=1)}
     if target in simple:
         return simple[target]()
     if target == "pose_error":
@@ -185,14 +197,17 @@ def method_label(method: str, crop: int) -> str:
     return f"gradcam@{gradcam_layer(crop, crop).name}" if method == "gradcam" else method
 
 
-def method_caption(method: str, target: str, crop: int, options: MethodOptions = MethodOptions()) -> str:
+def method_caption(method: str, target: str | None, crop: int, options: MethodOptions = MethodOptions()) -> str:
     """``gradxinput of t_norm``; Grad-CAM names its layer (``gradcam of t_norm on layer2 (8x8)``), SmoothGrad
-    its seed: what captions and the printed line say a map is."""
+    its seed, the release's map its normalisation: what captions and the printed line say a map is."""
+    target = check_choice(method, target)
     text = f"{method} of {target}"
     if method == "gradcam":
         text += f" on {gradcam_layer(crop, crop).describe()}"
     if method == "smoothgrad":
         text += f", seed {options.seed}"
+    if method == "release":
+        text += ", min-max per frame"
     return text
 
 
@@ -206,9 +221,11 @@ def key_options(method: str, options: MethodOptions, crop: int) -> dict:
     return {}
 
 
-def saliency_key(ref: SequenceRef, method: str, target: str, options: MethodOptions = MethodOptions()) -> dict:
+def saliency_key(ref: SequenceRef, method: str, target: str | None,
+                 options: MethodOptions = MethodOptions()) -> dict:
     """The cache key of ``ref``'s ``method`` maps of ``target``: the one place it is built, for the writer
     (``sequence_saliency``) and the readers (``views.trajectory``) alike (``explain.cache_key``)."""
+    target = check_choice(method, target)
     return cache_key(ref, kind="saliency", method=method, target=target,
                      options=key_options(method, options, ref.run.config.data.crop_size))
 
@@ -242,13 +259,34 @@ def normalise_maps(raw: torch.Tensor) -> torch.Tensor:
     return (raw / peak[:, None, None]).clamp(0, 1)
 
 
-def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str,
+def min_max_maps(raw: torch.Tensor) -> torch.Tensor:
+    """(N, H, W) -> (N, H, W) in [0, 1]: each frame's (raw - min) / (max - min), the release's normalisation.
+
+    A flat frame (max == min), which the release would turn into NaN (0 / 0), is all 0.
+    """
+    flat = raw.flatten(1)
+    low = flat.amin(dim=1)[:, None, None]
+    span = flat.amax(dim=1)[:, None, None] - low
+    scaled = (raw - low) / span.clamp_min(torch.finfo(raw.dtype).tiny)
+    return torch.where(span > 0, scaled, torch.zeros_like(raw)).clamp(0, 1)
+
+
+def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
                   truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
     """Saliency of ``target`` for a batch of normalised images (B, 3, H, W) -> (B, H, W) in [0, 1].
 
-    ``truth`` (B, 6): normalised ground truth, needed by ``pose_error``.
+    ``truth`` (B, 6): normalised ground truth, needed by ``pose_error``. ``target`` None: the method's default
+    (``release``'s own, t_norm for the others). Each frame divided by its maximum; ``release`` min-max.
     """
-    check_choice(method, target)  # before any work
+    raw = raw_saliency_maps(model, images, method, target, truth, options)
+    return min_max_maps(raw) if method == "release" else normalise_maps(raw)
+
+
+def raw_saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
+                      truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
+    """``saliency_maps`` before the per-frame normalisation: (B, H, W), non-negative, in the method's own units
+    (so a test can see the scale, which the normalisation removes)."""
+    target = check_choice(method, target)  # before any work
     model.eval()
     x = images.detach().float().clone().requires_grad_(True)
 
@@ -266,9 +304,16 @@ def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: s
             cam = LayerGradCam(forward, resnet_layer(model, layer.name))
             coarse = cam.attribute(x, additional_forward_args=(truth,), relu_attributions=True)
             raw = LayerAttribution.interpolate(coarse, tuple(x.shape[-2:]), "bilinear")[:, 0].clamp_min(0)
+        elif method == "release":
+            from captum.attr import InputXGradient
+
+            # The release ran pose.mean().backward() one frame at a time. Here each frame's scalar is the mean of
+            # its own six outputs and captum differentiates their sum over the batch, so frame b's gradient comes
+            # from b's outputs alone (the model mixes no frames in eval mode): the per-frame map, batched.
+            raw = InputXGradient(forward).attribute(x, additional_forward_args=(truth,)).abs().amax(dim=1)
         else:
             raw = captum_attributions(forward, x, method, truth, options).abs().amax(dim=1)
-    return normalise_maps(raw.detach())
+    return raw.detach()
 
 
 def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: torch.Tensor | None,
@@ -297,11 +342,21 @@ def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: 
     return torch.cat(maps)
 
 
-def check_choice(method: str, target: str) -> None:
+def check_choice(method: str, target: str | None) -> str:
+    """The target ``method`` computes, or a one-line error: ``release`` has its own (``RELEASE_TARGET``) and
+    refuses any other; the others take one of ``TARGETS``, ``DEFAULT_TARGET`` when None."""
     if method not in METHODS:
         raise AtLocError(f"method {method!r} does not exist; methods: {', '.join(METHODS)}")
+    if method == "release":
+        if target not in (None, RELEASE_TARGET):
+            raise AtLocError(f"method release has a fixed target, the mean of the six outputs ({RELEASE_TARGET}, "
+                             f"the release's pose.mean()); leave out target {target!r}")
+        return RELEASE_TARGET
+    if target is None:
+        return DEFAULT_TARGET
     if target not in TARGETS:
         raise AtLocError(f"target {target!r} does not exist; targets: {', '.join(TARGETS)}")
+    return target
 
 
 def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: np.ndarray, batch_size: int,
@@ -314,15 +369,16 @@ def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: 
     return {"maps": np.concatenate(maps), "rows": rows}
 
 
-def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str = "t_norm",
+def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str | None = None,
                       frames: list[int] | np.ndarray | None = None, batch_size: int = 32,
                       options: MethodOptions = MethodOptions(), overwrite: bool = False,
                       progress: bool = False) -> np.ndarray:
     """Cached saliency maps of a sequence's frames (default all): (N, S, S) float32 in [0, 1].
 
-    Frames asked for in a later call that the cache already holds are not recomputed.
+    ``target`` None: the method's default (``check_choice``). Frames asked for in a later call that the cache
+    already holds are not recomputed.
     """
-    check_choice(method, target)
+    target = check_choice(method, target)
     rows = check_frames(ref, frames)
     key = saliency_key(ref, method, target, options)
     path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"
@@ -346,14 +402,15 @@ def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
     return np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows])
 
 
-def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: str = "t_norm", frames: list[int] | None = None,
+def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: str | None = None,
+         frames: list[int] | None = None,
          checkpoint: str = "auto", root: Path | None = None, out: Path | None = None, batch_size: int = 32,
          video: bool = True, pngs: int = 8, seed: int = 0, display_size: int = 256, blur: float = 0.0,
          raw: bool = False, overwrite: bool = False, progress: bool = True) -> Path:
     """Saliency of one sequence: cache the maps, write PNGs, a WebM video and ``saliency.json`` (what was drawn and
     how); returns the output folder (``RUN/explain/saliency/<seq>/<method>_<target>``, Grad-CAM as
-    ``gradcam@<layer>``)."""
-    check_choice(method, target)
+    ``gradcam@<layer>``); ``target`` None: the method's default."""
+    target = check_choice(method, target)
     display = Display(size=display_size, blur_sigma=blur, raw=raw)
     options = MethodOptions(seed=seed)
     opened = open_run(run, checkpoint, root)
@@ -398,11 +455,16 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
 def build_parser(prog: str = "python -m explain.saliency") -> argparse.ArgumentParser:
     parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="targets:\n" + "\n".join(f"  {k:11s} {v}" for k, v in TARGET_HELP.items()))
+                                epilog="targets:\n" + "\n".join(f"  {k:11s} {v}" for k, v in TARGET_HELP.items())
+                                + f"\nmethod release: the original release's map, |d {RELEASE_TARGET} / dx * x| "
+                                  "(the mean of the six normalised outputs), max over channels, min-max per frame; "
+                                  "no --target")
     add_run_arguments(parser)
     parser.add_argument("--seq", default=None, help="sequence or alias (default: the test split's first)")
     parser.add_argument("--method", default="gradxinput", help=f"one of {', '.join(METHODS)}")
-    parser.add_argument("--target", default="t_norm", help=f"one of {', '.join(TARGETS)}")
+    parser.add_argument("--target", default=None,
+                        help=f"one of {', '.join(TARGETS)} (default {DEFAULT_TARGET}); not with --method release, "
+                             f"whose target is fixed: {RELEASE_TARGET}, the mean of the six outputs")
     parser.add_argument("--frames", type=int, nargs="+", default=None, help="frame rows (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/saliency/...)")
     parser.add_argument("--batch-size", type=positive_int, default=32)

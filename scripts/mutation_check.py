@@ -65,6 +65,11 @@ MUTATIONS = {
     "smoothgrad-unseeded": ("explain/saliency.py", "        torch.manual_seed(seed)\n", "        pass\n", "tests/explain/test_saliency.py -k seeded_frame_by_frame"),
     "gradcam-layer-not-in-key": ("explain/saliency.py", '        return {"layer": gradcam_layer(crop, crop).name}', "        return {}", "tests/explain/test_saliency.py -k gradcams_layer_is_in_the_cache_key"),
     "smoothgrad-seed-not-in-key": ("explain/saliency.py", "        return vars(options)\n", '        return {k: v for k, v in vars(options).items() if k != "seed"}\n', "tests/explain/test_saliency.py -k seed_is_in_the_cache_key"),
+    # issue 23: the release's saliency map (explain/saliency.py, method "release")
+    "release-sum-not-mean": ("explain/saliency.py", "RELEASE_TARGET: lambda: outputs.mean(dim=1)", "RELEASE_TARGET: lambda: outputs.sum(dim=1)", "tests/explain/test_saliency_release.py -k raw_map"),
+    "release-translation-only": ("explain/saliency.py", "RELEASE_TARGET: lambda: outputs.mean(dim=1)", "RELEASE_TARGET: lambda: t.mean(dim=1)", "tests/explain/test_saliency_release.py -k hand_written"),
+    "release-divided-by-max": ("explain/saliency.py", '    return min_max_maps(raw) if method == "release" else normalise_maps(raw)\n', "    return normalise_maps(raw)\n", "tests/explain/test_saliency_release.py -k unit_range"),
+    "release-target-ignored": ("explain/saliency.py", "        if target not in (None, RELEASE_TARGET):\n", "        if False:\n", "tests/explain/test_saliency_release.py -k refuses"),
     "render-ignores-value": ("explain/render.py", "    weight = (display.alpha * values)[..., None]", "    weight = np.full_like(values, display.alpha)[..., None]", "tests/explain/test_render.py -k render"),
     "render-not-upsampled-smoothly": ("explain/render.py", "cv2.INTER_NEAREST if display.raw else cv2.INTER_CUBIC", "cv2.INTER_NEAREST", "tests/explain/test_render.py -k upsamples_smoothly"),
     "rerun-saliency-not-rendered": ("views/trajectory.py", "        return saliency_panels(images(kept), maps, Display(), with_image=False), mask", "        return np.repeat((maps[..., None] * 255).astype(np.uint8), 3, axis=-1), mask", "tests/views/test_trajectory.py -k predictions_csv"),

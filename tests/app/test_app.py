@@ -64,6 +64,20 @@ def test_frames_view_scrubber_and_selectors(app_test):
     _ok(at)
 
 
+def test_frames_view_offers_the_releases_map_with_its_own_target(app_test):
+    at = app_test()
+    at.sidebar.radio(key="view").set_value("Frames").run()
+    assert "release" in at.selectbox(key="method").options
+    at.selectbox(key="method").set_value("release").run()
+    _ok(at)
+    fixed = at.selectbox(key="release_target")
+    assert fixed.options == ["output_mean"] and fixed.disabled  # shown, not chosen
+    assert "release of output_mean, min-max per frame" in str([i.proto for i in at.get("image")])
+    at.selectbox(key="method").set_value("gradxinput").run()
+    _ok(at)
+    assert at.selectbox(key="target").value == "t_norm"
+
+
 def test_a_view_computes_what_is_missing_through_explain_and_caches_it(app_test, app_runs, tmp_path):
     from atloc.runs import open_run
     from explain.cache import is_cached, split_sequences

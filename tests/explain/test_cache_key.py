@@ -176,11 +176,12 @@ def test_a_changed_method_option_computes_the_maps_again(atloc_run, counting):
 def test_the_readers_key_is_the_writers(atloc_run, method):
     """views.trajectory reads the maps and the features under the keys explain wrote them with."""
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
-    sal.sequence_saliency(ref, method, "x", frames=[0])
+    target = sal.RELEASE_TARGET if method == "release" else "x"  # the release's map has a target of its own
+    sal.sequence_saliency(ref, method, target, frames=[0])
     cache.sequence_features(open_run(atloc_run), SEQ)
     reader = cache.open_sequence(open_run(atloc_run), SEQ)  # another process's view of it
-    assert cache.read_cached(cache.sequence_dir(reader) / f"saliency_{method}_x.npz",
-                             sal.saliency_key(reader, method, "x"), arrays=False) == {}
+    assert cache.read_cached(cache.sequence_dir(reader) / f"saliency_{method}_{target}.npz",
+                             sal.saliency_key(reader, method, target), arrays=False) == {}
     assert cache.read_cached(cache.sequence_dir(reader) / "features.npz", cache.features_key(reader),
                              arrays=False) == {}
     assert cache.features_key(reader) == ck.cache_key(reader, kind="features")

@@ -185,7 +185,8 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
     truth = run.dataset(ref.index, progress=False).targets[:3]
     options = sal.MethodOptions(ig_steps=4, smoothgrad_samples=3)
     for method in sal.METHODS:
-        maps = sal.saliency_maps(run.model, x, method, "pose_error", truth, options)
+        target = None if method == "release" else "pose_error"  # the release's map has a target of its own
+        maps = sal.saliency_maps(run.model, x, method, target, truth, options)
         assert maps.shape == (3, 32, 32), method
         assert float(maps.min()) >= 0 and torch.allclose(maps.flatten(1).amax(1), torch.ones(3)), method
     batched = sal.saliency_maps(run.model, x, "gradxinput", "x")
