@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atloc.data.image_store import resize_short_side, resized_shape
+from atloc.data.image_store import resize_to_shape, resized_shape_of
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.annotations import load_annotations
 from atloc.data.synth.light import add_flare
@@ -34,17 +34,19 @@ class SequenceAnnotations:
     masks: np.ndarray  # (N, H, W) bool at render size
     glare_xy: np.ndarray | None = None  # (N, 2) render pixel position of the bright source (NaN: behind the camera)
 
-    def crop_masks(self, resize: int, crop: int, rows: np.ndarray | None = None) -> np.ndarray:
+    def crop_masks(self, resize: int, crop: int, rows: np.ndarray | None = None, preprocess: str = "atloc"
+                   ) -> np.ndarray:
         """Distractor masks on the network's input: (N, crop, crop) float32 in [0, 1] (``rows``: those frames only).
 
         The same geometry as the test-time images (short side resized to
         ``resize`` with area averaging, then the centre crop), so a value is
-        the share of that input pixel the distractors cover.
+        the share of that input pixel the distractors cover. ``preprocess``: the run's
+        (``DataConfig.preprocess``), which places the crop.
         """
         masks = self.masks if rows is None else self.masks[np.asarray(rows, dtype=np.int64)]
-        return crop_maps(masks, resize, crop)
+        return crop_maps(masks, resize, crop, preprocess=preprocess)
 
-    def crop_glare(self, resize: int, crop: int) -> np.ndarray | None:
+    def crop_glare(self, resize: int, crop: int, preprocess: str = "atloc") -> np.ndarray | None:
         """The flare strength of what the network sees: (N,) float64, None without glare annotations.
 
         ``glare_strength`` is the whole render's (it falls off with the
@@ -67,23 +69,26 @@ class SequenceAnnotations:
             add_flare(flare, self.glare_xy[i].astype(np.float64), 1.0)
             unit = flare.mean(axis=2)
             if unit.mean() > 0:
-                out[i] = strength[i] * crop_maps(unit[None], resize, crop, clip=False).mean() / unit.mean()
+                out[i] = strength[i] * crop_maps(unit[None], resize, crop, clip=False,
+                                                 preprocess=preprocess).mean() / unit.mean()
         return out
 
 
-def crop_maps(maps: np.ndarray, resize: int, crop: int, clip: bool = True) -> np.ndarray:
+def crop_maps(maps: np.ndarray, resize: int, crop: int, clip: bool = True, preprocess: str = "atloc") -> np.ndarray:
     """Per-pixel maps at render size brought to the network's input: (N, H, W) -> (N, crop, crop) float32.
 
     The test-time images' geometry (``atloc.data.image_store.resize_short_side``:
     short side to ``resize``, area averaging when shrinking, linear when
-    growing, then the centre crop); ``clip`` keeps the values in [0, 1] (masks).
+    growing, then the centre crop); ``clip`` keeps the values in [0, 1] (masks). ``preprocess``
+    ``release``: the release's stored size and crop corner (``atloc.data.release``), the values still
+    area-averaged (a share of each input pixel, not the image filter's weights).
     """
     n, h, w = maps.shape
-    nh, nw = resized_shape(h, w, resize)
-    top, left = crop_origin(nh, nw, crop, train=False)
+    nh, nw = resized_shape_of(preprocess)(h, w, resize)
+    top, left = crop_origin(nh, nw, crop, train=False, preprocess=preprocess)
     out = np.empty((n, crop, crop), np.float32)
     for i in range(n):
-        m = resize_short_side(maps[i].astype(np.float32), resize)  # as the images were stored
+        m = resize_to_shape(maps[i].astype(np.float32), nh, nw)  # as the images were stored
         out[i] = m[top:top + crop, left:left + crop]
     return np.clip(out, 0.0, 1.0) if clip else out
 

@@ -249,7 +249,8 @@ def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target
         return None
     maps, masks = {}, {}
     for run, label, ref in zip(runs, labels, refs):
-        masks[label] = notes.crop_masks(run.config.data.resize, run.config.data.crop_size)
+        masks[label] = notes.crop_masks(run.config.data.resize, run.config.data.crop_size,
+                                        preprocess=run.config.data.preprocess)
         maps[label] = sequence_saliency(ref, method, target, progress=progress)
     return share_table(refs[0].label, refs[0].index.sequences[0].frame_ids, maps, masks, min_area)
 

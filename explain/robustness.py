@@ -172,14 +172,15 @@ def annotated_conditions(notes: SequenceAnnotations, ref: SequenceRef) -> dict[s
     """The ``ANNOTATED`` conditions of one sequence, those of the crop on ``ref``'s run's crop, plus
     ``distractor_fraction_render`` (the annotations' own value, for comparison): name -> (N,) float64."""
     data = ref.run.config.data
-    out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}
+    masks = notes.crop_masks(data.resize, data.crop_size, preprocess=data.preprocess)
+    out = {"distractor_fraction": masks.astype(np.float64).mean(axis=(1, 2))}
     if "distractor_fraction" in notes.values:
         out["distractor_fraction_render"] = notes.values["distractor_fraction"].astype(np.float64)
     for k in ("light_level", "exposure", "glare_strength"):
         if k in notes.values:
             out[k] = notes.values[k].astype(np.float64)
     out["crop_brightness"] = crop_brightness(ref)
-    glare = notes.crop_glare(data.resize, data.crop_size)
+    glare = notes.crop_glare(data.resize, data.crop_size, data.preprocess)
     if glare is not None:
         out["glare_crop"] = glare
     return out

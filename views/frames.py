@@ -159,15 +159,19 @@ def vertical_fov(intrinsics: Intrinsics) -> float:
     return float(2.0 * np.arctan2(intrinsics.height / 2.0, intrinsics.fy))
 
 
-def crop_intrinsics(native: Intrinsics, resized: tuple[int, int], crop: int) -> Intrinsics:
+def crop_intrinsics(native: Intrinsics, resized: tuple[int, int], crop: int, preprocess: str = "atloc"
+                    ) -> Intrinsics:
     """Intrinsics of a centre ``crop`` x ``crop`` of the image resized to ``resized`` = (height, width).
 
     The image store resizes the native image so its short side is the resize
-    and the test-time sample is the centre crop (``atloc.data.transforms.crop_origin``).
+    and the test-time sample is the centre crop (``atloc.data.transforms.crop_origin``, which places it
+    by the run's ``preprocess``).
     """
+    from atloc.data.transforms import crop_origin  # torch: not for every reader of this module
+
     h, w = resized
     scaled = native.scaled(w, h)
-    top, left = (h - crop) // 2, (w - crop) // 2
+    top, left = crop_origin(h, w, crop, train=False, preprocess=preprocess)
     return Intrinsics(scaled.fx, scaled.fy, scaled.cx - left, scaled.cy - top, crop, crop)
 
 

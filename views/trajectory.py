@@ -342,7 +342,7 @@ def _check_metrics_checkpoint(opened, csv_path: Path, hint: str) -> None:
 
 
 def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None) -> None:
-    from atloc.data.image_store import resized_shape
+    from atloc.data.image_store import resized_shape_of
 
     run = ref.run
     paths = ref.index.image_paths
@@ -350,8 +350,8 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
         return
     native = ref.index.intrinsics
     data = run.config.data
-    shape = resized_shape(native.height, native.width, data.resize)
-    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size)
+    shape = resized_shape_of(data.preprocess)(native.height, native.width, data.resize)
+    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size, data.preprocess)
     def images(rows: np.ndarray) -> np.ndarray:
         ds = ref.dataset  # opened on first use, once
         return np.stack([ds[int(i)]["image"].numpy() for i in rows]) if len(rows) else \

@@ -62,11 +62,12 @@ class PoseDataset(Dataset):
         random_crop: False: the centre crop in training too (a shifted crop looks like a
             camera turned by the shift's angle while its label is unchanged).
         tuple_offsets: AtLoc+ tuple offsets (e.g. ``TUPLE_OFFSETS``), or None for single frames.
+        preprocess: how the centre crop is placed (``atloc.data.transforms.crop_origin``).
     """
 
     def __init__(self, index: DatasetIndex, store: ImageStore, pose_stats: PoseStats, crop_size: int,
                  train: bool, jitter: ColorJitter | None = None, tuple_offsets: Seq[int] | None = None,
-                 random_crop: bool = True):
+                 random_crop: bool = True, preprocess: str = "atloc"):
         if len(store) != len(index):
             raise AtLocError(f"{store.path}: holds {len(store)} images, the index has {len(index)} frames")
         h, w = store.image_shape
@@ -76,6 +77,7 @@ class PoseDataset(Dataset):
         self.index, self.store, self.pose_stats = index, store, pose_stats
         self.crop_size, self.train = crop_size, train
         self.random_crop = train and random_crop
+        self.preprocess = preprocess
         self.jitter = jitter if train else None
         self.targets = torch.from_numpy(pose_targets(index, pose_stats))
         self.tuples = None if tuple_offsets is None else torch.from_numpy(tuple_indices(index, tuple_offsets))
@@ -85,7 +87,8 @@ class PoseDataset(Dataset):
 
     def _image(self, i: int) -> torch.Tensor:
         image = self.store[i]
-        origin = crop_origin(image.shape[0], image.shape[1], self.crop_size, self.random_crop)
+        origin = crop_origin(image.shape[0], image.shape[1], self.crop_size, self.random_crop,
+                             preprocess=self.preprocess)
         patch = crop(image, origin, self.crop_size)
         if self.jitter is not None:
             patch = self.jitter(patch)

@@ -49,11 +49,13 @@ STORE_VERSION = 1
 ImageLoader = Callable[[Path], np.ndarray]
 
 
-def image_loader(kind: str, camera_models: Path | None = None) -> ImageLoader:
+def image_loader(kind: str, camera_models: Path | None = None, preprocess: str = "atloc") -> ImageLoader:
     """The reader's image loader for a dataset kind: RGB uint8 (H, W, 3).
 
     ``camera_models``: RobotCar only, the SDK's ``models/`` folder; the images
     are then undistorted with its look-up table (``atloc.data.undistort``).
+    ``preprocess`` ``release``: RobotCar images demosaiced and cast as the
+    original release prepared them (``atloc.data.release.ReleaseRobotCarLoader``).
     """
     if kind == "7scenes":
         if camera_models is not None:
@@ -65,7 +67,12 @@ def image_loader(kind: str, camera_models: Path | None = None) -> ImageLoader:
         from atloc.data.robotcar import RobotCarImageLoader
         from atloc.data.undistort import CameraModel
 
-        return RobotCarImageLoader(CameraModel.read(camera_models) if camera_models is not None else None)
+        camera = CameraModel.read(camera_models) if camera_models is not None else None
+        if preprocess == "release":
+            from atloc.data.release import ReleaseRobotCarLoader
+
+            return ReleaseRobotCarLoader(camera)
+        return RobotCarImageLoader(camera)
     raise DatasetError(f"unknown dataset kind {kind!r}; valid: 7scenes, robotcar")
 
 
@@ -85,22 +92,54 @@ def resized_shape(height: int, width: int, short_side: int) -> tuple[int, int]:
 
 def resize_short_side(image: np.ndarray, short_side: int) -> np.ndarray:
     """Resize (H, W, 3) so its short side is ``short_side``; INTER_AREA when shrinking."""
+    return resize_to_shape(image, *resized_shape(*image.shape[:2], short_side))
+
+
+def resize_to_shape(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(H, W[, C]) -> (height, width[, C]) with OpenCV: INTER_AREA when shrinking, linear when growing."""
     h, w = image.shape[:2]
-    nh, nw = resized_shape(h, w, short_side)
-    if (nh, nw) == (h, w):
+    if (height, width) == (h, w):
         return image
-    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR
-    return cv2.resize(image, (nw, nh), interpolation=interp)
+    interp = cv2.INTER_AREA if height < h else cv2.INTER_LINEAR
+    return cv2.resize(image, (width, height), interpolation=interp)
 
 
-def store_key(paths: list[Path], short_side: int, loader_name: str) -> str:
+#: How a store resizes: this project's (OpenCV, area when shrinking, the long side rounded) or the original
+#: release's (PIL bilinear, the long side truncated: ``atloc.data.release``).
+RESIZE_METHODS = ("atloc", "release")
+
+
+def resizer(method: str) -> Callable[[np.ndarray, int], np.ndarray]:
+    """The resize function of a ``RESIZE_METHODS`` name."""
+    if method == "atloc":
+        return resize_short_side
+    if method == "release":
+        from atloc.data.release import release_resize
+
+        return release_resize
+    raise DatasetError(f"unknown resize method {method!r}; valid: {', '.join(RESIZE_METHODS)}")
+
+
+def resized_shape_of(method: str) -> Callable[[int, int, int], tuple[int, int]]:
+    """The (H, W) rule of a ``RESIZE_METHODS`` name."""
+    if method == "release":
+        from atloc.data.release import release_resized_shape
+
+        return release_resized_shape
+    resizer(method)  # the name check
+    return resized_shape
+
+
+def store_key(paths: list[Path], short_side: int, loader_name: str, resize_method: str = "atloc") -> str:
     """Hash of the inputs the stored pixels depend on. Raises DatasetError for a missing image.
 
     Each file is known by its path, size, mtime, ctime and inode (module docstring): a rewrite in place
-    changes the ctime even when it restores the size and mtime.
+    changes the ctime even when it restores the size and mtime. The resize method is in the key when it is
+    not the default (so the default's keys stay those of stores built before there was a choice).
     """
     h = hashlib.sha256()
-    h.update(f"v{STORE_VERSION}|{short_side}|{loader_name}|{len(paths)}\n".encode())
+    method = "" if resize_method == "atloc" else f"|resize={resize_method}"
+    h.update(f"v{STORE_VERSION}|{short_side}|{loader_name}|{len(paths)}{method}\n".encode())
     for p in paths:
         try:
             st = os.stat(p)
@@ -137,18 +176,22 @@ class ImageStore:
 
     @classmethod
     def for_index(cls, index: DatasetIndex, short_side: int, cache_dir: Path | None = None,
-                  loader: ImageLoader | None = None, threads: int = 2, progress: bool = True) -> "ImageStore":
-        """Open the store of ``index`` at ``short_side``, building it first if it is absent or stale."""
+                  loader: ImageLoader | None = None, threads: int = 2, progress: bool = True,
+                  resize_method: str = "atloc") -> "ImageStore":
+        """Open the store of ``index`` at ``short_side``, building it first if it is absent or stale.
+
+        ``resize_method``: ``RESIZE_METHODS``."""
         loader = loader or image_loader(index.kind)
         loader_name = loader_cache_name(loader)
         paths = index.image_paths
         if not paths:
             raise DatasetError("no frames to store", index.scene_dir)
-        key = store_key(paths, short_side, loader_name)
+        key = store_key(paths, short_side, loader_name, resize_method)
         cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         path = cache_dir / f"{index.kind}-{index.scene}-{index.split}-{short_side}-{key}.npy"
         meta = {"kind": index.kind, "root": str(index.root), "scene": index.scene, "split": index.split,
-                "short_side": short_side, "frames": len(paths), "loader": loader_name, "version": STORE_VERSION}
+                "short_side": short_side, "frames": len(paths), "loader": loader_name, "version": STORE_VERSION,
+                "resize": resize_method}
         if path.is_file():
             try:
                 store = cls(path)
@@ -162,16 +205,18 @@ class ImageStore:
             except (ValueError, OSError, EOFError) as exc:  # truncated, overwritten, not a .npy
                 problem = f"unreadable ({first_line(exc)})"
             log.warning("image store %s is damaged (%s): rebuilding it", path, problem)
-        build_store(path, paths, short_side, loader, threads=threads, progress=progress, meta=meta)
+        build_store(path, paths, short_side, loader, threads=threads, progress=progress, meta=meta,
+                    resize_method=resize_method)
         return cls(path)
 
 
 def build_store(path: Path, paths: list[Path], short_side: int, loader: ImageLoader, threads: int = 2,
-                progress: bool = True, meta: dict | None = None) -> None:
+                progress: bool = True, meta: dict | None = None, resize_method: str = "atloc") -> None:
     """Decode, resize and write all images to ``path`` (.npy) atomically, with a .json beside it."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    resize = resizer(resize_method)
     first = loader(paths[0])
-    h, w = resized_shape(*first.shape[:2], short_side)
+    h, w = resized_shape_of(resize_method)(*first.shape[:2], short_side)
     native = first.shape[:2]
     with atomic_path(path) as tmp:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(paths), h, w, 3))
@@ -181,7 +226,7 @@ def build_store(path: Path, paths: list[Path], short_side: int, loader: ImageLoa
             if image.shape[:2] != native or image.ndim != 3 or image.shape[2] != 3:
                 raise DatasetError(f"image is {image.shape}, the first image of the split is {native + (3,)}",
                                    paths[i])
-            out[i] = resize_short_side(image, short_side)
+            out[i] = resize(image, short_side)
 
         # cv2 decoding and resizing release the GIL, so threads overlap
         with ThreadPoolExecutor(max(1, threads)) as pool:

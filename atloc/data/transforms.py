@@ -25,12 +25,21 @@ from atloc.fileio import write_json_atomic
 # ---------------------------------------------------------------- crops
 
 
-def crop_origin(height: int, width: int, size: int, train: bool, generator: torch.Generator | None = None
-                ) -> tuple[int, int]:
-    """Top-left corner of a ``size`` x ``size`` crop: uniform at random in training, centred in test."""
+def crop_origin(height: int, width: int, size: int, train: bool, generator: torch.Generator | None = None,
+                preprocess: str = "atloc") -> tuple[int, int]:
+    """Top-left corner of a ``size`` x ``size`` crop: uniform at random in training, centred in test.
+
+    ``preprocess``: ``atloc`` centres with floor division; ``release`` as the original release's
+    ``CenterCrop`` under Python 2 (``atloc.data.release.release_centre_origin``: an odd margin's half pixel
+    goes right/down).
+    """
     if size > height or size > width:
         raise AtLocError(f"crop {size} is larger than the stored images ({width}x{height})")
     if not train:
+        if preprocess == "release":
+            from atloc.data.release import release_centre_origin
+
+            return release_centre_origin(height, width, size)
         return (height - size) // 2, (width - size) // 2
     r = int(torch.randint(0, height - size + 1, (1,), generator=generator))
     c = int(torch.randint(0, width - size + 1, (1,), generator=generator))

@@ -175,18 +175,19 @@ def image_store(index: DatasetIndex, data: DataConfig, progress: bool = True) ->
     if index.kind == "robotcar" and data.camera_models is None and not index.metadata:
         _say_not_undistorted_once()
     return ImageStore.for_index(index, data.resize, data.cache_dir, loader=run_image_loader(index, data),
-                                progress=progress)
+                                progress=progress, resize_method=data.preprocess)
 
 
 def run_image_loader(index: DatasetIndex, data: DataConfig) -> ImageLoader:
     """The image loader of an index under the run's config: the reader's, undistorting RobotCar with
     ``camera_models``."""
-    return image_loader(index.kind, data.camera_models if index.kind == "robotcar" else None)
+    return image_loader(index.kind, data.camera_models if index.kind == "robotcar" else None, data.preprocess)
 
 
 def image_store_key(index: DatasetIndex, data: DataConfig) -> str:
     """The key of the store ``image_store(index, data)`` opens, the identity of its pixels, without opening it."""
-    return store_key(index.image_paths, data.resize, loader_cache_name(run_image_loader(index, data)))
+    return store_key(index.image_paths, data.resize, loader_cache_name(run_image_loader(index, data)),
+                     data.preprocess)
 
 
 _said_not_undistorted = False
@@ -217,7 +218,8 @@ def make_dataset(index: DatasetIndex, store: ImageStore, stats: RunStats, data: 
     jitter = data.jitter if data.jitter is not None else index.kind == "robotcar"
     return PoseDataset(index, store, stats.pose, data.crop_size, train=train,
                        jitter=color_jitter(data) if (train and jitter) else None,
-                       tuple_offsets=TUPLE_OFFSETS if tuples else None, random_crop=data.random_crop)
+                       tuple_offsets=TUPLE_OFFSETS if tuples else None, random_crop=data.random_crop,
+                       preprocess=data.preprocess)
 
 
 def eval_loader(dataset: PoseDataset, batch_size: int, workers: int) -> DataLoader:
