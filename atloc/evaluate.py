@@ -24,6 +24,7 @@ from atloc.data.index import DatasetIndex
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
 from atloc.device import autocast
+from atloc.errors import AtLocError
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
 from atloc.fileio import atomic_path, file_digest, write_json_atomic
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
@@ -166,9 +167,35 @@ def format_table(metrics: dict, title: str = "") -> str:
     return "\n".join(lines)
 
 
+#: ``--protocol``: ``own``, this project's (the run's ground truth, each pose with its own image); ``release``,
+#: as the original release scored its models (its RobotCar ground truth and its image-pose pairing; the split
+#: files are the scene's, as the release read them). The default is ``release`` for an imported run.
+PROTOCOLS = ("own", "release")
+#: What this project's own protocol uses, for saying where another differs.
+OWN_PROTOCOL = {"ground truth": "sdk", "pairing": "exact", "test-time preprocessing": "atloc"}
+
+
+def protocol_settings(protocol: str, kind: str, run_ground_truth: str, preprocess: str,
+                      ground_truth: str | None = None, pairing: str | None = None
+                      ) -> tuple[str | None, str, dict[str, str]]:
+    """(the ground truth to score against or None for the run's, the pairing, what differs from the own
+    protocol: setting -> value) of ``protocol``; explicit ``ground_truth`` / ``pairing`` win."""
+    if protocol not in PROTOCOLS:
+        raise AtLocError(f"--protocol {protocol}: must be one of {', '.join(PROTOCOLS)}")
+    release = protocol == "release"
+    if kind == "robotcar" and ground_truth is None and release:
+        ground_truth = "release"
+    pairing = pairing or ("release" if release else "exact")
+    used = {"ground truth": (ground_truth or run_ground_truth) if kind == "robotcar" else OWN_PROTOCOL["ground truth"],
+            "pairing": pairing if kind == "robotcar" else "exact",  # 7-Scenes: the release's is the exact one
+            "test-time preprocessing": preprocess}
+    differs = {k: v for k, v in used.items() if v != OWN_PROTOCOL[k]}
+    return ground_truth, pairing, differs
+
+
 def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "auto",
                  root: Path | None = None, batch_size: int = 32, workers: int = 1, progress: bool = True,
-                 ground_truth: str | None = None, pairing: str = "exact") -> dict:
+                 ground_truth: str | None = None, pairing: str | None = None, protocol: str | None = None) -> dict:
     """``atloc eval``: predict every frame of the split (or sequences), write metrics, CSVs and plots.
 
     ``checkpoint``: ``auto`` (best.pt when the run validated outside the test
@@ -176,8 +203,11 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     root when the data has moved since training; ``ground_truth``: RobotCar's
     ground truth to score against instead of the run's (``sdk``, ``sdk-good``,
     ``release``); ``pairing``: ``exact`` (each frame's own image) or ``release``
-    (the image the release scored the frame's pose with, ``atloc.data.pairing``).
-    Returns the metrics dict written to ``<run>/metrics.json``.
+    (the image the release scored the frame's pose with, ``atloc.data.pairing``);
+    ``protocol``: ``PROTOCOLS`` (default: ``release`` for a run ``atloc import``
+    wrote, else ``own``), which sets the ground truth and pairing not given.
+    Returns the metrics dict written to ``<run>/metrics.json``, with
+    ``protocol`` and ``differs_from_own`` (setting -> value).
     """
     from atloc.data.pairing import paired_index
     from atloc.device import default_device, resolve_precision
@@ -185,8 +215,14 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     from atloc.runs import open_run
     from atloc.runs.data import eval_loader
 
+    from atloc.runs.release_import import read_import
+
     opened = open_run(run, checkpoint, root=root)
     run_dir, cfg = opened.dir, opened.config
+    if protocol is None:
+        protocol = (read_import(run_dir.path) or {}).get("protocol", "own")
+    ground_truth, pairing, differs = protocol_settings(protocol, opened.kind, cfg.data.ground_truth,
+                                                       cfg.data.preprocess, ground_truth, pairing)
     run_dir.ensure_writable()
     index = opened.index(split, sequences, ground_truth=ground_truth)
     images = paired_index(index, pairing)  # each frame's pose with the image it is scored on
@@ -205,7 +241,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
                    checkpoint_digest=opened.digest, split=split, precision=precision, dataset=index.kind,
                    scene=index.scene, data_root=str(opened.data_root),
                    ground_truth=(ground_truth or cfg.data.ground_truth) if index.kind == "robotcar" else None,
-                   pairing=pairing)
+                   pairing=pairing, protocol=protocol, differs_from_own=differs)
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)

@@ -105,7 +105,7 @@ MUTATIONS = {
     "ned-not-converted": ("views/frames.py", "    return NED_TO_ENU @ _check(R, (3, 3), \"R\")", "    return _check(R, (3, 3), \"R\")", "tests/views/test_frames.py -k facing_north"),
     "truth-strip-is-prediction": ("views/rerun_view.py", "    rec.log(\"world/truth\", rr.LineStrips3D([truth_t]", "    rec.log(\"world/truth\", rr.LineStrips3D([view.prediction[:, :3, 3].astype(np.float32) if view.has_prediction else truth_t]", "tests/views/test_rerun_view.py -k paths_and_series"),
     "camera-mat-transposed": ("views/rerun_view.py", "translation=truth_t, mat3x3=view.truth[:, :3, :3].astype(np.float32)))", "translation=truth_t, mat3x3=view.truth[:, :3, :3].transpose(0, 2, 1).astype(np.float32)))", "tests/views/test_rerun_view.py -k point_ahead"),
-    "pinhole-native-intrinsics": ("views/trajectory.py", "    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size)\n", "", "tests/views/test_rerun_view.py -k point_ahead"),
+    "pinhole-native-intrinsics": ("views/trajectory.py", "    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size, data.preprocess)\n", "", "tests/views/test_rerun_view.py -k point_ahead"),
     "crop-offset-forgotten": ("views/frames.py", "    return Intrinsics(scaled.fx, scaled.fy, scaled.cx - left, scaled.cy - top, crop, crop)", "    return Intrinsics(scaled.fx, scaled.fy, scaled.cx, scaled.cy, crop, crop)", "tests/views/test_frames.py -k crop"),
     "errors-series-swapped": ("views/rerun_view.py", "(\"position_m\", view.t_error_m, ", "(\"position_m\", view.r_error_deg, ", "tests/views/test_rerun_view.py -k paths_and_series"),
     "colour-ignores-error": ("views/trajectory.py", "        x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)\n        return (colormaps", "        x = np.zeros(len(errors))\n        return (colormaps", "tests/views/test_trajectory.py -k error_scale"),
@@ -162,6 +162,11 @@ MUTATIONS = {
     "cache-key-no-frames": ("explain/cache_key.py", " images=frames_identity(ref),", "", "tests/explain/test_cache_key.py -k rewritten_in_place"),
     "cache-key-no-annotations": ("explain/cache_key.py", " annotations=annotations_digest(ref),", "", "tests/explain/test_cache_key.py -k annotations"),
     "cache-code-constant": ("explain/cache_key.py", "    return source_digest(source_files(kind))\n", '    return "1"\n', "tests/explain/test_cache_key.py -k code_version_changes"),
+    "release-crop-floor": ("atloc/data/release.py", "    return python2_round((height - size) / 2.0), python2_round((width - size) / 2.0)", "    return (height - size) // 2, (width - size) // 2", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
+    "release-resize-opencv": ("atloc/data/release.py", "    return np.asarray(Image.fromarray(np.ascontiguousarray(image)).resize((nw, nh), Image.BILINEAR))", "    import cv2\n    return cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA)", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
+    "release-std-is-variance": ("atloc/data/release.py", "        return tuple(math.sqrt(v) for v in self.image_variance)", "        return tuple(self.image_variance)", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
+    "import-ignores-preprocess": ("atloc/runs/data.py", "                       preprocess=data.preprocess)", "                       )", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
+    "protocol-default-own": ("atloc/evaluate.py", '        protocol = (read_import(run_dir.path) or {}).get("protocol", "own")', '        protocol = "own"', "tests/atloc/runs/test_release_import.py -k robotcar_run"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

@@ -26,7 +26,7 @@ from atloc import __version__
 from atloc.console import OneLineErrorParser, UsageError, run_reporting_errors
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
-SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "demo", "explain", "view", "app")
+SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "release_import", "demo", "explain", "view", "app")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,11 +12,15 @@ from atloc.data.pairing import PAIRINGS
 
 
 def run(args: argparse.Namespace) -> int:
-    from atloc.evaluate import evaluate_run, format_table
+    from atloc.evaluate import OWN_PROTOCOL, evaluate_run, format_table
 
     metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
                            root=args.root, batch_size=args.batch_size, workers=args.workers,
-                           progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing)
+                           progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing,
+                           protocol=args.protocol)
+    differs = ", ".join(f"{k} {v} (own: {OWN_PROTOCOL[k]})" for k, v in metrics["differs_from_own"].items())
+    print(f"protocol {metrics['protocol']}: " + (f"differs from this project's own protocol in {differs}"
+                                                 if differs else "this project's own settings"))
     scored = "".join([f", ground truth {metrics['ground_truth']}" if metrics.get("ground_truth") else "",
                       f", {metrics['pairing']} pairing" if metrics["pairing"] != "exact" else ""])
     print(format_table(metrics, f"{metrics['model']} ({args.run}, {Path(metrics['checkpoint']).name} of epoch "
@@ -39,8 +43,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="RobotCar: score against this ground truth instead of the run's: sdk, sdk-good or release "
                         "(what the AtLoc release computed)")
     add_retired_flag(p, "--ins-rows", INS_ROWS_HINT)
-    p.add_argument("--pairing", choices=PAIRINGS, default="exact",
-                   help="exact (default): each frame's pose with its own image; release: with the image the AtLoc "
+    p.add_argument("--protocol", choices=("own", "release"), default=None,
+                   help="own: the run's ground truth, each pose with its own image; release: as the AtLoc release "
+                        "scored its models (its RobotCar ground truth and pairing, the scene's split files); "
+                        "default: release for a run atloc import wrote, else own. --ground-truth and --pairing "
+                        "override it")
+    p.add_argument("--pairing", choices=PAIRINGS, default=None,
+                   help="exact (own protocol): each frame's pose with its own image; release: with the image the AtLoc "
                         "release paired it with (RobotCar: one frame more behind per sequence of the list; "
                         "7-Scenes: the exact pairing)")
     p.add_argument("--batch-size", type=positive_int, default=32)

@@ -1,0 +1,386 @@
+"""``atloc import``: a checkpoint as the release's train.py writes it becomes a run that ``atloc eval`` scores
+exactly as the release's eval.py does."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from atloc.cli import main as atloc_main
+from atloc.errors import AtLocError, CheckpointError
+from atloc.models import build_model
+from atloc.runs.release_import import import_release
+from tests.helpers import write_color_png, write_sevenscenes_scene
+
+#: A 7-Scenes-like scene: 640x480 images, two short test sequences (one image each side of a sequence boundary).
+FRAMES = {1: 2, 2: 3, 3: 2}
+MEAN, VARIANCE = (0.45, 0.42, 0.40), (0.06, 0.05, 0.07)
+
+
+def textured(rng: np.random.Generator, shape=(480, 640)) -> np.ndarray:
+    """Smooth random structure plus noise: a one-pixel shift of the crop changes what a network sees."""
+    import cv2
+
+    small = rng.integers(0, 256, (12, 16, 3)).astype(np.uint8)
+    big = cv2.resize(small, shape[::-1], interpolation=cv2.INTER_CUBIC).astype(np.int16)
+    return np.clip(big + rng.integers(-40, 41, big.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("seven")
+    write_sevenscenes_scene(root, "chess", frames=FRAMES, train=[1], test=[2, 3], images=False)
+    rng = np.random.default_rng(3)
+    for seq in sorted((root / "chess").glob("seq-*")):
+        for pose in sorted(seq.glob("*.pose.txt")):
+            write_color_png(seq / pose.name.replace(".pose.txt", ".color.png"), textured(rng))
+    return root
+
+
+def release_checkpoint(path: Path, model: torch.nn.Module, legacy: bool = True, prefix: str = "module.",
+                       plus: bool = False, epoch: int = 299) -> Path:
+    """The dict the release's train.py saves, in torch 0.4's format: a pickle (protocol 2), not a zip."""
+    state = {prefix + k: v for k, v in model.state_dict().items()}
+    criterion = {"sax": torch.tensor([-0.25]), "saq": torch.tensor([-3.5])}
+    if plus:
+        criterion.update(srx=torch.tensor([0.5]), srq=torch.tensor([-2.5]))
+    optim = torch.optim.Adam(model.parameters()).state_dict()
+    kwargs = {"_use_new_zipfile_serialization": False, "pickle_protocol": 2} if legacy else {}
+    torch.save({"epoch": epoch, "model_state_dict": state, "optim_state_dict": optim,
+                "criterion_state_dict": criterion}, path, **kwargs)
+    return path
+
+
+def stats_dir(path: Path, mean=MEAN, variance=VARIANCE, pose: tuple | None = None) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path / "stats.txt", np.vstack((mean, variance)), fmt="%8.7f")  # as the release writes them
+    if pose is not None:
+        np.savetxt(path / "pose_stats.txt", np.vstack(pose), fmt="%8.7f")
+    return path
+
+
+@pytest.fixture(scope="module")
+def model() -> torch.nn.Module:
+    torch.manual_seed(0)
+    m = build_model("atloc", pretrained=False)
+    with torch.no_grad():  # outputs of order 1 (random-init features are large): metres and a real rotation
+        m.fc_xyz.weight.mul_(2e-3)
+        m.fc_wpqr.weight.mul_(2e-3)
+    return m.eval()
+
+
+# ---------------------------------------------------------------- the release's eval.py, written out here
+
+
+def python2_round(x: float) -> int:
+    return int(math.floor(x + 0.5))  # x >= 0 here
+
+
+def release_input(path: Path, mean, variance) -> torch.Tensor:
+    """eval.py's data_transform on tools/utils.load_image's PIL image: Resize(256), CenterCrop(256), ToTensor,
+    Normalize(stats[0], sqrt(stats[1])), with torchvision 0.2's crop corner under Python 2."""
+    from PIL import Image
+    from torchvision import transforms
+
+    img = Image.open(path).convert("RGB")
+    img = transforms.Resize(256)(img)  # PIL bilinear; the long side int(256 * w / h), as torchvision 0.2
+    w, h = img.size
+    i, j = python2_round((h - 256) / 2.0), python2_round((w - 256) / 2.0)
+    img = img.crop((j, i, j + 256, i + 256))
+    x = transforms.ToTensor()(img)
+    return transforms.Normalize(mean=list(mean), std=list(np.sqrt(variance)))(x)
+
+
+def qexp(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return np.hstack((np.cos(n), np.sinc(n / np.pi) * v))
+
+
+def release_eval(model, image_paths, pose_files, mean, variance, pose_m=(0, 0, 0), pose_s=(1, 1, 1)) -> dict:
+    """The inference loop of the release's eval.py (batch 1), its de-normalisation and its two errors."""
+    from scipy.spatial.transform import Rotation
+
+    pred_t, pred_q, t_err, r_err = [], [], [], []
+    for image, pose_file in zip(image_paths, pose_files):
+        with torch.no_grad():
+            out = model(release_input(image, mean, variance)[None]).numpy().reshape(-1)
+        t = out[:3] * np.asarray(pose_s) + np.asarray(pose_m)
+        q = qexp(out[3:])
+        T = np.loadtxt(pose_file)
+        xyzw = Rotation.from_matrix(T[:3, :3]).as_quat()
+        q_true = np.r_[xyzw[3], xyzw[:3]]
+        q_true *= np.sign(q_true[0])  # process_poses: q *= sign(q[0])
+        d = min(1.0, max(-1.0, abs(float(np.dot(q, q_true)))))
+        pred_t.append(t)
+        pred_q.append(q)
+        t_err.append(np.linalg.norm(t - T[:3, 3]))
+        r_err.append(2 * np.arccos(d) * 180 / np.pi)
+    return {"t": np.array(pred_t), "q": np.array(pred_q), "t_err": np.array(t_err), "r_err": np.array(r_err)}
+
+
+# ---------------------------------------------------------------- tests
+
+
+@pytest.fixture(scope="module")
+def release_files(model, tmp_path_factory) -> tuple[Path, Path]:
+    """A checkpoint as the release wrote it (torch 0.4's pickle, DataParallel's prefix) and its stats folder."""
+    folder = tmp_path_factory.mktemp("release")
+    return release_checkpoint(folder / "epoch_300.pth.tar", model), stats_dir(folder / "stats")
+
+
+@pytest.fixture(scope="module")
+def imported(scene, release_files, tmp_path_factory) -> tuple[Path, str]:
+    """``atloc import`` of ``release_files`` through the command line, and what it printed."""
+    import contextlib
+    import io
+
+    ck, stats = release_files
+    run = tmp_path_factory.mktemp("imported") / "run"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = atloc_main(["import", str(ck), "--dataset", "7scenes", "--root", str(scene), "--scene", "chess",
+                           "--out", str(run), "--stats", str(stats)])
+    assert code == 0
+    return run, printed.getvalue()
+
+
+def test_eval_of_an_imported_checkpoint_equals_the_release_eval_loop(scene, model, imported):
+    from atloc.evaluate import read_predictions_csv
+
+    run, printed = imported
+    assert "sax -0.2500" in printed and "saq -3.5000" in printed  # the learned loss weights are shown
+    assert atloc_main(["eval", str(run), "--no-progress", "--workers", "0"]) == 0
+
+    for seq in ("seq-02", "seq-03"):
+        folder = scene / "chess" / seq
+        images = sorted(folder.glob("*.color.png"))
+        ref = release_eval(model, images, [p.with_name(p.name.replace(".color.png", ".pose.txt")) for p in images],
+                           MEAN, VARIANCE)
+        ours = read_predictions_csv(run / "predictions" / f"{seq}.csv")
+        got_t = np.stack([ours[f"t{a}_pred"] for a in "xyz"], 1)
+        got_q = np.stack([ours[f"q{a}_pred"] for a in "wxyz"], 1)
+        np.testing.assert_allclose(got_t, ref["t"], atol=1e-5)
+        sign = np.sign((got_q * ref["q"]).sum(1, keepdims=True))  # a quaternion and its negative are one rotation
+        np.testing.assert_allclose(got_q * sign, ref["q"], atol=1e-5)
+        np.testing.assert_allclose(ours["t_error_m"], ref["t_err"], atol=1e-5)
+        # the angle to 1e-5 radians (quaternions agreeing to 1e-5 allow about that much)
+        np.testing.assert_allclose(np.radians(ours["r_error_deg"]), np.radians(ref["r_err"]), atol=1e-5)
+
+
+def test_the_release_preprocessing_is_what_makes_the_numbers_agree(scene, model):
+    """The control of the test above: this project's own resize and crop give other predictions, so agreeing
+    to 1e-5 is the release's geometry, not a network that ignores its input."""
+    from atloc.data.image_store import resize_short_side
+    from atloc.data.release import release_centre_origin, release_resize
+    from atloc.data.sevenscenes import load_image
+    from atloc.data.transforms import crop_origin
+
+    path = sorted((scene / "chess" / "seq-02").glob("*.color.png"))[0]
+    rgb = load_image(path)
+    theirs = release_resize(rgb, 256)
+    top, left = release_centre_origin(*theirs.shape[:2], 256)
+    assert (theirs.shape, top, left) == ((256, 341, 3), 0, 43)  # 85 px margin: Python 2 rounds 42.5 up
+    assert crop_origin(256, 341, 256, train=False) == (0, 42)
+    assert crop_origin(256, 341, 256, train=False, preprocess="release") == (0, 43)
+    ours = resize_short_side(rgb, 256)
+    mean = torch.tensor(MEAN)[:, None, None]
+    std = torch.tensor(np.sqrt(VARIANCE), dtype=torch.float32)[:, None, None]
+
+    def crop(img, r, c):
+        return (torch.from_numpy(img[r:r + 256, c:c + 256].astype(np.float32) / 255).permute(2, 0, 1) - mean) / std
+
+    batch = torch.stack([release_input(path, MEAN, VARIANCE), crop(theirs, top, left), crop(theirs, 0, 42),
+                         crop(ours, 0, 43)])
+    with torch.no_grad():
+        ref, same, floor_crop, area_resize = model(batch).numpy()
+    np.testing.assert_allclose(same, ref, atol=1e-5)
+    assert np.abs(floor_crop - ref).max() > 1e-4  # the floor-centred crop
+    assert np.abs(area_resize - ref).max() > 1e-4  # OpenCV's area resize
+
+
+def test_import_writes_a_run_the_workbench_opens(model, imported):
+    from atloc.runs import open_run
+
+    run = open_run(imported[0])
+    assert run.model_name == "atloc" and run.epoch == 299
+    assert run.config.data.preprocess == "release" and (run.config.data.resize, run.config.data.crop_size) == (256, 256)
+    assert run.config.dropout == 0.0  # F.dropout without training= in the release: a no-op under torch 0.4.1
+    np.testing.assert_allclose(run.stats.image.std, np.sqrt(VARIANCE))
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(run.model.state_dict()[k], v)
+    provenance = json.loads((run.dir.path / "import.json").read_text())
+    assert provenance["protocol"] == "release" and provenance["loss_weights"] == {"sax": -0.25, "saq": -3.5}
+    assert sorted(p.name for p in run.dir.path.parent.iterdir()) == ["run"]  # no temporary left beside it
+
+
+@pytest.mark.parametrize("name, plus, legacy", [("atloc-plus", True, True), ("atloc-lstm", False, True),
+                                                ("atloc-basic", False, False)])
+def test_the_variant_is_inferred_from_the_keys(scene, tmp_path, name, plus, legacy):
+    torch.manual_seed(1)
+    built = build_model(name, pretrained=False)
+    ck = release_checkpoint(tmp_path / "ck.pth.tar", built, legacy=legacy, prefix="module." if legacy else "",
+                            plus=plus)
+    done = import_release(ck, "7scenes", scene, "chess", tmp_path / "run", stats=stats_dir(tmp_path / "stats"))
+    assert done.model == name
+    assert set(done.loss_weights) == ({"sax", "saq", "srx", "srq"} if plus else {"sax", "saq"})
+    saved = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)["model_state_dict"]
+    assert saved.keys() == built.state_dict().keys()  # the prefix is gone, every weight is there
+
+
+def test_robotcar_takes_the_translation_statistics_of_pose_stats(tmp_path, release_files):
+    from atloc.runs import open_run
+    from tests.helpers import write_robotcar_scene
+
+    root = tmp_path / "rc"
+    write_robotcar_scene(root, "loop", images=False)
+    pose = ((5736292.5, 620253.0, 110.5), (110.9, 98.5, 1.38))
+    done = import_release(release_files[0], "robotcar", root, "loop", tmp_path / "run",
+                          stats=stats_dir(tmp_path / "stats", pose=pose))
+    run = open_run(done.run, load_model=False)
+    np.testing.assert_allclose(run.stats.pose.t_mean, pose[0])
+    np.testing.assert_allclose(run.stats.pose.t_std, pose[1])
+    np.testing.assert_allclose(run.stats.train_mean_m, pose[0])
+    assert run.config.data.ground_truth == "release"
+
+
+def test_recorded_statistics_are_used_for_the_scenes_the_release_ships(scene, release_files, tmp_path):
+    from atloc.data.release import RECORDED
+
+    done = import_release(release_files[0], "7scenes", scene, "chess", tmp_path / "run")
+    stats = json.loads((done.run / "stats.json").read_text())
+    np.testing.assert_allclose(stats["image"]["std"], np.sqrt(RECORDED[("7scenes", "chess")].image_variance))
+    assert "geomapnet" in done.image_stats_source
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("not-release", "no 'model_state_dict'"),
+    ("stats-shape", "holds 3x3 numbers"),
+    ("stats-text", "not a release statistics file"),
+    ("wrong-model", "holds a 'atloc' model, not 'atloc-lstm'"),
+    ("no-stats", "no recorded release statistics"),
+    ("out-exists", "exists and is not empty"),
+])
+def test_bad_inputs_are_one_line_and_write_nothing(scene, release_files, tmp_path, capsys, case, expected):
+    ck = release_files[0]
+    stats = stats_dir(tmp_path / "stats")
+    out = tmp_path / "run"
+    args = ["import", str(ck), "--dataset", "7scenes", "--root", str(scene), "--scene", "chess", "--out", str(out),
+            "--stats", str(stats)]
+    if case == "not-release":
+        torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+        args[1] = str(tmp_path / "other.pt")
+    elif case == "stats-shape":
+        np.savetxt(stats / "stats.txt", np.ones((3, 3)))
+    elif case == "stats-text":
+        (stats / "stats.txt").write_text("mean std\n1 2\n")
+    elif case == "wrong-model":
+        args += ["--model", "atloc-lstm"]
+    elif case == "no-stats":
+        (scene / "kitchen").mkdir(exist_ok=True)
+        args = [a if a != "chess" else "kitchen" for a in args[:-2]]
+    elif case == "out-exists":
+        out.mkdir()
+        (out / "config.json").write_text("{}")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert atloc_main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert expected in err and len(err.splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    if case == "out-exists":
+        assert (out / "config.json").read_text() == "{}"
+
+
+def test_an_imported_robotcar_run_is_scored_with_the_release_protocol(tmp_path, release_files, capsys):
+    """By default an imported run is scored as the release scored it: its ground truth and its pairing, where
+    the k-th test sequence's pose j is scored on the image of frame j - k - 1; ``--protocol own`` pairs each
+    pose with its own image. Each frame has its own image here, so the two evaluations' predictions show the
+    shift."""
+    import cv2
+
+    from atloc.data.bayer import mosaic_gbrg
+    from atloc.evaluate import read_predictions_csv
+    from tests.helpers import write_robotcar_scene
+
+    root = tmp_path / "rc"
+    seqs = ("2014-06-26-08-53-56", "2014-06-26-09-24-58")
+    stamps = write_robotcar_scene(root, "loop", sequences=seqs, images=False, duration_s=0.5,
+                                  split_files={"train": [seqs[0]], "test": list(seqs)})
+    rng = np.random.default_rng(5)
+    for name, ts in stamps.items():
+        folder = root / "loop" / name / "stereo" / "centre"
+        folder.mkdir(parents=True)
+        for t in ts:
+            cv2.imwrite(str(folder / f"{t}.png"), mosaic_gbrg(textured(rng, (48, 64))))
+    pose = ((5736300.0, 620250.0, 100.0), (20.0, 20.0, 0.5))
+    done = import_release(release_files[0], "robotcar", root, "loop", tmp_path / "run",
+                          stats=stats_dir(tmp_path / "stats", pose=pose))
+
+    preds = {}
+    for protocol in ("release", "own"):
+        args = ["eval", str(done.run), "--no-progress", "--workers", "0"] + (["--protocol", "own"]
+                                                                               if protocol == "own" else [])
+        assert atloc_main(args) == 0
+        printed = capsys.readouterr().out
+        metrics = json.loads((done.run / "metrics.json").read_text())
+        assert metrics["protocol"] == protocol and metrics["ground_truth"] == "release"
+        if protocol == "release":
+            assert metrics["pairing"] == "release"
+            assert "differs from this project's own protocol in ground truth release (own: sdk), pairing " \
+                   "release (own: exact), test-time preprocessing release (own: atloc)" in printed
+        else:
+            assert metrics["pairing"] == "exact" and "pairing" not in metrics["differs_from_own"]
+        preds[protocol] = {s: read_predictions_csv(done.run / "predictions" / f"{s}.csv") for s in seqs}
+    for k, seq in enumerate(seqs):
+        shifted = np.stack([preds["release"][seq][f"t{a}_pred"] for a in "xyz"], 1)
+        own = np.stack([preds["own"][seq][f"t{a}_pred"] for a in "xyz"], 1)
+        np.testing.assert_allclose(shifted[k + 1:], own[:len(own) - k - 1], atol=1e-5)  # frame j on image j-k-1
+        np.testing.assert_allclose(shifted[k], own[0], atol=1e-5)  # pose k on the list's inserted first image
+        assert np.abs(shifted[k + 1:] - own[k + 1:]).max() > 1e-4
+        np.testing.assert_array_equal(preds["release"][seq]["tx"], preds["own"][seq]["tx"])  # same poses scored
+
+
+def test_an_imported_run_opens_in_the_analyses_the_views_and_the_app(imported, tmp_path, monkeypatch):
+    """The imported run is a run like any other: every analysis, both 3D views and the app open it."""
+    import shutil
+
+    from tests.helpers import APP, free_port
+
+    run = imported[0]
+    if not (run / "metrics.json").is_file():
+        assert atloc_main(["eval", str(run), "--no-progress", "--workers", "0"]) == 0
+    r = str(run)
+    for words in (["saliency", "--run", r, "--seq", "seq-02", "--frames", "0", "1", "--no-video", "--pngs", "1"],
+                  ["saliency", "--run", r, "--seq", "seq-02", "--frames", "0", "--method", "release", "--no-video"],
+                  ["attention", "--run", r, "--seq", "seq-02", "--no-progress"],
+                  ["feature-distance", "--run", r, "--seq", "seq-02", "--no-progress"],
+                  ["neighbours", "--run", r, "--seq", "seq-02", "--frame", "1", "--k", "1", "--no-progress"],
+                  ["retrieval", "--run", r, "--seq", "seq-02", "seq-03", "--k", "1", "--no-progress"],
+                  ["robustness", "--run", r, "--seq", "seq-02", "seq-03", "--no-progress"]):
+        assert atloc_main(["explain", *words]) == 0, words
+
+    from views import rerun_view, viser_view
+
+    rerun_view.main(run=run, seq=["seq-02"], save=tmp_path / "rec.rrd")
+    assert (tmp_path / "rec.rrd").stat().st_size > 0
+    scene = viser_view.main(runs=[run], seq="seq-02", port=free_port(), block=False)
+    try:
+        assert scene is not None
+    finally:
+        scene.stop()
+
+    from streamlit.testing.v1 import AppTest
+
+    folder = tmp_path / "runs"
+    shutil.copytree(run, folder / "release-chess")
+    monkeypatch.setenv("ATLOC_APP_RUNS", str(folder))
+    at = AppTest.from_file(str(APP), default_timeout=180).run()
+    assert not at.exception, [e.value for e in at.exception]
+    assert not at.error, [e.value for e in at.error]
+    assert "release-chess" in " ".join(str(m.value) for m in at.markdown) + " ".join(
+        str(getattr(d, "value", "")) for d in at.dataframe) or any("release-chess" in str(s.options)
+                                                                   for s in at.selectbox)
