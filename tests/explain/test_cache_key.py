@@ -307,12 +307,12 @@ def test_annotations_key_is_none_without_the_file_and_follows_its_content(atloc_
 def test_each_data_field_in_the_key_changes_it(atloc_run, tmp_path, name):
     ref = cache.open_sequence(open_run(atloc_run), SEQ)
     other = {"dataset": "7scenes", "root": tmp_path, "scene": "elsewhere", "ground_truth": "sdk-good",
-             "camera_models": camera_models(tmp_path), "resize": 40, "crop_size": 40}
+             "camera_models": camera_models(tmp_path), "resize": 40, "crop_size": 40, "preprocess": "release"}
     assert set(other) == set(ck.data_options(ref.run.config.data))  # a new field needs a value here
     base = ck.cache_key(ref, kind="features")
     changed = ck.cache_key(with_data(ref, **{name: other[name]}), kind="features")
     assert changed["data"][name] != base["data"][name]
-    if name == "camera_models":  # the undistortion table is part of the images' identity
+    if name in ("camera_models", "preprocess"):  # the undistortion table and the resize are the images' identity
         assert changed["images"] != base["images"]
     if name == "dataset":  # another reader, with its own options
         assert changed["reader"] == {"focal": 525.0}
@@ -321,7 +321,7 @@ def test_each_data_field_in_the_key_changes_it(atloc_run, tmp_path, name):
 def test_only_fields_that_cannot_change_the_frames_are_left_out():
     assert set(ck.DATA_NOT_IN_KEY) <= {f.name for f in dataclasses.fields(DataConfig)}
     assert set(ck.DATA_NOT_IN_KEY).isdisjoint({"dataset", "root", "scene", "ground_truth", "camera_models", "resize",
-                                                "crop_size"})
+                                                "crop_size", "preprocess"})
 
 
 def test_reader_part_holds_the_coverage_policy_and_ground_truth(atloc_run):
