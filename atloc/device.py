@@ -174,17 +174,23 @@ def autocast(precision: Literal["bf16", "fp32"], device: torch.device | str):
     return contextlib.nullcontext()
 
 
-def time_matmul(dtype: torch.dtype, n: int = 1024, repeats: int = 10) -> float:
-    """Seconds per n x n matmul under CPU autocast to ``dtype`` (fp32 for float32)."""
+def time_matmul(dtype: torch.dtype, n: int = 1024, repeats: int = 10, budget_s: float = 1.0) -> float:
+    """Seconds per n x n matmul under CPU autocast to ``dtype`` (fp32 for float32): the mean of up to
+    ``repeats`` after a small warm-up product, stopping once ``budget_s`` has passed (where bf16 is emulated one product
+    takes seconds, and ``atloc info`` should not)."""
     a, b = torch.randn(n, n), torch.randn(n, n)
     ctx = torch.autocast("cpu", dtype=torch.bfloat16) if dtype == torch.bfloat16 else contextlib.nullcontext()
     with ctx:
-        for _ in range(2):
-            a @ b
+        warm = torch.randn(128, 128)
+        warm @ warm  # the library's first-call setup, without a full product (seconds where bf16 is emulated)
         start = time.perf_counter()
-        for _ in range(repeats):
+        done = 0
+        while done < repeats:
             a @ b
-    return (time.perf_counter() - start) / repeats
+            done += 1
+            if time.perf_counter() - start >= budget_s:
+                break
+    return (time.perf_counter() - start) / done
 
 
 def environment_info(measure: bool = True) -> dict:

@@ -108,8 +108,18 @@ def measure_run(path: Path) -> dict:
                  "mean_r_deg": o["mean_r_deg"], "baseline_median_t_m": o["baseline_median_t_m"]}
 
     tables = [distractors.sequence_table([run], s) for s in TEST_SEQUENCES]
-    ratios = np.concatenate([t[f"ratio_uniform_{run.model_name}"].to_numpy() for t in tables])
+    label = run.model_name
+    ratios = np.concatenate([t[f"ratio_uniform_{label}"].to_numpy() for t in tables])
     row["distractor_saliency_ratio"] = float(np.nanmean(ratios))
+    # against the location-matched nulls (this frame's map under other frames' masks; the run's mean map under
+    # this frame's mask), with block-bootstrap intervals and the verdict explain.distractors gives
+    for seq, table in zip(TEST_SEQUENCES, tables):
+        summary = distractors.summarise(table, [label]).iloc[0]
+        for null in ("permutation", "mean_map"):
+            for part in ("", "_lo", "_hi"):
+                row[f"{seq}_ratio_{null}{part}"] = float(summary[f"ratio_{null}{part}"])
+        row[f"{seq}_distractor_verdict"] = str(summary["verdict"])
+        row[f"{seq}_distractor_frames"] = int(summary["frames"])
 
     profile = feature_distance.feature_distance_profile([run], STATIC_SEQUENCE)
     row["static_feature_rise"] = float(profile.summary().iloc[0]["mean"])
@@ -185,10 +195,12 @@ TABLE = {
     "median_t_m": ("LOOP1+2 median t (m)", "{:.2f}"),
     "mean_t_m": ("LOOP1+2 mean t (m)", "{:.2f}"),
     "median_r_deg": ("median R (°)", "{:.1f}"),
-    "distractor_saliency_ratio": ("saliency on distractors / their area", "{:.3f}"),
+    "distractor_saliency_ratio": ("saliency on distractors / their area (uniform null)", "{:.3f}"),
+    **{f"{seq}_ratio_{null}": (f"{seq} saliency share / {null.replace('_', '-')} null", "{:.3f}")
+       for seq in TEST_SEQUENCES for null in ("permutation", "mean_map")},
     "static_feature_rise": ("PROBE_STATIC feature rise (norm.)", "{:.3f}"),
-    "few_distractors_median_t_m": (f"median t, distractors < {FEW_DISTRACTORS:.0%} (m)", "{:.2f}"),
-    "many_distractors_median_t_m": (f"median t, distractors >= {MANY_DISTRACTORS:.0%} (m)", "{:.2f}"),
+    "few_distractors_median_t_m": (f"median t, distractors < {FEW_DISTRACTORS:.0%} of the crop (m)", "{:.2f}"),
+    "many_distractors_median_t_m": (f"median t, distractors >= {MANY_DISTRACTORS:.0%} of the crop (m)", "{:.2f}"),
     "light_median_t_m": ("PROBE_LIGHT median t (m)", "{:.2f}"),
     "dark_median_t_m": (f"PROBE_LIGHT exposure < {DARK_EXPOSURE} (m)", "{:.2f}"),
     "bright_median_t_m": (f"PROBE_LIGHT exposure >= {BRIGHT_EXPOSURE} (m)", "{:.2f}"),
@@ -230,6 +242,19 @@ def markdown_table(summary: dict, arms: tuple[Arm, ...]) -> str:
     return "\n".join(lines)
 
 
+def verdict_table(rows: list[dict]) -> str:
+    """Per run and test sequence: the share against both location-matched nulls, 95% intervals, the verdict."""
+    lines = ["| run | sequence | frames | / permutation null [95%] | / mean-map null [95%] | verdict |",
+             "|---|---|---:|---|---|---|"]
+    for r in rows:
+        for seq in TEST_SEQUENCES:
+            cells = [f"{r[f'{seq}_ratio_{n}']:.2f} [{r[f'{seq}_ratio_{n}_lo']:.2f}, {r[f'{seq}_ratio_{n}_hi']:.2f}]"
+                     for n in ("permutation", "mean_map")]
+            lines.append(f"| {r['arm']} s{r['seed']} | {seq} | {r[f'{seq}_distractor_frames']} | {cells[0]} | "
+                         f"{cells[1]} | {r[f'{seq}_distractor_verdict']} |")
+    return "\n".join(lines)
+
+
 def plot(path: Path, rows: list[dict], arms: tuple[Arm, ...]) -> None:
     """Per arm: each seed's LOOP1+2 median error, 1-NN retrieval error and saliency ratio (points), mean (bar)."""
     from matplotlib.figure import Figure
@@ -239,8 +264,9 @@ def plot(path: Path, rows: list[dict], arms: tuple[Arm, ...]) -> None:
     panels = (("median_t_m", "LOOP1+2 median position error (m)"),
               ("nn1_median_t_m", "1-NN retrieval median error (m)"),
               ("distractor_saliency_ratio", "saliency on distractors / area"),
+              ("LOOP1_ratio_permutation", "LOOP1 share / permutation null"),
               ("static_feature_rise", "PROBE_STATIC feature rise"))
-    fig = Figure(figsize=(13, 3.6), layout="constrained")
+    fig = Figure(figsize=(16, 3.6), layout="constrained")
     for ax, (key, title) in zip(fig.subplots(1, len(panels)), panels):
         for i, arm in enumerate(arms):
             v = np.array([r[key] for r in rows if r["arm"] == arm.name], dtype=np.float64)
@@ -282,7 +308,8 @@ def main(out: Path, data: Path, seeds: list[int], epochs: int, precision: str = 
     for name, s in inits.items():
         init_lines.append(f"| {name} | {s['row_max']:.4f} | {s['rows_over_0.9']:.1%} | {s['row_entropy']:.2f} | "
                           f"{s['branch_ratio']:.3f} |")
-    text = (f"{table}\n\nMean ± std over seeds {seeds}; {epochs} epochs ({rows[0]['images']} images) per run, "
+    verdicts = verdict_table(rows)
+    text = (f"{table}\n\n{verdicts}\n\nMean ± std over seeds {seeds}; {epochs} epochs ({rows[0]['images']} images) per run, "
             f"pretrained {pretrained}, {cpu_model()}. Mean-position baseline: median {baseline:.2f} m.\n\n"
             + "\n".join(init_lines) + "\n")
     (out / "study.md").write_text(text)

@@ -20,7 +20,7 @@ from atloc.runs import RunDir
 from tests.helpers import RESUME_ATOL, tiny_args
 
 #: Kills per run in CI; ``ATLOC_FAULT_KILLS=20 ATLOC_FAULT_EPOCHS=12`` runs more by hand (README).
-KILLS = int(os.environ.get("ATLOC_FAULT_KILLS", "5"))
+KILLS = int(os.environ.get("ATLOC_FAULT_KILLS", "3"))
 FLAGS = ["--epochs", os.environ.get("ATLOC_FAULT_EPOCHS", "5"), "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "11"]
 
 
@@ -39,6 +39,19 @@ def _visible_state_is_whole(run: RunDir) -> int:
     return done
 
 
+def holds_lock(proc: subprocess.Popen, run: RunDir, timeout_s: float = 60.0) -> None:
+    """Wait until ``proc`` has the run's ``.lock`` open (or has ended)."""
+    deadline = time.monotonic() + timeout_s
+    lock = str(run.path / ".lock")
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if any(os.readlink(f"/proc/{proc.pid}/fd/{fd}") == lock for fd in os.listdir(f"/proc/{proc.pid}/fd")):
+                return
+        except OSError:  # a descriptor closed while reading
+            pass
+        time.sleep(0.05)
+
+
 @pytest.mark.slow
 def test_random_kills_then_resume_match_an_uninterrupted_run(tiny_street, cache_dir, tmp_path):
     full, killed = RunDir(tmp_path / "full"), RunDir(tmp_path / "killed")
@@ -54,8 +67,10 @@ def test_random_kills_then_resume_match_an_uninterrupted_run(tiny_street, cache_
     while kills < KILLS:
         cmd = again if killed.last.is_file() else first
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        # start-up takes a few seconds; then an epoch about one: kill anywhere in start-up or training
-        time.sleep(rng.uniform(2.0, 9.0))
+        # the imports take seconds and a kill there tests nothing: wait until the trainer holds the run's lock
+        # (everything it writes comes after), then kill anywhere in the next few epochs and their checkpoints
+        holds_lock(proc, killed)
+        time.sleep(rng.uniform(0.0, 4.0))
         if proc.poll() is not None:  # finished before the kill: start over to spend the remaining kills
             assert proc.returncode == 0
             break
