@@ -214,7 +214,6 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     from atloc.plots import plot_trajectory
     from atloc.runs import open_run
     from atloc.runs.data import eval_loader
-
     from atloc.runs.release_import import read_import
 
     opened = open_run(run, checkpoint, root=root)

@@ -454,3 +454,19 @@ def count_calls(monkeypatch, calls: dict[str, int], key: str, owner, name: str) 
         return real(*args, **kwargs)
 
     monkeypatch.setattr(owner, name, counted)
+
+
+def record_saliency_computations(monkeypatch) -> list[tuple]:
+    """Make ``explain.saliency.compute_sequence_saliency`` record each call as (method, target, rows, options),
+    still computing; returns the list it appends to (what the cache did not serve)."""
+    from explain import saliency as sal
+
+    calls: list[tuple] = []
+    real = sal.compute_sequence_saliency
+
+    def recorded(ref, method, target, rows, batch_size, options, progress):
+        calls.append((method, target, list(rows), options))
+        return real(ref, method, target, rows, batch_size, options, progress)
+
+    monkeypatch.setattr(sal, "compute_sequence_saliency", recorded)
+    return calls

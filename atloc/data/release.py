@@ -49,7 +49,7 @@ class ReleaseStats:
 
     image_mean: tuple[float, float, float]
     image_variance: tuple[float, float, float]
-    #: translation mean and std (metres); None: the scene's is computed (RobotCar) or identity (7-Scenes)
+    #: translation mean and std (metres), RobotCar's ``pose_stats.txt``; None for 7-Scenes (not normalised)
     pose_mean: tuple[float, float, float] | None = None
     pose_std: tuple[float, float, float] | None = None
     source: str = ""

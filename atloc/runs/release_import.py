@@ -28,6 +28,7 @@ folder is never overwritten.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -113,8 +114,7 @@ def import_release(checkpoint: Path, dataset: str, root: Path, scene: str, out: 
     image = ImageStats(release.image_mean, release.image_std)
     data = DataConfig(dataset=dataset, root=root, scene=scene, resize=RELEASE_SIZE, crop_size=RELEASE_SIZE,
                       preprocess="release", camera_models=Path(camera_models).absolute() if camera_models else None,
-                      val_fraction=0.0, random_crop=True, **({"ground_truth": "release"} if dataset == "robotcar"
-                                                             else {}))
+                      val_fraction=0.0, **({"ground_truth": "release"} if dataset == "robotcar" else {}))
     if dataset == "robotcar":
         pose = PoseStats(np.asarray(release.pose_mean, dtype=np.float64), np.asarray(release.pose_std,
                                                                                      dtype=np.float64))
@@ -166,8 +166,6 @@ def import_release(checkpoint: Path, dataset: str, root: Path, scene: str, out: 
 
 def read_import(run: Path) -> dict | None:
     """``import.json`` of a run folder, None for a run trained here."""
-    import json
-
     path = Path(run) / IMPORT_FILE
     if not path.is_file():
         return None

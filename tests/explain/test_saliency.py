@@ -15,6 +15,7 @@ import explain.render as render
 import explain.saliency as sal
 from atloc.runs import open_run
 from explain.cache import open_sequence, sequence_dir
+from tests.helpers import record_saliency_computations
 
 
 class LinearPose(nn.Module):
@@ -197,15 +198,13 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
 def test_sequence_maps_are_cached_per_method_target_and_frames(atloc_run, monkeypatch):
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
-    computed = []
-    real = sal.compute_sequence_saliency
-    monkeypatch.setattr(sal, "compute_sequence_saliency",
-                        lambda ref, m, t, rows, *a: computed.append((m, t, list(rows))) or real(ref, m, t, rows, *a))
+    computed = record_saliency_computations(monkeypatch)
     some = sal.sequence_saliency(ref, "gradxinput", "x", frames=[1, 3])
     again = sal.sequence_saliency(ref, "gradxinput", "x", frames=[3])
     np.testing.assert_array_equal(again[0], some[1])
     everything = sal.sequence_saliency(ref, "gradxinput", "x")  # only the frames not held are computed
-    assert computed == [("gradxinput", "x", [1, 3]), ("gradxinput", "x", [i for i in range(len(ref)) if i not in (1, 3)])]
+    assert [c[:3] for c in computed] == [("gradxinput", "x", [1, 3]),
+                                         ("gradxinput", "x", [i for i in range(len(ref)) if i not in (1, 3)])]
     np.testing.assert_allclose(everything[[1, 3]], some)
     sal.sequence_saliency(ref, "gradxinput", "y", frames=[1])
     sal.sequence_saliency(ref, "saliency", "x", frames=[1])
@@ -242,16 +241,13 @@ def test_cli_names_gradcams_layer_in_the_folder_the_metadata_and_the_printed_lin
 def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
     """A map of another layer (the old rule: layer4, 1x1 at 32x32) is not read back as this rule's."""
     ref = open_sequence(open_run(atloc_run), "LOOP1")
-    computed = []
-    real = sal.compute_sequence_saliency
-    monkeypatch.setattr(sal, "compute_sequence_saliency",
-                        lambda ref, m, t, rows, *a: computed.append(m) or real(ref, m, t, rows, *a))
+    computed = record_saliency_computations(monkeypatch)
     rule = sal.gradcam_layer
     monkeypatch.setattr(sal, "gradcam_layer", lambda h, w: sal.CamLayer("layer4", sal.resnet_map_size(h, w, "layer4")))
     old = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
     monkeypatch.setattr(sal, "gradcam_layer", rule)
     new = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
-    assert computed == ["gradcam", "gradcam"]
+    assert [c[0] for c in computed] == ["gradcam", "gradcam"]
     assert np.ptp(old, axis=(1, 2)).max() < 1e-3 < np.ptp(new, axis=(1, 2)).min()  # 1x1 is flat; 8x8 is not
     sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
     assert len(computed) == 2
@@ -259,17 +255,14 @@ def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
 
 def test_smoothgrad_seed_is_in_the_cache_key_and_the_maps_repeat(atloc_run, monkeypatch):
     ref = open_sequence(open_run(atloc_run), "LOOP1")
-    computed = []
-    real = sal.compute_sequence_saliency
-    monkeypatch.setattr(sal, "compute_sequence_saliency",
-                        lambda ref, m, t, rows, *a: computed.append(a[-2].seed) or real(ref, m, t, rows, *a))
+    computed = record_saliency_computations(monkeypatch)
     options = sal.MethodOptions(smoothgrad_samples=2)
     first = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options)
     again = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options, overwrite=True)
     np.testing.assert_array_equal(first, again)
     other = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=sal.MethodOptions(
         smoothgrad_samples=2, seed=1))
-    assert computed == [0, 0, 1] and not np.array_equal(first, other)
+    assert [c[3].seed for c in computed] == [0, 0, 1] and not np.array_equal(first, other)
 
 
 @pytest.mark.parametrize("args,message", [

@@ -16,6 +16,7 @@ from atloc.errors import AtLocError
 from atloc.models.atloc import AtLoc, AtLocPlus
 from atloc.runs import open_run
 from explain.cache import open_sequence, sequence_dir
+from tests.helpers import record_saliency_computations
 
 CROP = 32  # the smallest crop the encoder takes: the tests stay fast
 
@@ -204,13 +205,10 @@ def test_release_has_its_own_target_and_refuses_another():
 def test_release_maps_go_through_the_cache_under_a_key_of_their_own(atloc_run, monkeypatch):
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
-    computed = []
-    real = sal.compute_sequence_saliency
-    monkeypatch.setattr(sal, "compute_sequence_saliency",
-                        lambda ref, m, t, rows, *a: computed.append((m, t, list(rows))) or real(ref, m, t, rows, *a))
+    computed = record_saliency_computations(monkeypatch)
     first = sal.sequence_saliency(ref, "release", frames=[0, 2])
     again = sal.sequence_saliency(ref, "release", sal.RELEASE_TARGET, frames=[2])  # read back, not computed
-    assert computed == [("release", "output_mean", [0, 2])]
+    assert [c[:3] for c in computed] == [("release", "output_mean", [0, 2])]
     np.testing.assert_array_equal(again[0], first[1])
     assert (sequence_dir(ref) / "saliency_release_output_mean.npz").is_file()
     key = sal.saliency_key(ref, "release", None)

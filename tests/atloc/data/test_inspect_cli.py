@@ -58,12 +58,17 @@ def test_cli_table(robotcar, capsys):
     assert all(name in out for name in stamps) and "t_std" in out and "extent" in out
 
 
-def test_cli_coverage_options(tmp_path, capsys):
-    circle = Circle()
-    ins = make_ins(circle, np.arange(1.0, 3.0, 0.02))
+def _one_sequence_scene(tmp_path) -> tuple[str, ...]:
+    """A one-sequence RobotCar scene with images 1.5 s before, inside, and 0.5 s past its INS log; returns the
+    ``atloc data inspect --json`` words for it."""
+    ins = make_ins(Circle(), np.arange(1.0, 3.0, 0.02))
     write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5]), ins, images=False)
     (tmp_path / "s" / "train_split.txt").write_text("a\n")
-    base = ("data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path), "--json")
+    return ("data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path), "--json")
+
+
+def test_cli_coverage_options(tmp_path, capsys):
+    base = _one_sequence_scene(tmp_path)
     assert json.loads(_cli(capsys, *base)[1])["dropped"] == 1
     assert json.loads(_cli(capsys, *base, "--max-extrapolation", "2")[1])["dropped"] == 0
     rc, _, err = _cli(capsys, *base, "--focal", "500")
@@ -71,11 +76,7 @@ def test_cli_coverage_options(tmp_path, capsys):
 
 
 def test_cli_ground_truth(tmp_path, capsys):
-    circle = Circle()
-    ins = make_ins(circle, np.arange(1.0, 3.0, 0.02))
-    write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5]), ins, images=False)
-    (tmp_path / "s" / "train_split.txt").write_text("a\n")
-    base = ("data", "inspect", "--dataset", "robotcar", "--root", str(tmp_path), "--json")
+    base = _one_sequence_scene(tmp_path)
     # 1.5 s before the log: dropped by the SDK's coverage policy, held at the first row by the release's
     assert json.loads(_cli(capsys, *base, "--ground-truth", "sdk-good")[1])["dropped"] == 1
     assert json.loads(_cli(capsys, *base, "--ground-truth", "release")[1])["dropped"] == 0
