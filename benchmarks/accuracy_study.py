@@ -6,10 +6,12 @@ on the test traversals LOOP1 and LOOP2 from ``last.pt``, and reported as
 its median position error over the mean-position baseline's: the curve
 behind the demo's plan (``docs/demo.md``). Finished runs are reused, so the
 study can be interrupted and continued. Writes ``study.json`` and
-``study.png`` (ratio against images trained per model) into ``--out``. Run
-by hand, not in CI:
+``study.png`` (ratio against images trained per model) into ``--out``. Runs are
+trained two at a time on a CPU (``atloc.train.concurrent``). Run by hand, not
+in CI:
 
     python benchmarks/accuracy_study.py --epochs 3 5 7 10 --seeds 0 1 --out runs/study
+    python benchmarks/accuracy_study.py --models atloc atloc:identity --epochs 6 8 --seeds 0 1 2
 """
 
 from __future__ import annotations
@@ -32,15 +34,21 @@ def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: lis
     from atloc.device import cpu_model
 
     ensure_scenes(DemoConfig(data=data, indoor=False))
-    rows = []
+    rows, cfgs = [], {}
     for e in epochs:
         for seed in seeds:
             for model in models:
                 demo = DemoConfig(out=out, data=data, seed=seed, precision=precision, progress=False)
-                cfg = train_config(demo, model, epochs=e)
-                cfg.out = out / f"{model}-e{e}-s{seed}"
-                run = RunDir(cfg.out)
-                ensure_trained(cfg)
+                name, _, init = model.partition(":")
+                cfg = train_config(demo, name, epochs=e)
+                cfg.attention_init = init or "paper"
+                cfg.out = out / f"{model.replace(':', '-')}-e{e}-s{seed}"
+                cfgs[(e, seed, model)] = cfg
+    ensure_trained(list(cfgs.values()), progress=False)  # two at a time on a CPU (atloc.train.concurrent)
+    for e in epochs:
+        for seed in seeds:
+            for model in models:
+                run = RunDir(cfgs[(e, seed, model)].out)
                 log_rows = run.read_metrics_log()
                 metrics = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
                                        progress=False)
@@ -76,6 +84,17 @@ def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: lis
     return result
 
 
+def model_spec(text: str) -> str:
+    """``MODEL`` or ``MODEL:INIT`` (an attention init of ``atloc.models.ATTENTION_INITS``), checked."""
+    from atloc.models import ATTENTION_INITS, ATTENTION_MODELS
+
+    name, _, init = text.partition(":")
+    if name not in MODELS or (init and (init not in ATTENTION_INITS or name not in ATTENTION_MODELS)):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected one of {', '.join(MODELS)}, optionally "
+                                         f"{'/'.join(ATTENTION_MODELS)}:INIT with INIT in {', '.join(ATTENTION_INITS)}")
+    return text
+
+
 def _plot(path: Path, summary: dict, models: list[str], epochs: list[int]) -> None:
     import matplotlib
 
@@ -106,7 +125,9 @@ if __name__ == "__main__":
     parser.add_argument("--data", type=Path, default=Path("data/embedded"))
     parser.add_argument("--epochs", type=int, nargs="+", default=[3, 5, 7, 10])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    parser.add_argument("--models", nargs="+", default=list(MODELS), type=model_spec,
+                        help="the demo's models; MODEL:INIT trains MODEL with --attention-init INIT "
+                             "(e.g. atloc:identity)")
     parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"])
     args = parser.parse_args()
     main(args.out, args.data, args.epochs, args.seeds, args.models, args.precision)

@@ -71,13 +71,14 @@ def train_all(out: Path, data: Path, seeds: list[int], epochs: int, arms: tuple[
               precision: str = "auto", pretrained: str = "off") -> list[tuple[Arm, int, Path]]:
     """Train (or reuse) every (arm, seed); returns them with their run folders, seed-major."""
     ensure_scenes(DemoConfig(data=data, indoor=False))
-    done = []
+    done, cfgs = [], []
     for seed in seeds:
         for arm in arms:
             cfg = arm_config(arm, out, data, seed, epochs, precision, pretrained)
             log.info("%s seed %d -> %s", arm.name, seed, cfg.out)
-            ensure_trained(cfg)
+            cfgs.append(cfg)
             done.append((arm, seed, cfg.out))
+    ensure_trained(cfgs, progress=False)  # two at a time on a CPU (atloc.train.concurrent)
     return done
 
 

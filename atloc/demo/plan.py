@@ -41,7 +41,7 @@ class DemoPlan:
 
     cpu: str
     precision: str
-    images_per_s: float  # measured training throughput
+    images_per_s: float  # measured training throughput of one model (with its share of the cores if at_once > 1)
     train_frames: int  # images per epoch
     epochs: int
     images_per_model: int
@@ -51,12 +51,14 @@ class DemoPlan:
     reaches_target: bool  # whether the plan trains the images the recipe needs
     notes: list[str] = field(default_factory=list)
     explain_s: float = 0.0  # estimated, within total_s
+    at_once: int = 1  # models trained at the same time (one process each)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def summary(self) -> str:
-        lines = [f"plan: {self.cpu}, {self.precision}, {self.images_per_s:.0f} training images/s measured; "
+        together = f" per model, {self.at_once} models at once" if self.at_once > 1 else ""
+        lines = [f"plan: {self.cpu}, {self.precision}, {self.images_per_s:.0f} training images/s measured{together}; "
                  f"{self.epochs} epochs of {self.train_frames} frames = {self.images_per_model} images per model, "
                  f"about {self.train_s_per_model / 60:.1f} min per model and {self.total_s / 60:.1f} min in all"
                  + (f" ({self.explain_s / 60:.1f} min of it for the explain outputs)" if self.explain_s else "")]
@@ -65,11 +67,13 @@ class DemoPlan:
 
 def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_frames: int, cpu: str,
               precision: str, epochs: int | None = None, max_images: int | None = None,
-              max_minutes: float | None = None, explain_frames: int = 0, saliency_frames: int = 0) -> DemoPlan:
+              max_minutes: float | None = None, explain_frames: int = 0, saliency_frames: int = 0,
+              at_once: int = 1) -> DemoPlan:
     """Fit the demo's schedule to this machine (module docstring).
 
     Args:
-        images_per_s: measured training throughput.
+        images_per_s: measured training throughput of one model (measured with its share of the threads when
+            ``at_once`` models train at the same time, one process each).
         train_frames: images per epoch (the training split, whole batches).
         elapsed_s: what the demo has spent already (generating the scenes, measuring).
         eval_frames: test frames each model is evaluated on.
@@ -79,6 +83,7 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
         explain_frames: frames per model the explain outputs pass forward (features of every split);
             0: no explain outputs.
         saliency_frames: frames per model whose saliency they compute (a forward and a backward pass each).
+        at_once: how many of the two models train at the same time.
     """
     if images_per_s <= 0 or train_frames <= 0:
         raise ValueError(f"need a positive throughput and training set, got {images_per_s} images/s, "
@@ -91,12 +96,14 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
     fixed_s = elapsed_s + 2 * (SETUP_S_PER_MODEL + eval_s) + explain_s
     notes: list[str] = []
 
+    serial = 2 / max(1, min(2, at_once))  # models trained one after another, in training time
+
     def cost(n_epochs: int) -> float:
-        return fixed_s + 2 * n_epochs * train_frames / images_per_s
+        return fixed_s + serial * n_epochs * train_frames / images_per_s
 
     needed = math.ceil(IMAGES_NEEDED / train_frames)
     if epochs is None:
-        fit = int(max(0.0, (budget_s - fixed_s) / 2) * images_per_s // train_frames)
+        fit = int(max(0.0, (budget_s - fixed_s) / serial) * images_per_s // train_frames)
         epochs = min(fit, IMAGES_MOST // train_frames)
         if epochs < needed:
             if max_minutes is None:
@@ -118,4 +125,4 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
     return DemoPlan(cpu=cpu, precision=precision, images_per_s=images_per_s, train_frames=train_frames,
                     epochs=epochs, images_per_model=images, train_s_per_model=images / images_per_s,
                     total_s=cost(epochs), budget_s=budget_s, reaches_target=epochs >= needed, notes=notes,
-                    explain_s=explain_s)
+                    explain_s=explain_s, at_once=max(1, min(2, at_once)))

@@ -78,22 +78,26 @@ def _trained(run: RunDir) -> TrainConfig | None:
     return cfg if rows and (rows[-1]["epoch"] >= cfg.optim.epochs or "stopped" in rows[-1]) else None
 
 
-def ensure_trained(cfg: TrainConfig, progress: bool | None = None) -> bool:
-    """Train ``cfg`` into ``cfg.out`` unless that run already finished; an interrupted run is resumed with its
-    own configuration. Returns whether anything was trained (the demo and the studies reuse finished runs)."""
-    from atloc.train.loop import train
-
+def pending(cfg: TrainConfig) -> TrainConfig | None:
+    """What is left to train of ``cfg``: None when its run finished, its own configuration resumed when it was
+    interrupted, else ``cfg`` itself (the demo and the studies reuse finished runs)."""
     run = RunDir(cfg.out)
     if _trained(run) is not None:
         log.info("%s: already trained", run.path)
-        return False
+        return None
     if run.last.is_file():
         cfg = TrainConfig.load(run.config)
         cfg.resume = True
-    if progress is not None:
-        cfg.progress = progress
-    train(cfg)
-    return True
+    return cfg
+
+
+def ensure_trained(cfgs: list[TrainConfig], progress: bool = True) -> int:
+    """Train what is left of each config (``pending``), several at once on a CPU (``atloc.train.concurrent``).
+    Returns how many runs trained at once (0: nothing was left to train)."""
+    from atloc.train.concurrent import train_runs
+
+    todo = [c for c in map(pending, cfgs) if c is not None]
+    return train_runs(todo, progress) if todo else 0
 
 
 def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
@@ -104,6 +108,7 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     """
     from atloc.device import cpu_model, default_device, resolve_precision
     from atloc.runs.data import open_split
+    from atloc.train.concurrent import runs_at_once, split_threads
     from atloc.train.throughput import measure_train_throughput
 
     t0 = time.perf_counter()
@@ -112,10 +117,13 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     precision = resolve_precision(cfg.precision, device)
     frames = len(open_split(probe.data, "train", require_images=False))
     test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
-    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
+    at_once = runs_at_once(device.type, most=len(MODELS))
+    # each run is measured with the threads it will train with (its share of the cores, when they train at once)
+    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device,
+                                   threads=split_threads(at_once) if at_once > 1 else None)
     per_epoch = frames // cfg.batch_size * cfg.batch_size  # whole batches (drop_last)
     elapsed = elapsed_s + time.perf_counter() - t0
-    common = dict(epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes)
+    common = dict(epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes, at_once=at_once)
     plain = plan_demo(ips, per_epoch, elapsed, test_frames, cpu_model(), precision, **common)
     if cfg.explain == "off":
         return plain
@@ -151,12 +159,13 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
         plan = make_plan(cfg, timings["scenes_s"])
         print(plan.summary(), flush=True)
         timings["plan_s"] = time.perf_counter() - start - timings["scenes_s"]
+    t0 = time.perf_counter()
+    if plan is not None:
+        timings["trained_at_once"] = ensure_trained(
+            [train_config(cfg, model, epochs=plan.epochs, precision=plan.precision) for model in MODELS], cfg.progress)
+    timings["train_s"] = time.perf_counter() - t0
     results, trained = {}, {}
     for model, run in runs.items():
-        t0 = time.perf_counter()
-        if _trained(run) is None:
-            ensure_trained(train_config(cfg, model, epochs=plan.epochs, precision=plan.precision), cfg.progress)
-        timings[f"{model}_train_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         results[model] = evaluate_run(run.path, sequences=TEST_SEQUENCES, checkpoint="last", workers=0,
                                       progress=cfg.progress)

@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from torch.utils.data import DataLoader, DistributedSampler, RandomSampler, Subs
 from tqdm import tqdm
 
 from atloc.data.transforms import ImageNormalizer
-from atloc.device import autocast, resolve_precision
+from atloc.device import autocast, resolve_precision, reuse_freed_memory
 from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses, predict, predict_with_attention, summarize_errors
 from atloc.losses import LossTerms, build_criterion
@@ -110,18 +111,29 @@ def _check_new_run(run: RunDir, cfg: TrainConfig) -> None:
         raise AtLocError(f"{run.path}: already holds a trained run; pass --resume or choose another --out")
 
 
-def train(cfg: TrainConfig) -> dict:
+#: ``on_progress(images_done, images_total)``: the images this call trains, after each batch (rank 0).
+ProgressCallback = Callable[[int, int], None]
+
+
+def train(cfg: TrainConfig, on_progress: ProgressCallback | None = None) -> dict:
     """Train ``cfg.model`` into the run directory ``cfg.out``; returns the last epoch's metrics row.
 
     Rank 0 holds the run's lock (``atloc.runs.lock``) from before anything is written to the end: a second
-    trainer into the same folder is refused with the lock's holder named.
+    trainer into the same folder is refused with the lock's holder named. ``on_progress`` is told the images
+    trained so far and in all (a resumed run: those still to train) after each batch.
     """
     env = init_distributed()
     try:
         with contextlib.ExitStack() as held:
-            return _train(cfg, env, held)
+            return _train(cfg, env, held, on_progress)
     finally:
         shutdown(env)
+
+
+def make_optimizer(param_groups: list[dict], lr: float, device: torch.device) -> torch.optim.Adam:
+    """Adam, with its fused kernel on the CPU and CUDA: one pass over each parameter and no temporaries, the
+    same update to rounding (``tests/atloc/train/test_train.py``; its speed: ``benchmarks/train_levers.py``)."""
+    return torch.optim.Adam(param_groups, lr=lr, fused=device.type in ("cpu", "cuda") or None)
 
 
 def _resolved(cfg: TrainConfig) -> TrainConfig:
@@ -140,7 +152,7 @@ def _resolved(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
+def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack, on_progress: ProgressCallback | None) -> dict:
     run = RunDir(cfg.out)
     start_wall = time.perf_counter()
     # every check that can fail on bad input runs before anything is written
@@ -149,6 +161,8 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
                          _remove_partial_checkpoints(run)))
     cfg = env.broadcast_object(env.on_main(_resolved, cfg))
     device = env.device
+    if device.type == "cpu":
+        reuse_freed_memory()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
 
@@ -187,10 +201,10 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
     criterion = criterion.to(device)
     normalizer = ImageNormalizer(stats.image).to(device)
     # the original decayed the loss weights too (docs/design.md §9); they get their own group without decay
-    optimizer = torch.optim.Adam([
+    optimizer = make_optimizer([
         {"params": model.parameters(), "weight_decay": cfg.optim.weight_decay},
         {"params": criterion.parameters(), "weight_decay": 0.0},
-    ], lr=cfg.optim.lr)
+    ], cfg.optim.lr, device)
     total_steps = steps_per_epoch * cfg.optim.epochs
     warmup = int(cfg.optim.warmup_epochs * steps_per_epoch)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -233,6 +247,8 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
         attention_start = _attention_row(model, *diagnostics, normalizer, precision, device)[1]
 
     row: dict = {}
+    per_step_images = per_rank_batch * env.world_size * (3 if tuples else 1)
+    to_train, trained = (cfg.optim.epochs - start_epoch) * steps_per_epoch * per_step_images, 0
     for epoch in range(start_epoch, cfg.optim.epochs):
         seed = epoch_seed(cfg.seed, epoch, env.rank)
         torch.manual_seed(seed)  # dropout and the in-process crops of this epoch
@@ -269,6 +285,9 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack) -> dict:
             images += x.shape[0] * (x.shape[1] if x.ndim == 5 else 1)
             rate = images * env.world_size / (time.perf_counter() - t0)
             bar.set_postfix(loss=f"{float(terms.total.detach()):.3f}", img_s=f"{rate:.0f}")
+            trained += x.shape[0] * (x.shape[1] if x.ndim == 5 else 1) * env.world_size
+            if on_progress is not None and env.is_main:
+                on_progress(trained, to_train)
         bar.close()
         epoch_s = time.perf_counter() - t0
         means = env.all_reduce_mean(sums / max(1, batches))

@@ -83,3 +83,12 @@ def test_make_plan_keeps_the_explain_outputs_only_where_they_fit(tiny_street, mo
     assert (plan.explain_s > 0) == planned
     if explain == "auto" and not planned:  # too slow for both: training first, and the plan says what to run after
         assert any("atloc explain demo" in n and "atloc view rerun" in n for n in plan.notes)
+
+
+def test_two_models_at_once_take_half_the_training_time():
+    one, two = plan(20.0, epochs=10), plan(20.0, epochs=10, at_once=2)
+    train_s = 10 * FRAMES / 20.0  # one model's epochs
+    assert one.total_s - two.total_s == pytest.approx(train_s)  # the second model trains beside the first
+    assert two.at_once == 2 and "2 models at once" in two.summary() and "at once" not in one.summary()
+    # and the budget fits about twice the epochs at the same per-model rate
+    assert plan(40.0, at_once=2).epochs >= 2 * plan(40.0).epochs - 1

@@ -85,6 +85,41 @@ def test_lr_factor_warmup_then_cosine():
         lr_factor("step", 0, total, 0)
 
 
+def test_the_fused_adam_training_uses_makes_the_update_of_the_plain_one():
+    """``make_optimizer``'s fused kernel against Adam's per-parameter loop, fed the same gradients at every step
+    (two groups, weight decay on one): the same parameters after several steps, to float rounding. (Trained
+    on their own gradients the two drift apart within steps, as any rounding change does: Adam turns a gradient
+    that is zero but for rounding into a step of the full learning rate.)"""
+    from atloc.losses import build_criterion
+    from atloc.models import build_model
+    from atloc.train.loop import make_optimizer
+
+    torch.manual_seed(0)
+    model, criterion = build_model("atloc", pretrained=False, dropout=0.0).train(), build_criterion("atloc")
+    params = [*model.parameters(), *criterion.parameters()]
+    start = [p.detach().clone() for p in params]
+    twins = [p.detach().clone().requires_grad_() for p in params]
+    n_model = len(list(model.parameters()))
+
+    def groups(ps):
+        return [{"params": ps[:n_model], "weight_decay": 1e-4}, {"params": ps[n_model:], "weight_decay": 0.0}]
+
+    fused = make_optimizer(groups(params), 1e-3, torch.device("cpu"))
+    plain = torch.optim.Adam(groups(twins), lr=1e-3)
+    assert fused.defaults["fused"] and not plain.defaults["fused"]
+    g = torch.Generator().manual_seed(1)
+    for _ in range(5):
+        x, y = torch.randn(4, 3, 32, 32, generator=g), torch.randn(4, 6, generator=g)
+        fused.zero_grad()
+        criterion(model(x), y).total.backward()
+        for p, twin in zip(params, twins):
+            twin.grad = p.grad.clone()
+        fused.step()
+        plain.step()
+        assert max((p - t).abs().max().item() for p, t in zip(params, twins)) < 1e-6
+    assert max((p - s).abs().max().item() for p, s in zip(params, start)) > 1e-3  # and they did move
+
+
 # ---------------------------------------------------------------- resume and seeds
 
 # Resume must continue exactly, within RESUME_ATOL (tests/helpers.py).
