@@ -108,10 +108,10 @@ def time_resnet(dtype: torch.dtype, repeats: int = 5) -> float:
     """Best-of-``repeats`` seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on
     the CPU, under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. The best, not the
     median: on a shared machine other work only ever adds time (its cost: docs/benchmarks.md)."""
-    from torchvision.models import resnet34
+    from atloc.models.resnet import resnet34
 
     torch.manual_seed(0)
-    net = resnet34(weights=None).eval().to(memory_format=torch.channels_last)
+    net = resnet34().eval().to(memory_format=torch.channels_last)
     x = torch.randn(8, 3, 64, 64).contiguous(memory_format=torch.channels_last)
     ctx = torch.autocast("cpu", dtype=torch.bfloat16) if dtype == torch.bfloat16 else contextlib.nullcontext()
     times = []

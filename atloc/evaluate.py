@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -211,11 +212,12 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     """
     from atloc.data.pairing import paired_index
     from atloc.device import default_device, resolve_precision
-    from atloc.plots import plot_trajectory
+    from atloc.models.resnet import fold_batch_norm
     from atloc.runs import open_run
     from atloc.runs.data import eval_loader
     from atloc.runs.release_import import read_import
 
+    started = time.perf_counter()
     opened = open_run(run, checkpoint, root=root)
     run_dir, cfg = opened.dir, opened.config
     if protocol is None:
@@ -230,10 +232,12 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     dataset = opened.dataset(images, progress=progress)
     device = default_device()
     precision = resolve_precision(cfg.precision, device)
-    model = opened.model.to(device).to(memory_format=torch.channels_last)
+    model = fold_batch_norm(opened.model.to(device)).to(memory_format=torch.channels_last)
     normalizer = ImageNormalizer(opened.stats.image).to(device)
+    predict_start = time.perf_counter()
     outputs = predict(model, eval_loader(dataset, batch_size, workers), normalizer, precision, device,
                       progress=progress, desc=f"evaluating {opened.name}")
+    predict_s = time.perf_counter() - predict_start
     poses = FramePoses.from_outputs(outputs, index, opened.stats.pose)
     metrics = sequence_metrics(poses, index, opened.stats.train_mean_m)
     metrics.update(model=cfg.model, checkpoint=str(opened.checkpoint_path), checkpoint_epoch=opened.epoch + 1,
@@ -241,6 +245,8 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
                    scene=index.scene, data_root=str(opened.data_root),
                    ground_truth=(ground_truth or cfg.data.ground_truth) if index.kind == "robotcar" else None,
                    pairing=pairing, protocol=protocol, differs_from_own=differs)
+    from atloc.plots import plot_trajectory
+
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)
@@ -257,5 +263,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         s["predictions_file"], s["predictions_digest"] = f"{stem}.csv", file_digest(run_dir.predictions_csv(stem))
         plot_trajectory(run_dir.trajectory_plot(stem), part.t_true, part.t_pred, index.kind,
                         f"{cfg.model} on {s['label']}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
+    # where the time went (benchmarks/eval_speed.py reads it): the forward passes, and the rest in this call
+    metrics["seconds"] = {"predict": predict_s, "evaluate_run": time.perf_counter() - started}
     write_json_atomic(run_dir.metrics, metrics)
     return metrics

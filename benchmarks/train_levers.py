@@ -14,13 +14,20 @@ fresh process (the allocator setting is per process), interleaved over
   rather than handed back to the kernel and faulted in again, zeroed, on the
   next step;
 - ``fused+reuse``: both (what ``atloc train`` does on the CPU);
+- ``fused+reuse NCHW``: the same with the model and images in the default
+  memory format instead of channels-last (the weight gradients of
+  channels-last convolutions are copied between layouts each step);
 - ``pair``: two processes at once, each with half the cores and
   ``fused+reuse``, as ``atloc demo`` trains its two models; its figure is
   the two processes' images/s added up.
 
-Prints the median images/s of each and its ratio to ``plain``:
+Prints the median images/s of each and its ratio to ``plain``. With
+``--profile``, instead: where one step's time goes (torch.profiler, self CPU
+time per operator and input shape, averaged over ``--steps`` steps) for
+``plain`` and for ``fused+reuse``:
 
     python benchmarks/train_levers.py --repeats 5
+    python benchmarks/train_levers.py --profile --steps 4
 """
 
 from __future__ import annotations
@@ -32,11 +39,13 @@ import subprocess
 import sys
 import time
 
-VARIANTS = ("plain", "fused", "reuse", "fused+reuse", "pair")
+VARIANTS = ("plain", "fused", "reuse", "fused+reuse", "fused+reuse NCHW", "pair")
 
 
-def worker(fused: bool, reuse: bool, threads: int, crop: int, batch: int, steps: int, precision: str) -> float:
-    """Images/s of ``steps`` timed training steps after 3 warm-up steps, in this process."""
+def worker(fused: bool, reuse: bool, threads: int, crop: int, batch: int, steps: int, precision: str,
+           profile: bool = False, channels_last: bool = True) -> float:
+    """Images/s of ``steps`` timed training steps after 3 warm-up steps, in this process (``profile``: print the
+    operators' share of those steps instead of timing them)."""
     import torch
 
     from atloc.device import autocast, reuse_freed_memory
@@ -47,11 +56,12 @@ def worker(fused: bool, reuse: bool, threads: int, crop: int, batch: int, steps:
     if reuse:
         reuse_freed_memory()
     torch.manual_seed(0)
-    model = build_model("atloc", pretrained=False).train().to(memory_format=torch.channels_last)
+    layout = torch.channels_last if channels_last else torch.contiguous_format
+    model = build_model("atloc", pretrained=False).train().to(memory_format=layout)
     criterion = build_criterion("atloc")
     optimizer = torch.optim.Adam(list(model.parameters()) + list(criterion.parameters()), lr=1e-4,
                                  fused=fused or None)
-    x = torch.randn(batch, 3, crop, crop).contiguous(memory_format=torch.channels_last)
+    x = torch.randn(batch, 3, crop, crop).contiguous(memory_format=layout)
     y = torch.randn(batch, 6)
 
     def step() -> None:
@@ -64,16 +74,31 @@ def worker(fused: bool, reuse: bool, threads: int, crop: int, batch: int, steps:
 
     for _ in range(3):
         step()
+    if profile:
+        from torch.profiler import ProfilerActivity
+        from torch.profiler import profile as profiler
+
+        with profiler(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+            for _ in range(steps):
+                step()
+        rows = sorted(prof.key_averages(group_by_input_shape=True), key=lambda e: -e.self_cpu_time_total)
+        total = sum(e.self_cpu_time_total for e in rows)
+        print(f"{total / steps / 1e3:.0f} ms of operator time per step; the largest:")
+        for e in rows[:14]:
+            shapes = ", ".join(str(list(s)) for s in e.input_shapes[:2] if s)
+            print(f"  {e.self_cpu_time_total / steps / 1e3:6.1f} ms  {e.count // steps:4d} calls  {e.key:32s} {shapes}")
+        return 0.0
     start = time.perf_counter()
     for _ in range(steps):
         step()
     return steps * batch / (time.perf_counter() - start)
 
 
-def _spawn(args: argparse.Namespace, fused: bool, reuse: bool, threads: int) -> subprocess.Popen:
+def _spawn(args: argparse.Namespace, fused: bool, reuse: bool, threads: int, channels_last: bool = True
+           ) -> subprocess.Popen:
     cmd = [sys.executable, __file__, "--worker", json.dumps(
         {"fused": fused, "reuse": reuse, "threads": threads, "crop": args.crop, "batch": args.batch_size,
-         "steps": args.steps, "precision": args.precision})]
+         "steps": args.steps, "precision": args.precision, "channels_last": channels_last})]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
 
 
@@ -100,7 +125,7 @@ def main(repeats: int, crop: int, batch_size: int, steps: int, precision: str) -
             if v == "pair":
                 procs = [_spawn(args, True, True, max(1, cores // 2)) for _ in range(2)]
             else:
-                procs = [_spawn(args, "fused" in v, "reuse" in v, cores)]
+                procs = [_spawn(args, "fused" in v, "reuse" in v, cores, channels_last="NCHW" not in v)]
             rates[v].append(_images_per_s(procs))
         print(f"round {r + 1}/{repeats}: " + ", ".join(f"{v} {rates[v][-1]:.1f}" for v in VARIANTS), flush=True)
     base = statistics.median(rates["plain"])
@@ -111,7 +136,7 @@ def main(repeats: int, crop: int, batch_size: int, steps: int, precision: str) -
     for v in VARIANTS:
         med = statistics.median(rates[v])
         result["ratio"][v] = med / base
-        print(f"  {v:12s} {med:6.1f} images/s  {med / base:.2f}x  (range {min(rates[v]):.1f}-{max(rates[v]):.1f})")
+        print(f"  {v:17s} {med:6.1f} images/s  {med / base:.2f}x  (range {min(rates[v]):.1f}-{max(rates[v]):.1f})")
     return result
 
 
@@ -122,12 +147,26 @@ def cli() -> None:
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--steps", type=int, default=12)
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--profile", action="store_true", help="print where a step's time goes instead")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        print(worker(**json.loads(a.worker)))
-        return
-    main(a.repeats, a.crop, a.batch_size, a.steps, a.precision)
+        settings = json.loads(a.worker)
+        rate = worker(**settings)
+        if not settings.get("profile"):
+            print(rate)
+    elif a.profile:
+        import torch
+
+        for label, fused in (("plain", False), ("fused+reuse", True)):
+            print(f"\n{label}, {torch.get_num_threads()} threads, {a.crop}x{a.crop}, batch {a.batch_size}, "
+                  f"{a.precision}:", flush=True)
+            cmd = [sys.executable, __file__, "--worker", json.dumps(
+                {"fused": fused, "reuse": fused, "threads": torch.get_num_threads(), "crop": a.crop,
+                 "batch": a.batch_size, "steps": a.steps, "precision": a.precision, "profile": True})]
+            subprocess.run(cmd, check=True)
+    else:
+        main(a.repeats, a.crop, a.batch_size, a.steps, a.precision)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,10 @@
   NCHW (``loader_throughput.BaselineDataset``);
 - ``ours``: what ``atloc train`` does: crops of the decoded, resized uint8
   store (built once before training, its time printed apart), the OpenCV
-  colour jitter, one batched normalisation, channels-last, and the precision
-  ``--precision auto`` picks on this machine (``atloc.device``; or ``--precision``).
+  colour jitter, one batched normalisation, channels-last, fused Adam, and the
+  precision ``--precision auto`` picks on this machine (``atloc.device``; or
+  ``--precision``). The allocator setting and the two-runs-at-once split are
+  per process and measured apart, by ``train_levers.py``.
 
 Both train AtLoc from the same random init with Adam and the learned-weight
 loss, one DataLoader worker each. ``--steps`` timed steps after two warm-up
@@ -38,14 +40,17 @@ from atloc.models import build_model
 from loader_throughput import BaselineDataset, load_rgb, make_frames
 
 
-def images_per_second(loader: DataLoader, prepare, precision: str, channels_last: bool, steps: int) -> float:
-    """Full training steps (load, forward, loss, backward, Adam) of AtLoc from a fixed init; images/s."""
+def images_per_second(loader: DataLoader, prepare, precision: str, channels_last: bool, steps: int,
+                      fused: bool = False) -> float:
+    """Full training steps (load, forward, loss, backward, Adam; ``fused``: the fused Adam ``atloc train`` uses)
+    of AtLoc from a fixed init; images/s."""
     torch.manual_seed(0)
     model = build_model("atloc", pretrained=False).train()
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     criterion = build_criterion("atloc")
-    optimizer = torch.optim.Adam(list(model.parameters()) + list(criterion.parameters()), lr=1e-4)
+    optimizer = torch.optim.Adam(list(model.parameters()) + list(criterion.parameters()), lr=1e-4,
+                                 fused=fused or None)
     it = iter(loader)
     n, start = 0, None
     for step in range(steps + 2):
@@ -91,7 +96,7 @@ def main(crop: int = 256, batch_size: int = 8, steps: int = 3, repeats: int = 5,
                 loader(Original(index.image_paths, True, crop)), lambda x: x, "fp32", False, steps))
             runs["ours"].append(images_per_second(
                 loader(ours_set), lambda x: norm(x).contiguous(memory_format=torch.channels_last), chosen, True,
-                steps))
+                steps, fused=True))
     print(f"CPU: {cpu_model()}; flags: {' '.join(cpu_speed_flags()) or 'none of avx2 avx512f avx512_bf16 amx'}; "
           f"threads {torch.get_num_threads()}; torch {torch.__version__}")
     print(f"AtLoc training, crop {crop}, batch {batch_size}, {steps} timed steps, medians of {repeats}; ours in "

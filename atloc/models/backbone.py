@@ -1,7 +1,8 @@
 """The ResNet34 encoder and its ImageNet weights.
 
-torchvision keeps downloaded weights in the torch hub cache
-(``torch.hub.get_dir()/checkpoints/resnet34-b627a593.pth``). Nothing is ever
+The network is torchvision's ResNet34, written out in ``atloc.models.resnet``
+(importing torchvision costs seconds). torchvision keeps downloaded weights in
+the torch hub cache (``torch.hub.get_dir()/checkpoints/resnet34-b627a593.pth``). Nothing is ever
 downloaded here: ``pretrained="auto"`` uses that file when present and falls
 back to random init with one warning; ``True`` fails naming the file and
 folder; ``False`` never looks.
@@ -16,19 +17,19 @@ from typing import Literal, Union
 
 import torch
 from torch import nn
-from torchvision.models import ResNet, ResNet34_Weights, resnet34
-
 from atloc.errors import AtLocError, first_line
+from atloc.models.resnet import ResNet, resnet34
 
 log = logging.getLogger(__name__)
 
 Pretrained = Union[bool, Literal["auto"]]
-_WEIGHTS = ResNet34_Weights.IMAGENET1K_V1
+#: torchvision's ``ResNet34_Weights.IMAGENET1K_V1.url`` (tests/atloc/models/test_resnet.py holds them equal).
+IMAGENET_WEIGHTS_URL = "https://download.pytorch.org/models/resnet34-b627a593.pth"
 
 
 def imagenet_weights_path() -> Path:
     """Where torchvision keeps (or would download) the ImageNet ResNet34 weights."""
-    return Path(torch.hub.get_dir()) / "checkpoints" / Path(_WEIGHTS.url).name
+    return Path(torch.hub.get_dir()) / "checkpoints" / Path(IMAGENET_WEIGHTS_URL).name
 
 
 _warned_random_init = False
@@ -45,7 +46,7 @@ def _resolve_pretrained(pretrained: Pretrained) -> Path | None:
     if pretrained is True or pretrained == "on":
         raise AtLocError(
             f"ImageNet ResNet34 weights not found: expected {path.name} in {path.parent} "
-            f"(download {_WEIGHTS.url} there, or use pretrained='auto'/False)"
+            f"(download {IMAGENET_WEIGHTS_URL} there, or use pretrained='auto'/False)"
         )
     if pretrained != "auto":
         raise ValueError(f"pretrained must be True, False or 'auto', got {pretrained!r}")
@@ -59,9 +60,9 @@ def _resolve_pretrained(pretrained: Pretrained) -> Path | None:
 
 
 def build_resnet34(pretrained: Pretrained = "auto") -> tuple[ResNet, bool]:
-    """A torchvision ResNet34; returns (model, whether ImageNet weights were loaded)."""
+    """torchvision's ResNet34 (``atloc.models.resnet``); returns (model, whether ImageNet weights were loaded)."""
     path = _resolve_pretrained(pretrained)
-    net = resnet34(weights=None)
+    net = resnet34()
     if path is not None:
         from atloc.models.checkpoint import read_torch_file
 

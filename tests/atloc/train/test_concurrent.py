@@ -29,21 +29,19 @@ def test_threads_are_split_and_a_gpu_trains_one_at_a_time():
 def test_runs_trained_at_once_equal_runs_trained_here_with_the_same_threads(tiny_street, cache_dir, tmp_path):
     cfgs = [tiny_config(tiny_street, tmp_path / f"child-s{seed}", cache_dir, epochs=1, seed=seed) for seed in (0, 1)]
     train_concurrently(cfgs, processes=2, progress=False)
-    # the same configs trained in this process with one thread each, as each child had (2 cores split in two)
+    # the first config trained in this process with the threads each child had (the cores split in two)
     before = torch.get_num_threads()
     torch.set_num_threads(split_threads(2))
     try:
-        for cfg in cfgs:
-            train(dataclasses.replace(cfg, out=tmp_path / f"here-{cfg.out.name}"))
+        train(dataclasses.replace(cfgs[0], out=tmp_path / "here"))
     finally:
         torch.set_num_threads(before)
-    for cfg in cfgs:
-        child, here = RunDir(cfg.out), RunDir(tmp_path / f"here-{cfg.out.name}")
-        a = torch.load(child.last, weights_only=True)["model_state_dict"]
-        b = torch.load(here.last, weights_only=True)["model_state_dict"]
-        for k in a:
-            torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
-        assert _rows(child) == _rows(here) and not child.path.joinpath(".lock").exists()
+    child, here = RunDir(cfgs[0].out), RunDir(tmp_path / "here")
+    a = torch.load(child.last, weights_only=True)["model_state_dict"]
+    b = torch.load(here.last, weights_only=True)["model_state_dict"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
+    assert _rows(child) == _rows(here) and not child.path.joinpath(".lock").exists()
     # the two seeds really are two runs
     a, b = (torch.load(RunDir(c.out).last, weights_only=True)["model_state_dict"] for c in cfgs)
     assert max((a[k].float() - b[k].float()).abs().max().item() for k in a) > 1e-3

@@ -1,0 +1,113 @@
+"""ResNet34 as torchvision builds it, without importing torchvision.
+
+``import torchvision`` imports ``torch._dynamo`` (through ``torchvision.ops``):
+2.3 s on top of torch's own 2.3 s on a 2-core AVX2 EPYC (docs/benchmarks.md),
+paid by every process that opens a model (``atloc eval``, each analysis, the
+app) though none of them uses anything of torchvision but this network. So the
+network is written out here, module for module as torchvision 0.29's
+``resnet34()``: the same parameter names (its ImageNet weights, the release's
+checkpoints and ours load unchanged), the same modules created in the same
+order and initialised alike (the same seed gives the same weights), the same
+forward pass. ``tests/atloc/models/test_resnet.py`` holds it to torchvision's
+on all three.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+#: Blocks per stage of ResNet34.
+RESNET34_LAYERS = (3, 4, 6, 3)
+
+
+class BasicBlock(nn.Module):
+    """Two 3x3 convolutions with batch norm and a shortcut (a strided 1x1 convolution where the shape changes)."""
+
+    expansion = 1
+
+    def __init__(self, inplanes: int, planes: int, stride: int = 1, downsample: nn.Module | None = None):
+        super().__init__()
+        self.conv1 = nn.Conv2d(inplanes, planes, kernel_size=3, stride=stride, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.relu = nn.ReLU(inplace=True)
+        self.conv2 = nn.Conv2d(planes, planes, kernel_size=3, stride=1, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.downsample = downsample
+        self.stride = stride
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        out += x if self.downsample is None else self.downsample(x)
+        return self.relu(out)
+
+
+class ResNet(nn.Module):
+    """(B, 3, H, W) -> (B, num_classes): stem, four stages of ``BasicBlock``, global average pool, ``fc``."""
+
+    def __init__(self, layers: tuple[int, ...] = RESNET34_LAYERS, num_classes: int = 1000):
+        super().__init__()
+        self.inplanes = 64
+        self.conv1 = nn.Conv2d(3, 64, kernel_size=7, stride=2, padding=3, bias=False)
+        self.bn1 = nn.BatchNorm2d(64)
+        self.relu = nn.ReLU(inplace=True)
+        self.maxpool = nn.MaxPool2d(kernel_size=3, stride=2, padding=1)
+        self.layer1 = self._make_layer(64, layers[0])
+        self.layer2 = self._make_layer(128, layers[1], stride=2)
+        self.layer3 = self._make_layer(256, layers[2], stride=2)
+        self.layer4 = self._make_layer(512, layers[3], stride=2)
+        self.avgpool = nn.AdaptiveAvgPool2d((1, 1))
+        self.fc = nn.Linear(512 * BasicBlock.expansion, num_classes)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.constant_(m.weight, 1)
+                nn.init.constant_(m.bias, 0)
+
+    def _make_layer(self, planes: int, blocks: int, stride: int = 1) -> nn.Sequential:
+        downsample = None
+        if stride != 1 or self.inplanes != planes * BasicBlock.expansion:
+            # built before the block's own convolutions, as torchvision does (the random init draws in this order)
+            downsample = nn.Sequential(
+                nn.Conv2d(self.inplanes, planes * BasicBlock.expansion, kernel_size=1, stride=stride, bias=False),
+                nn.BatchNorm2d(planes * BasicBlock.expansion))
+        layers = [BasicBlock(self.inplanes, planes, stride, downsample)]
+        self.inplanes = planes * BasicBlock.expansion
+        layers += [BasicBlock(self.inplanes, planes) for _ in range(1, blocks)]
+        return nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        return self.fc(torch.flatten(self.avgpool(x), 1))
+
+
+def resnet34() -> ResNet:
+    """torchvision's ``resnet34(weights=None)``."""
+    return ResNet(RESNET34_LAYERS)
+
+
+def fold_batch_norm(model: nn.Module) -> nn.Module:
+    """Fold each batch norm of every ``ResNet`` inside ``model`` into the convolution before it, in place.
+
+    For inference only (``model`` must be in eval mode: the folded affine map
+    is the one the running statistics give). The outputs equal the unfolded
+    model's to float rounding; each convolution then writes its output once
+    instead of convolution and normalisation passing over it in turn.
+    Returns ``model``.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    if model.training:
+        raise ValueError("fold_batch_norm needs a model in eval mode (it folds the running statistics)")
+    for net in [m for m in model.modules() if isinstance(m, ResNet)]:
+        net.conv1, net.bn1 = fuse_conv_bn_eval(net.conv1, net.bn1), nn.Identity()
+        for block in (b for stage in (net.layer1, net.layer2, net.layer3, net.layer4) for b in stage):
+            block.conv1, block.bn1 = fuse_conv_bn_eval(block.conv1, block.bn1), nn.Identity()
+            block.conv2, block.bn2 = fuse_conv_bn_eval(block.conv2, block.bn2), nn.Identity()
+            if block.downsample is not None:
+                conv, bn = block.downsample
+                block.downsample = nn.Sequential(fuse_conv_bn_eval(conv, bn), nn.Identity())
+    return model
