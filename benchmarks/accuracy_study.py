@@ -11,7 +11,7 @@ trained two at a time on a CPU (``atloc.train.concurrent``). Run by hand, not
 in CI:
 
     python benchmarks/accuracy_study.py --epochs 3 5 7 10 --seeds 0 1 --out runs/study
-    python benchmarks/accuracy_study.py --models atloc atloc:identity --epochs 6 8 --seeds 0 1 2
+    python benchmarks/accuracy_study.py --models atloc atloc:paper --epochs 6 8 --seeds 0 1 2
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: lis
                 demo = DemoConfig(out=out, data=data, seed=seed, precision=precision, progress=False)
                 name, _, init = model.partition(":")
                 cfg = train_config(demo, name, epochs=e)
-                cfg.attention_init = init or "paper"
+                if init:  # else the recipe's
+                    cfg.attention_init = init
                 cfg.out = out / f"{model.replace(':', '-')}-e{e}-s{seed}"
                 cfgs[(e, seed, model)] = cfg
     ensure_trained(list(cfgs.values()), progress=False)  # two at a time on a CPU (atloc.train.concurrent)
@@ -126,8 +127,8 @@ if __name__ == "__main__":
     parser.add_argument("--epochs", type=int, nargs="+", default=[3, 5, 7, 10])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--models", nargs="+", default=list(MODELS), type=model_spec,
-                        help="the demo's models; MODEL:INIT trains MODEL with --attention-init INIT "
-                             "(e.g. atloc:identity)")
+                        help="the demo's models (AtLoc with the recipe's attention init); MODEL:INIT trains MODEL "
+                             "with --attention-init INIT (e.g. atloc:paper)")
     parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"])
     args = parser.parse_args()
     main(args.out, args.data, args.epochs, args.seeds, args.models, args.precision)

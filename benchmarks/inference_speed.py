@@ -5,7 +5,9 @@ threads, one process. Paths, each at batch 1 and 8:
 
 - ``original``: fp32, NCHW, ``torch.no_grad`` (the release's eval loop);
 - ``channels_last``: fp32, channels-last memory, ``torch.inference_mode``;
-- ``jit_freeze``: the same, traced and ``torch.jit.freeze``-d;
+- ``folded``: the same with each batch norm folded into its convolution
+  (``atloc.models.resnet.fold_batch_norm``): what ``atloc eval`` runs in fp32;
+- ``jit_freeze``: channels-last, traced and ``torch.jit.freeze``-d;
 - ``bf16``: channels-last under bf16 autocast (the heads stay fp32);
 - ``int8``: the encoder quantised with PyTorch's x86 backend (FX graph mode,
   per-channel weights, calibrated on the images), attention and heads fp32.
@@ -35,8 +37,9 @@ import torch
 
 from atloc.device import cpu_model, cpu_speed_flags
 from atloc.models import build_model
+from atloc.models.resnet import fold_batch_norm
 
-PATHS = ("original", "channels_last", "jit_freeze", "bf16", "int8")
+PATHS = ("original", "channels_last", "folded", "jit_freeze", "bf16", "int8")
 
 
 def peak_fp32_gflops(n: int = 2048, repeats: int = 5) -> float:
@@ -84,6 +87,7 @@ def build_paths(model: torch.nn.Module, example: torch.Tensor, calibration: torc
     """Each path as a function images (B, 3, H, W) -> outputs (B, 6) float32."""
     model = model.eval()
     fast = copy.deepcopy(model).to(memory_format=torch.channels_last).eval()
+    folded = fold_batch_norm(copy.deepcopy(model).eval()).to(memory_format=torch.channels_last)
     with torch.no_grad():
         frozen = torch.jit.freeze(torch.jit.trace(fast, example.contiguous(memory_format=torch.channels_last),
                                                   check_trace=False))
@@ -97,6 +101,10 @@ def build_paths(model: torch.nn.Module, example: torch.Tensor, calibration: torc
         with torch.inference_mode():
             return fast(x.contiguous(memory_format=torch.channels_last))
 
+    def folded_channels_last(x):  # what atloc eval runs in fp32
+        with torch.inference_mode():
+            return folded(x.contiguous(memory_format=torch.channels_last))
+
     def jit_freeze(x):
         with torch.inference_mode():
             return frozen(x.contiguous(memory_format=torch.channels_last))
@@ -109,8 +117,8 @@ def build_paths(model: torch.nn.Module, example: torch.Tensor, calibration: torc
         with torch.inference_mode():
             return int8(x)
 
-    return {"original": original, "channels_last": channels_last, "jit_freeze": jit_freeze, "bf16": bf16,
-            "int8": quantised}
+    return {"original": original, "channels_last": channels_last, "folded": folded_channels_last,
+            "jit_freeze": jit_freeze, "bf16": bf16, "int8": quantised}
 
 
 def ms_per_image(fn: Callable[[torch.Tensor], torch.Tensor], images: torch.Tensor, batch: int, repeats: int

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 #: Minutes the demo plans for, everything included, when --max-minutes is not given.
 BUDGET_MINUTES = 10.0
 #: Images per model the recipe needs to reach the target ratio (docs/demo.md: the curve behind it).
-IMAGES_NEEDED = 9600
+IMAGES_NEEDED = 5760
 #: Images per model beyond which the recipe gains little (docs/demo.md).
 IMAGES_MOST = 21000
 #: Seconds per model outside the training epochs: image store, statistics, model build, checkpoints.

@@ -25,6 +25,9 @@ class Recipe:
     warmup_epochs: float = 1.0
     weight_decay: float = 0.0  # with Adam it acts as L2; at this lr it shrank the weights faster than they trained
     beta: float = 0.0  # both loss weights start at 0 (the paper's gamma -3 weights rotation 20x); both learned
+    # AtLoc's attention branch starts at zero (the block passes the encoder feature on): 0.34 at 5,760 images over
+    # 3 seeds against the paper init's 0.42 (docs/demo.md); atloc-basic has no attention to start
+    attention_init: str = "identity"
     gamma: float = 0.0
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.3, 0.1)  # brightness, contrast, saturation, hue
 
@@ -41,7 +44,8 @@ def train_config(cfg, model: str, epochs: int, precision: str | None = None) -> 
     """
     t = TrainConfig(out=cfg.out / model, model=model, pretrained="off", seed=cfg.seed, val_every=epochs,
                     progress=cfg.progress, dropout=RECIPE.dropout, beta=RECIPE.beta, gamma=RECIPE.gamma,
-                    precision=precision or cfg.precision)
+                    precision=precision or cfg.precision,
+                    attention_init=RECIPE.attention_init if model == "atloc" else "paper")
     t.data.dataset, t.data.root, t.data.scene = "robotcar", cfg.data, "street"
     t.data.resize, t.data.crop_size, t.data.workers, t.data.jitter = cfg.resize, cfg.crop_size, 0, True
     t.data.jitter_brightness, t.data.jitter_contrast, t.data.jitter_saturation, t.data.jitter_hue = RECIPE.jitter

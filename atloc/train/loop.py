@@ -296,7 +296,8 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack, on_progre
             row.update(t_rel=means[3].item(), q_rel=means[4].item())
         row.update(_loss_weights(criterion))
         row.update(lr=optimizer.param_groups[0]["lr"], images=images * env.world_size,
-                   images_per_s=images * env.world_size / epoch_s, epoch_s=epoch_s, precision=precision)
+                   images_per_s=images * env.world_size / epoch_s, epoch_s=epoch_s, precision=precision,
+                   threads=torch.get_num_threads())
 
         last_epoch = epoch + 1 == cfg.optim.epochs
         # rank 0's clock decides for every rank: ranks that disagreed would wait for each other for ever

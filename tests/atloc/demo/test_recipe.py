@@ -28,6 +28,7 @@ def actual(cfg) -> dict[str, object]:
     d, o = cfg.data, cfg.optim
     return {
         "pretrained": cfg.pretrained, "dropout": cfg.dropout, "beta": cfg.beta, "gamma": cfg.gamma,
+        "attention_init": cfg.attention_init,
         "optimizer": "Adam", "lr": o.lr, "schedule": o.schedule, "warmup_epochs": o.warmup_epochs,
         "weight_decay": o.weight_decay, "batch_size": o.batch_size, "resize": d.resize, "crop_size": d.crop_size,
         "random_crop": d.random_crop, "jitter": d.jitter,
@@ -69,5 +70,7 @@ def test_the_demo_trains_the_documented_recipe():
 def test_the_demo_passes_its_seed_precision_and_epochs_on():
     cfg = train_config(DemoConfig(seed=3, precision="fp32"), "atloc-basic", epochs=5)
     assert (cfg.seed, cfg.precision, cfg.optim.epochs, cfg.model) == (3, "fp32", 5, "atloc-basic")
+    assert cfg.attention_init == "paper"  # no attention to start; AtLoc's is the recipe's
+    assert train_config(DemoConfig(), "atloc", epochs=5).attention_init == "identity"
     assert cfg.data.dataset == "robotcar" and cfg.data.scene == "street"
     cfg.validate()

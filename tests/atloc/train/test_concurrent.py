@@ -42,6 +42,7 @@ def test_runs_trained_at_once_equal_runs_trained_here_with_the_same_threads(tiny
     for k in a:
         torch.testing.assert_close(a[k], b[k], atol=0, rtol=0, msg=k)
     assert _rows(child) == _rows(here) and not child.path.joinpath(".lock").exists()
+    assert {r["threads"] for r in _rows(child)} == {split_threads(2)}
     # the two seeds really are two runs
     a, b = (torch.load(RunDir(c.out).last, weights_only=True)["model_state_dict"] for c in cfgs)
     assert max((a[k].float() - b[k].float()).abs().max().item() for k in a) > 1e-3
