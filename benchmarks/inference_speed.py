@@ -135,7 +135,7 @@ def ms_per_image(fn: Callable[[torch.Tensor], torch.Tensor], images: torch.Tenso
 
 
 def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None = None, seq: str | None = None,
-         paths: tuple[str, ...] = PATHS) -> dict:
+         paths: tuple[str, ...] = PATHS, batches: tuple[int, ...] = (1, 8)) -> dict:
     torch.manual_seed(0)
     error_of: dict[str, float] = {}
     if run is not None:
@@ -149,8 +149,8 @@ def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None =
         crop = x.shape[-1]
     else:
         model = build_model("atloc", pretrained=False).eval()
-        x = torch.randn(max(images, 8), 3, crop, crop)
-    timed_images = x[:images] if run is None else x[:max(images, 8)]
+        x = torch.randn(max(images, 8, *batches), 3, crop, crop)
+    timed_images = x[:max(images, *batches)] if run is None else x[:max(images, 8, *batches)]
     fns = build_paths(model, x[:8], x[:64])
     flops = forward_flops(model, x[:1])
     peak = peak_fp32_gflops()
@@ -176,7 +176,7 @@ def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None =
             with torch.no_grad():
                 out = torch.cat([fn(x[i:i + 64]).float() for i in range(0, len(x), 64)]).numpy()
             error_of[name] = float(np.median(FramePoses.from_outputs(out, ref.index, opened.stats.pose).t_error_m))
-        for batch in (1, 8):
+        for batch in batches:
             ms = ms_per_image(fn, timed_images, batch, repeats)
             if name == "original":
                 base[batch] = ms
@@ -195,5 +195,6 @@ if __name__ == "__main__":
     parser.add_argument("--run", type=Path, default=None, help="a run: its weights and a sequence's frames")
     parser.add_argument("--seq", default=None, help="with --run: the sequence (default LOOP1)")
     parser.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS)
+    parser.add_argument("--batches", nargs="+", type=int, default=[1, 8], help="batch sizes timed (atloc eval: 32)")
     a = parser.parse_args()
-    main(a.crop, a.images, a.repeats, a.run, a.seq, tuple(a.paths))
+    main(a.crop, a.images, a.repeats, a.run, a.seq, tuple(a.paths), tuple(a.batches))

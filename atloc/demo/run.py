@@ -91,13 +91,13 @@ def pending(cfg: TrainConfig) -> TrainConfig | None:
     return cfg
 
 
-def ensure_trained(cfgs: list[TrainConfig], progress: bool = True) -> int:
-    """Train what is left of each config (``pending``), several at once on a CPU (``atloc.train.concurrent``).
-    Returns how many runs trained at once (0: nothing was left to train)."""
+def ensure_trained(cfgs: list[TrainConfig], progress: bool = True, processes: int | None = None) -> int:
+    """Train what is left of each config (``pending``), ``processes`` at once (default: several on a CPU,
+    ``atloc.train.concurrent``). Returns how many runs trained at once (0: nothing was left to train)."""
     from atloc.train.concurrent import train_runs
 
     todo = [c for c in map(pending, cfgs) if c is not None]
-    return train_runs(todo, progress) if todo else 0
+    return train_runs(todo, progress, processes) if todo else 0
 
 
 def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
@@ -117,10 +117,17 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     precision = resolve_precision(cfg.precision, device)
     frames = len(open_split(probe.data, "train", require_images=False))
     test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
+    # one model on every thread, and (on a CPU) one on its share of them: the two models train at the same time
+    # only where that trains more images per second in all (it does on two AVX2 cores; docs/demo.md)
+    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
     at_once = runs_at_once(device.type, most=len(MODELS))
-    # each run is measured with the threads it will train with (its share of the cores, when they train at once)
-    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device,
-                                   threads=split_threads(at_once) if at_once > 1 else None)
+    if at_once > 1:
+        shared = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device,
+                                          threads=split_threads(at_once))
+        if at_once * shared > ips:
+            ips = shared
+        else:
+            at_once = 1
     per_epoch = frames // cfg.batch_size * cfg.batch_size  # whole batches (drop_last)
     elapsed = elapsed_s + time.perf_counter() - t0
     common = dict(epochs=cfg.epochs, max_images=cfg.max_images, max_minutes=cfg.max_minutes, at_once=at_once)
@@ -162,7 +169,8 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     t0 = time.perf_counter()
     if plan is not None:
         timings["trained_at_once"] = ensure_trained(
-            [train_config(cfg, model, epochs=plan.epochs, precision=plan.precision) for model in MODELS], cfg.progress)
+            [train_config(cfg, model, epochs=plan.epochs, precision=plan.precision) for model in MODELS], cfg.progress,
+            processes=plan.at_once)
     timings["train_s"] = time.perf_counter() - t0
     results, trained = {}, {}
     for model, run in runs.items():

@@ -3,6 +3,7 @@
 import math
 
 import pytest
+import torch
 
 from atloc.demo.plan import BUDGET_MINUTES, IMAGES_MOST, IMAGES_NEEDED, plan_demo
 
@@ -92,3 +93,22 @@ def test_two_models_at_once_take_half_the_training_time():
     assert two.at_once == 2 and "2 models at once" in two.summary() and "at once" not in one.summary()
     # and the budget fits about twice the epochs at the same per-model rate
     assert plan(40.0, at_once=2).epochs >= 2 * plan(40.0).epochs - 1
+
+
+@pytest.mark.parametrize("full,shared,at_once", [(30.0, 24.0, 2), (60.0, 24.0, 1)])
+def test_make_plan_trains_both_models_at_once_only_where_that_is_faster(tiny_street, monkeypatch, full, shared,
+                                                                       at_once):
+    import atloc.train.throughput as throughput
+    from atloc.demo.run import DemoConfig, make_plan
+
+    asked = []
+
+    def measured(*args, threads=None, **kw):
+        asked.append(threads)
+        return full if threads is None else shared
+
+    monkeypatch.setattr(throughput, "measure_train_throughput", measured)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 2)
+    plan = make_plan(DemoConfig(data=tiny_street, explain="off", batch_size=8, resize=48, crop_size=32), 0.0)
+    assert asked == [None, 1]  # every thread, then a model's share of two
+    assert plan.at_once == at_once and plan.images_per_s == (shared if at_once == 2 else full)
