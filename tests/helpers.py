@@ -13,7 +13,7 @@ imports a conftest or another test module. What is here:
   and ``raises_dataset_error``;
 - the faults tests' ``World`` and ``snapshot`` / ``changes``;
 - ``free_port``, ``ins_heading_enu``, the Rerun readers ``rrd_entities`` /
-  ``logged``, ``RESUME_ATOL``.
+  ``logged``, ``RESUME_ATOL``, ``TIMING_KEYS``.
 
 Heavy modules (torch, cv2, pandas, scipy) are imported where they are used:
 every pytest session imports this module through tests/conftest.py.
@@ -127,6 +127,8 @@ def evaluated_copies(runs: dict[str, Path], folder: Path,
 # Resume must continue exactly: on CPU with the same thread count the weights
 # come out bit-identical; the bound allows for a different reduction order.
 RESUME_ATOL = 1e-6
+#: Metrics-row fields that measure time: they differ between two runs of the same training.
+TIMING_KEYS = frozenset({"images_per_s", "epoch_s", "wall_s"})
 
 
 # ---------------------------------------------------------------- 7-Scenes

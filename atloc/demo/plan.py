@@ -96,7 +96,8 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
     fixed_s = elapsed_s + 2 * (SETUP_S_PER_MODEL + eval_s) + explain_s
     notes: list[str] = []
 
-    serial = 2 / max(1, min(2, at_once))  # models trained one after another, in training time
+    at_once = max(1, min(2, at_once))
+    serial = 2 / at_once  # models trained one after another, in training time
 
     def cost(n_epochs: int) -> float:
         return fixed_s + serial * n_epochs * train_frames / images_per_s
@@ -125,4 +126,4 @@ def plan_demo(images_per_s: float, train_frames: int, elapsed_s: float, eval_fra
     return DemoPlan(cpu=cpu, precision=precision, images_per_s=images_per_s, train_frames=train_frames,
                     epochs=epochs, images_per_model=images, train_s_per_model=images / images_per_s,
                     total_s=cost(epochs), budget_s=budget_s, reaches_target=epochs >= needed, notes=notes,
-                    explain_s=explain_s, at_once=max(1, min(2, at_once)))
+                    explain_s=explain_s, at_once=at_once)

@@ -25,10 +25,10 @@ class Recipe:
     warmup_epochs: float = 1.0
     weight_decay: float = 0.0  # with Adam it acts as L2; at this lr it shrank the weights faster than they trained
     beta: float = 0.0  # both loss weights start at 0 (the paper's gamma -3 weights rotation 20x); both learned
+    gamma: float = 0.0
     # AtLoc's attention branch starts at zero (the block passes the encoder feature on): 0.34 at 5,760 images over
     # 3 seeds against the paper init's 0.42 (docs/demo.md); atloc-basic has no attention to start
     attention_init: str = "identity"
-    gamma: float = 0.0
     jitter: tuple[float, float, float, float] = (0.4, 0.4, 0.3, 0.1)  # brightness, contrast, saturation, hue
 
 

@@ -23,7 +23,7 @@ from atloc.models.resnet import ResNet, resnet34
 log = logging.getLogger(__name__)
 
 Pretrained = Union[bool, Literal["auto"]]
-#: torchvision's ``ResNet34_Weights.IMAGENET1K_V1.url`` (tests/atloc/models/test_resnet.py holds them equal).
+#: torchvision's ``ResNet34_Weights.IMAGENET1K_V1.url`` (tests/atloc/test_resnet.py holds them equal).
 IMAGENET_WEIGHTS_URL = "https://download.pytorch.org/models/resnet34-b627a593.pth"
 
 

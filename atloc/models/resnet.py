@@ -1,14 +1,13 @@
 """ResNet34 as torchvision builds it, without importing torchvision.
 
-``import torchvision`` imports ``torch._dynamo`` (through ``torchvision.ops``):
-2.3 s on top of torch's own 2.3 s on a 2-core AVX2 EPYC (docs/benchmarks.md),
-paid by every process that opens a model (``atloc eval``, each analysis, the
+``import torchvision`` imports ``torch._dynamo`` (through ``torchvision.ops``),
+seconds on top of torch's own import (docs/benchmarks.md), paid by every process that opens a model (``atloc eval``, each analysis, the
 app) though none of them uses anything of torchvision but this network. So the
 network is written out here, module for module as torchvision 0.29's
 ``resnet34()``: the same parameter names (its ImageNet weights, the release's
 checkpoints and ours load unchanged), the same modules created in the same
 order and initialised alike (the same seed gives the same weights), the same
-forward pass. ``tests/atloc/models/test_resnet.py`` holds it to torchvision's
+forward pass. ``tests/atloc/test_resnet.py`` holds it to torchvision's
 on all three.
 """
 

@@ -4,7 +4,7 @@ At the demo's shapes a ResNet34 training step keeps two CPU cores poorly busy
 (layer4's convolutions run on 2x2 maps, their backward passes at a fraction
 of the matmul rate): two processes with one thread each train more images per
 second together than one process with both threads
-(``benchmarks/train_levers.py``, ``pair``; docs/benchmarks.md). ``atloc demo``
+(``benchmarks/train_levers.py``, ``pair``; docs/demo.md). ``atloc demo``
 trains its two models this way, and the accuracy study its runs. On a GPU,
 or with a single CPU thread, the runs are trained one after another in this
 process instead.
@@ -42,17 +42,18 @@ class ConcurrentTrainingError(AtLocError):
 
 def split_threads(runs: int, threads: int | None = None) -> int:
     """Threads each of ``runs`` concurrent runs gets out of ``threads`` (default: torch's), at least one."""
-    import torch
-
-    return max(1, (threads if threads is not None else torch.get_num_threads()) // max(1, runs))
+    return max(1, _threads(threads) // max(1, runs))
 
 
 def runs_at_once(device_type: str, threads: int | None = None, most: int = 2) -> int:
     """How many runs to train at once here: up to ``most`` on a CPU with a thread for each, else one."""
+    return max(1, min(most, _threads(threads))) if device_type == "cpu" else 1
+
+
+def _threads(threads: int | None) -> int:
     import torch
 
-    threads = threads if threads is not None else torch.get_num_threads()
-    return max(1, min(most, threads)) if device_type == "cpu" else 1
+    return threads if threads is not None else torch.get_num_threads()
 
 
 def _child(cfg: TrainConfig, threads: int, progress, errors, log_level: int) -> None:

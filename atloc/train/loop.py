@@ -282,10 +282,11 @@ def _train(cfg: TrainConfig, env: DistEnv, held: contextlib.ExitStack, on_progre
             parts = [terms.total, terms.t_abs, terms.q_abs, terms.t_rel, terms.q_rel]
             sums += torch.tensor([float(p.detach()) if p is not None else 0.0 for p in parts], dtype=torch.float64)
             batches += 1
-            images += x.shape[0] * (x.shape[1] if x.ndim == 5 else 1)
+            batch_images = x.shape[0] * (x.shape[1] if x.ndim == 5 else 1)
+            images += batch_images
             rate = images * env.world_size / (time.perf_counter() - t0)
             bar.set_postfix(loss=f"{float(terms.total.detach()):.3f}", img_s=f"{rate:.0f}")
-            trained += x.shape[0] * (x.shape[1] if x.ndim == 5 else 1) * env.world_size
+            trained += batch_images * env.world_size
             if on_progress is not None and env.is_main:
                 on_progress(trained, to_train)
         bar.close()

@@ -9,13 +9,11 @@ from atloc.runs import RunDir
 from atloc.train.concurrent import ConcurrentTrainingError, runs_at_once, split_threads, train_concurrently
 from atloc.train.loop import train
 
-from tests.helpers import tiny_config
-
-TIMING = {"images_per_s", "epoch_s", "wall_s"}
+from tests.helpers import TIMING_KEYS, tiny_config
 
 
 def _rows(run: RunDir) -> list[dict]:
-    return [{k: v for k, v in r.items() if k not in TIMING} for r in run.read_metrics_log()]
+    return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in run.read_metrics_log()]
 
 
 def test_threads_are_split_and_a_gpu_trains_one_at_a_time():

@@ -19,7 +19,7 @@ from atloc.runs.checkpoint import save_checkpoint
 from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
 
 from tests.atloc.train.ddp_worker import record_training_samples
-from tests.helpers import RESUME_ATOL, free_port, tiny_args, tiny_config
+from tests.helpers import RESUME_ATOL, TIMING_KEYS, free_port, tiny_args, tiny_config
 
 
 @pytest.mark.slow
@@ -186,12 +186,11 @@ def test_the_best_score_survives_a_resume(trained_run, copy_run):
 def test_the_same_seed_gives_the_same_weights_and_metrics_another_seed_others(tiny_street, cache_dir, tmp_path, monkeypatch):
     drawn = record_training_samples(monkeypatch.setattr)
 
-    timing = {"images_per_s", "epoch_s", "wall_s"}
 
     def run(name, seed):
         drawn.clear()
         train(tiny_config(tiny_street, tmp_path / name, cache_dir, epochs=1, seed=seed))
-        rows = [{k: v for k, v in r.items() if k not in timing} for r in RunDir(tmp_path / name).read_metrics_log()]
+        rows = [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in RunDir(tmp_path / name).read_metrics_log()]
         return torch.load(RunDir(tmp_path / name).last, weights_only=True)["model_state_dict"], list(drawn), rows
 
     (a, order_a, rows_a), (b, order_b, rows_b), (c, order_c, rows_c) = run("a", 0), run("b", 0), run("c", 1)
