@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import argparse
 import errno
+import gc
 import inspect
 import logging
 import socket
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from atloc.demo.layout import demo_runs
 from atloc.errors import AtLocError, os_error_line
@@ -90,6 +91,18 @@ def run_cli(main: Callable[..., Any], parser: argparse.ArgumentParser, argv: lis
         return 0
 
     return run_reporting_errors(parser.prog, call)
+
+
+def exit_process(code: int) -> NoReturn:
+    """End a command-line process with exit status ``code``, without the garbage collection at exit.
+
+    At exit the interpreter collects every object still alive: after ``import torch`` about half a second
+    walking torch's objects, whose memory the operating system takes back anyway. ``gc.freeze()`` sets them
+    aside first; atexit handlers, ``weakref.finalize`` and buffered output still run as usual (objects still
+    alive at exit are not promised their ``__del__`` either way). For a process's ``__main__`` only.
+    """
+    gc.freeze()
+    sys.exit(code)
 
 
 # -------------------------------------------------------------------------------------------------- validators

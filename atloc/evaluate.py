@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import logging
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,19 +25,26 @@ from tqdm import tqdm
 from atloc.data.index import DatasetIndex
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
-from atloc.device import autocast
+from atloc.device import autocast, reuse_freed_memory
 from atloc.errors import AtLocError
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
 from atloc.fileio import atomic_path, file_digest, write_json_atomic
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
+from atloc.plots import plot_trajectory
+from atloc.side_process import InlineExecutor, result_of
 
 log = logging.getLogger(__name__)
 
 
 def predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
-            device: torch.device, progress: bool = False, desc: str = "predicting") -> np.ndarray:
-    """Network outputs for every sample of ``loader``, in order. -> (N, 6) float32, normalised units."""
-    return _predict(model, loader, normalizer, precision, device, progress, desc, attention=False)[0]
+            device: torch.device, progress: bool = False, desc: str = "predicting",
+            timing: dict[str, float] | None = None) -> np.ndarray:
+    """Network outputs for every sample of ``loader``, in order. -> (N, 6) float32, normalised units.
+
+    ``timing``: gets ``forward``, the seconds spent normalising the batches and in the model (its outputs
+    on the CPU), not in the loader."""
+    return _predict(model, loader, normalizer, precision, device, progress, desc, attention=False,
+                    timing=timing)[0]
 
 
 def predict_with_attention(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
@@ -52,23 +60,28 @@ def predict_with_attention(model: nn.Module, loader: DataLoader, normalizer: Ima
 
 @torch.no_grad()
 def _predict(model: nn.Module, loader: DataLoader, normalizer: ImageNormalizer, precision: str,
-             device: torch.device, progress: bool, desc: str, attention: bool
-             ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+             device: torch.device, progress: bool, desc: str, attention: bool,
+             timing: dict[str, float] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     was_training = model.training
     model.eval()
-    out, stats = [], []
+    out, stats, forward_s = [], [], 0.0
     for batch in tqdm(loader, disable=not progress, desc=desc, unit="batch", leave=False):
+        started = time.perf_counter()
         x = normalizer(batch["image"].to(device, non_blocking=True))
         with autocast(precision, device):
             if not attention:
                 out.append(model(x).float().cpu())
+                forward_s += time.perf_counter() - started
                 continue
             f = model.forward_features(x)
             if f.attention is None:
                 raise ValueError(f"{type(model).__name__} ({getattr(model, 'head', '')}) has no attention block")
             out.append(model.pose_from_features(f.attended).float().cpu())
         stats.append({k: v.cpu() for k, v in attention_statistics(f.attention, f.encoder, f.attended).items()})
+        forward_s += time.perf_counter() - started
     model.train(was_training)
+    if timing is not None:
+        timing["forward"] = forward_s
     outputs = torch.cat(out).numpy() if out else np.zeros((0, 6), np.float32)
     if not attention:
         return outputs, {}
@@ -196,7 +209,8 @@ def protocol_settings(protocol: str, kind: str, run_ground_truth: str, preproces
 
 def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = None, checkpoint: str = "auto",
                  root: Path | None = None, batch_size: int = 32, workers: int = 1, progress: bool = True,
-                 ground_truth: str | None = None, pairing: str | None = None, protocol: str | None = None) -> dict:
+                 ground_truth: str | None = None, pairing: str | None = None, protocol: str | None = None,
+                 side: Executor | None = None) -> dict:
     """``atloc eval``: predict every frame of the split (or sequences), write metrics, CSVs and plots.
 
     ``checkpoint``: ``auto`` (best.pt when the run validated outside the test
@@ -206,7 +220,9 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     ``release``); ``pairing``: ``exact`` (each frame's own image) or ``release``
     (the image the release scored the frame's pose with, ``atloc.data.pairing``);
     ``protocol``: ``PROTOCOLS`` (default: ``release`` for a run ``atloc import``
-    wrote, else ``own``), which sets the ground truth and pairing not given.
+    wrote, else ``own``), which sets the ground truth and pairing not given;
+    ``side``: where the plots are drawn and the checkpoint hashed
+    (``atloc.side_process``; default: here, one after the other).
     Returns the metrics dict written to ``<run>/metrics.json``, with
     ``protocol`` and ``differs_from_own`` (setting -> value).
     """
@@ -218,7 +234,9 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     from atloc.runs.release_import import read_import
 
     started = time.perf_counter()
+    side = side or InlineExecutor()
     opened = open_run(run, checkpoint, root=root)
+    digest = side.submit(file_digest, opened.checkpoint_path)
     run_dir, cfg = opened.dir, opened.config
     if protocol is None:
         protocol = (read_import(run_dir.path) or {}).get("protocol", "own")
@@ -231,28 +249,29 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         log.info("7-Scenes: the release pairs each pose with its own image, so --pairing release is the exact one")
     dataset = opened.dataset(images, progress=progress)
     device = default_device()
+    if device.type == "cpu":
+        reuse_freed_memory()  # each batch's activations reuse the last one's pages instead of faulting in new ones
     precision = resolve_precision(cfg.precision, device)
     model = fold_batch_norm(opened.model.to(device)).to(memory_format=torch.channels_last)
     normalizer = ImageNormalizer(opened.stats.image).to(device)
-    predict_start = time.perf_counter()
+    timing = {"predict": -time.perf_counter()}
     outputs = predict(model, eval_loader(dataset, batch_size, workers), normalizer, precision, device,
-                      progress=progress, desc=f"evaluating {opened.name}")
-    predict_s = time.perf_counter() - predict_start
+                      progress=progress, desc=f"evaluating {opened.name}", timing=timing)
+    timing["predict"] += time.perf_counter()
     poses = FramePoses.from_outputs(outputs, index, opened.stats.pose)
     metrics = sequence_metrics(poses, index, opened.stats.train_mean_m)
     metrics.update(model=cfg.model, checkpoint=str(opened.checkpoint_path), checkpoint_epoch=opened.epoch + 1,
-                   checkpoint_digest=opened.digest, split=split, precision=precision, dataset=index.kind,
+                   checkpoint_digest=None, split=split, precision=precision, dataset=index.kind,
                    scene=index.scene, data_root=str(opened.data_root),
                    ground_truth=(ground_truth or cfg.data.ground_truth) if index.kind == "robotcar" else None,
                    pairing=pairing, protocol=protocol, differs_from_own=differs)
-    from atloc.plots import plot_trajectory
-
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)
         s["label"] = opened.label(name, index)
     seq_of = index.sequence_index
     id_name = "timestamp" if index.kind == "robotcar" else "frame"
+    plots = []
     for i, seq in enumerate(index.sequences):
         m = seq_of == i
         part = FramePoses(poses.t_true[m], poses.q_true[m], poses.t_pred[m], poses.q_pred[m])
@@ -261,9 +280,16 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         s = metrics["sequences"][seq.name]
         # which CSV these numbers describe: a kill before metrics.json leaves newer CSVs that say so
         s["predictions_file"], s["predictions_digest"] = f"{stem}.csv", file_digest(run_dir.predictions_csv(stem))
-        plot_trajectory(run_dir.trajectory_plot(stem), part.t_true, part.t_pred, index.kind,
-                        f"{cfg.model} on {s['label']}: median {s['median_t_m']:.2f} m, {s['median_r_deg']:.1f}°")
-    # where the time went (benchmarks/eval_speed.py reads it): the forward passes, and the rest in this call
-    metrics["seconds"] = {"predict": predict_s, "evaluate_run": time.perf_counter() - started}
+        plot = run_dir.trajectory_plot(stem)
+        plots.append((plot, side.submit(plot_trajectory, plot, part.t_true, part.t_pred, index.kind,
+                                        f"{cfg.model} on {s['label']}: median {s['median_t_m']:.2f} m, "
+                                        f"{s['median_r_deg']:.1f}°")))
+    for plot, done in plots:  # before metrics.json, which comes last: the plots it announces exist
+        result_of(done, f"drawing {plot}")
+    metrics["checkpoint_digest"] = result_of(digest, f"hashing {opened.checkpoint_path}")
+    # where the time went (benchmarks/eval_speed.py reads it): the forward passes alone, with the loader
+    # (decoding or reading the image store) around them, and the whole of this call
+    metrics["seconds"] = {"forward": timing["forward"], "predict": timing["predict"],
+                          "evaluate_run": time.perf_counter() - started}
     write_json_atomic(run_dir.metrics, metrics)
     return metrics

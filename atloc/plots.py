@@ -1,16 +1,19 @@
-"""Plots saved next to the numbers they show (matplotlib, Agg backend, no display needed)."""
+"""Plots saved next to the numbers they show (matplotlib, no display needed).
+
+The figures are ``matplotlib.figure.Figure`` objects drawn by the Agg canvas
+``savefig`` gives them, not pyplot's: no global figure registry to close, no
+GUI backend chosen. matplotlib is imported where a figure is drawn, so this
+module is light to import (``atloc eval`` hands ``plot_trajectory`` to its side
+process by reference, ``atloc.side_process``).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from atloc.fileio import atomic_path  # noqa: E402
+from atloc.fileio import atomic_path
 
 
 def top_view_axes(kind: str, positions: np.ndarray) -> tuple[int, int, str, str]:
@@ -30,8 +33,11 @@ def top_view_axes(kind: str, positions: np.ndarray) -> tuple[int, int, str, str]
 
 def plot_trajectory(path: Path, t_true: np.ndarray, t_pred: np.ndarray, kind: str, title: str) -> Path:
     """Ground truth black, prediction red, start marked; axes in metres. (N, 3) x2 -> the PNG path."""
+    from matplotlib.figure import Figure
+
     ax_x, ax_y, label_x, label_y = top_view_axes(kind, t_true)
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
+    fig = Figure(figsize=(6, 6), dpi=110)
+    ax = fig.subplots()
     ax.plot(t_true[:, ax_x], t_true[:, ax_y], "k-", lw=1.5, label="ground truth")
     ax.plot(t_pred[:, ax_x], t_pred[:, ax_y], "r.", ms=3, alpha=0.7, label="prediction")
     ax.plot(t_true[0, ax_x], t_true[0, ax_y], "g^", ms=10, label="start")
@@ -45,5 +51,4 @@ def plot_trajectory(path: Path, t_true: np.ndarray, t_pred: np.ndarray, kind: st
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp)
-    plt.close(fig)
     return Path(path)

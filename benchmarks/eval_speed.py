@@ -18,7 +18,9 @@ answers are compared too. Medians of ``--repeats``. Besides the whole
 process, each path's fixed cost: everything but its forward passes (start,
 imports, opening the run, the index, decoding or the store, metrics, CSVs,
 plots), the process's time less the forward-pass time it reports
-(``metrics.json``'s ``seconds.predict`` for ``atloc eval``).
+(``metrics.json``'s ``seconds.forward`` for ``atloc eval``); and, timed the
+same way in the same repeats, a process that only imports torch, the part of
+either fixed cost no evaluation code can lower.
 
 At the demo's 64x64 (its run, RobotCar format) and at the default 256x256
 (``--make-run DIR``: a 7-Scenes-format room of 640x480 images, 96 test
@@ -92,10 +94,12 @@ def main(run: Path, seqs: list[str], repeats: int = 5) -> dict:
     shutil.copytree(run, copy, ignore=shutil.ignore_patterns("explain", "views", "predictions", "*.png"))
     env = dict(os.environ)
     times: dict[str, list[float]] = {"original": [], "atloc eval (cold)": [], "atloc eval (warm)": []}
+    torch_import: list[float] = []
     fixed: dict[str, list[float]] = {label: [] for label in times}
     answers: dict[str, float] = {}
     ours = [sys.executable, "-m", "atloc", "eval", str(copy), "--seq", *seqs, "--workers", "0", "--no-progress"]
     for r in range(repeats):
+        torch_import.append(timed_process([sys.executable, "-c", "import torch"], env)[0])
         s, out = timed_process([sys.executable, __file__, "--original", "--run", str(copy), "--seq", *seqs], env)
         reported = json.loads(out.strip().splitlines()[-1])
         times["original"].append(s)
@@ -105,7 +109,7 @@ def main(run: Path, seqs: list[str], repeats: int = 5) -> dict:
         for label, e in (("atloc eval (cold)", cold_env), ("atloc eval (warm)", cold_env)):
             s, _ = timed_process(ours, e)
             times[label].append(s)
-            fixed[label].append(s - json.loads((copy / "metrics.json").read_text())["seconds"]["predict"])
+            fixed[label].append(s - json.loads((copy / "metrics.json").read_text())["seconds"]["forward"])
         answers["atloc eval"] = json.loads((copy / "metrics.json").read_text())["overall"]["median_t_m"]
     frames = json.loads((copy / "metrics.json").read_text())["overall"]["frames"]
     shutil.rmtree(scratch, ignore_errors=True)
@@ -121,6 +125,9 @@ def main(run: Path, seqs: list[str], repeats: int = 5) -> dict:
         result["paths"][label] = {"s": s, "images_per_s": frames / s, "speedup": base / s, "fixed_s": f}
         print(f"{label:20s} {s:7.2f} s  {frames / s:7.1f} images/s  {base / s:5.2f}x   fixed cost {f:5.2f} s, "
               f"forward passes {s - f:5.2f} s")
+    result["import_torch_s"] = statistics.median(torch_import)
+    print(f"{'import torch':20s} {result['import_torch_s']:7.2f} s  (a process that only imports torch: "
+          f"the floor under both fixed costs)")
     print(f"median position error: original {answers['original']:.3f} m, atloc eval {answers['atloc eval']:.3f} m")
     return result
 

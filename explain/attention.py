@@ -22,7 +22,7 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models.attention import UNIFORM_ROW_ENTROPY, attention_statistics
@@ -179,4 +179,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.attention"
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

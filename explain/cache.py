@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, positive_int, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, positive_int, run_cli
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.readers import unknown_sequence
@@ -284,4 +284,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.cache") ->
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

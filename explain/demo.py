@@ -18,7 +18,7 @@ import logging
 import time
 from pathlib import Path
 
-from atloc.console import OneLineErrorParser, add_progress_argument, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, exit_process, run_cli
 from atloc.demo.layout import DEFAULT_OUT, EXPLAIN_SEQUENCES, SALIENCY_SEQUENCES, demo_runs
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
@@ -85,4 +85,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.demo") -> 
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

@@ -43,7 +43,7 @@ from matplotlib.figure import Figure
 from sklearn.manifold import TSNE
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.plots import top_view_axes
@@ -428,4 +428,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.embeddings
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

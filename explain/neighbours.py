@@ -20,6 +20,7 @@ from atloc.console import (
     OneLineErrorParser,
     add_progress_argument,
     add_run_arguments,
+    exit_process,
     positive_int,
     run_cli,
 )
@@ -81,4 +82,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.neighbours
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

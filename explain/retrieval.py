@@ -34,7 +34,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, positive_int, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, positive_int, run_cli
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.fileio import atomic_path, write_json_atomic
@@ -218,4 +218,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.retrieval"
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

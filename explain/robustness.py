@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, run_cli
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
@@ -317,4 +317,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.robustness
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

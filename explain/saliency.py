@@ -55,6 +55,7 @@ from atloc.console import (
     OneLineErrorParser,
     add_progress_argument,
     add_run_arguments,
+    exit_process,
     non_negative_int,
     positive_int,
     run_cli,
@@ -486,4 +487,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m explain.saliency")
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

@@ -50,7 +50,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, check_port, run_cli
+from atloc.console import OneLineErrorParser, check_port, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.subprocesses import run_until_stopped
@@ -339,4 +339,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m views.rerun_view")
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

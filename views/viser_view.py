@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.console import OneLineErrorParser, check_port, run_cli
+from atloc.console import OneLineErrorParser, check_port, exit_process, run_cli
 from atloc.errors import AtLocError
 from views import frames as fr
 from views.flags import DEFAULT_CAMERAS, add_viser_arguments
@@ -444,4 +444,4 @@ def cli(argv: list[str] | None = None, prog: str = "python -m views.viser_view")
 
 
 if __name__ == "__main__":
-    raise SystemExit(cli())
+    exit_process(cli())

@@ -23,13 +23,16 @@ import logging
 import sys
 
 from atloc import __version__
-from atloc.console import OneLineErrorParser, UsageError, run_reporting_errors
+from atloc.console import OneLineErrorParser, UsageError, exit_process, run_reporting_errors
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
 SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "release_import", "demo", "explain", "view", "app")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``atloc`` parser; with ``command`` (one of ``SUBCOMMANDS``' names) only that subcommand's parser is
+    built, so ``atloc eval`` does not import the scene generators ``atloc synth`` reads its defaults from.
+    Without it, or with a word that is no subcommand, all of them (``atloc --help``, argparse's own error)."""
     parser = OneLineErrorParser(
         prog="atloc",
         description="AtLoc workbench: attention-guided camera pose regression, training and analysis.",
@@ -37,9 +40,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"atloc {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in SUBCOMMANDS:
+    names = [module_name(command)] if module_name(command) in SUBCOMMANDS else SUBCOMMANDS
+    for name in names:
         importlib.import_module(f"atloc.cli.{name}").register(subparsers)
     return parser
+
+
+def module_name(command: str | None) -> str | None:
+    """The module of the subcommand ``command`` (``import`` lives in ``release_import``)."""
+    return "release_import" if command == "import" else command
+
+
+def command_word(argv: list[str]) -> str | None:
+    """The subcommand of ``argv``: its first word that is no flag (``atloc``'s own flags take no values)."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def split_analysis_flags(argv: list[str]) -> tuple[list[str], list[str] | None]:
@@ -56,8 +70,9 @@ def split_analysis_flags(argv: list[str]) -> tuple[list[str], list[str] | None]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    ours, analysis_flags = split_analysis_flags(list(sys.argv[1:] if argv is None else argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(command_word(argv))
+    ours, analysis_flags = split_analysis_flags(argv)
     try:
         args = parser.parse_args(ours)
     except UsageError as exc:
@@ -76,5 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     return run_reporting_errors(f"atloc {args.command}", lambda: args.func(args))
 
 
+def entry_point() -> None:
+    """The ``atloc`` console script: ``main()``, then ``exit_process`` (no garbage collection at exit)."""
+    exit_process(main())
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry_point()

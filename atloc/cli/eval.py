@@ -12,12 +12,15 @@ from atloc.data.pairing import PAIRINGS
 
 
 def run(args: argparse.Namespace) -> int:
-    from atloc.evaluate import OWN_PROTOCOL, evaluate_run, format_table
+    from atloc.side_process import side_process
 
-    metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
-                           root=args.root, batch_size=args.batch_size, workers=args.workers,
-                           progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing,
-                           protocol=args.protocol)
+    with side_process() as side:  # started first: its matplotlib import overlaps torch's, below
+        from atloc.evaluate import OWN_PROTOCOL, evaluate_run, format_table
+
+        metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
+                               root=args.root, batch_size=args.batch_size, workers=args.workers,
+                               progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing,
+                               protocol=args.protocol, side=side)
     differs = ", ".join(f"{k} {v} (own: {OWN_PROTOCOL[k]})" for k, v in metrics["differs_from_own"].items())
     print(f"protocol {metrics['protocol']}: " + (f"differs from this project's own protocol in {differs}"
                                                  if differs else "this project's own settings"))

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 from torch import nn
 
 from atloc.models.attention import ATTENTION_INITS
 from atloc.models.atloc import AtLoc, AtLocPlus, Features, check_image_batch
 from atloc.models.backbone import Pretrained, imagenet_weights_path
 from atloc.models.checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
+from atloc.models.uninitialised import without_weight_init
 
 #: name -> what it is (docs/design.md §2)
 MODEL_NAMES: dict[str, str] = {
@@ -23,7 +26,7 @@ ATTENTION_MODELS = ("atloc", "atloc-plus")
 
 
 def build_model(name: str, pretrained: Pretrained = "auto", dropout: float = 0.5,
-                attention_init: str = "paper") -> nn.Module:
+                attention_init: str = "paper", init_weights: bool = True) -> nn.Module:
     """Build one of ``MODEL_NAMES``.
 
     pretrained: ``"auto"`` loads ImageNet weights from the torch hub cache if
@@ -31,7 +34,16 @@ def build_model(name: str, pretrained: Pretrained = "auto", dropout: float = 0.5
     file; ``False`` never looks.
     attention_init: ``ATTENTION_INITS`` (``atloc``, ``atloc-plus``): ``"paper"``
     as the release, ``"identity"`` with the block's output projection zeroed.
+    init_weights: False leaves the parameters uninitialised (``atloc.models.uninitialised``), for a
+    model whose weights are loaded next (with ``pretrained=False``).
     """
+    if not init_weights and pretrained is not False:
+        raise ValueError("init_weights=False is for weights loaded after building: pass pretrained=False")
+    with nullcontext() if init_weights else without_weight_init():
+        return _build(name, pretrained, dropout, attention_init)
+
+
+def _build(name: str, pretrained: Pretrained, dropout: float, attention_init: str) -> nn.Module:
     if attention_init not in ATTENTION_INITS:
         raise ValueError(f"unknown attention_init {attention_init!r}; valid: {', '.join(ATTENTION_INITS)}")
     if attention_init != "paper" and name not in ATTENTION_MODELS:

@@ -45,8 +45,12 @@ def infer_model_name(state_dict: dict) -> str:
     raise CheckpointError("no AtLoc weights (expected keys feature_extractor.*, att.*, fc_xyz.*, ...)")
 
 
-def read_torch_file(path: Path, what: str = "a torch checkpoint") -> object:
+def read_torch_file(path: Path, what: str = "a torch checkpoint", mmap: bool = False) -> object:
     """``torch.load`` on the CPU with ``weights_only=True``: a checkpoint is data, not code.
+
+    ``mmap``: map the file's tensors instead of reading them (copy-on-write; the zip format torch.save
+    writes since torch 1.6; an older file is read whole), so tensors never touched are never read: the
+    optimiser state of a ``last.pt`` opened for its weights.
 
     A file whose pickle refers to code (a class, a function such as
     ``os.system``) is refused before anything in it runs: CheckpointError
@@ -57,7 +61,7 @@ def read_torch_file(path: Path, what: str = "a torch checkpoint") -> object:
     try:
         with warnings.catch_warnings():  # a foreign pickle's protocol warning: the error below says it all
             warnings.filterwarnings("ignore", message="Detected pickle protocol")
-            return torch.load(path, map_location="cpu", weights_only=True)
+            return torch.load(path, map_location="cpu", weights_only=True, mmap=mmap and zipfile.is_zipfile(path))
     except pickle.UnpicklingError as exc:
         text = str(exc)
         if "Unsupported operand" in text:  # not a pickle torch.save wrote (raw pickle, other bytes)

@@ -97,16 +97,22 @@ def fold_batch_norm(model: nn.Module) -> nn.Module:
     instead of convolution and normalisation passing over it in turn.
     Returns ``model``.
     """
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
+    from torch.nn.utils.fusion import fuse_conv_bn_weights
+
+    def fold(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
+        # torch's fuse_conv_bn_eval, less its deep copy of the convolution (this one is replaced anyway)
+        conv.weight, conv.bias = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var,
+                                                      bn.eps, bn.weight, bn.bias)
+        return conv
 
     if model.training:
         raise ValueError("fold_batch_norm needs a model in eval mode (it folds the running statistics)")
     for net in [m for m in model.modules() if isinstance(m, ResNet)]:
-        net.conv1, net.bn1 = fuse_conv_bn_eval(net.conv1, net.bn1), nn.Identity()
+        net.conv1, net.bn1 = fold(net.conv1, net.bn1), nn.Identity()
         for block in (b for stage in (net.layer1, net.layer2, net.layer3, net.layer4) for b in stage):
-            block.conv1, block.bn1 = fuse_conv_bn_eval(block.conv1, block.bn1), nn.Identity()
-            block.conv2, block.bn2 = fuse_conv_bn_eval(block.conv2, block.bn2), nn.Identity()
+            block.conv1, block.bn1 = fold(block.conv1, block.bn1), nn.Identity()
+            block.conv2, block.bn2 = fold(block.conv2, block.bn2), nn.Identity()
             if block.downsample is not None:
                 conv, bn = block.downsample
-                block.downsample = nn.Sequential(fuse_conv_bn_eval(conv, bn), nn.Identity())
+                block.downsample = nn.Sequential(fold(conv, bn), nn.Identity())
     return model

@@ -61,7 +61,7 @@ def load_checkpoint(path: Path, model_name: str | None = None, for_resume: bool 
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
-    ck = read_torch_file(path, "a checkpoint")
+    ck = read_torch_file(path, "a checkpoint", mmap=not for_resume)  # its weights only: the rest stays unread
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not an atloc run checkpoint (format {FORMAT})")
     if model_name is not None and ck.get("model_name") != model_name:

@@ -170,7 +170,8 @@ def open_run(path: Path, checkpoint: str = "auto", root: Path | None = None, loa
     ck = load_checkpoint(ck_path, cfg.model)
     epoch = int(ck["epoch"])
     if load_model:
-        model = build_model(cfg.model, pretrained=False, dropout=cfg.dropout, attention_init=cfg.attention_init)
+        model = build_model(cfg.model, pretrained=False, dropout=cfg.dropout, attention_init=cfg.attention_init,
+                            init_weights=False)  # every parameter is loaded next (strict)
         try:
             model.load_state_dict(ck["model_state_dict"])
         except RuntimeError as exc:

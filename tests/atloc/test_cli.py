@@ -14,7 +14,28 @@ def test_help_lists_subcommands(capsys):
         main(["--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    assert "info" in out
+    listed = out.split("COMMAND", 1)[1]
+    for name in ("info", "synth", "data", "train", "eval", "import", "demo", "explain", "view", "app"):
+        assert f"\n    {name} " in listed, name
+
+
+def test_a_command_builds_only_its_own_parser():
+    """``atloc eval`` does not import the scene generators (``atloc synth`` reads its defaults from them) nor any
+    other command's module; ``-v`` before the command and ``import`` (module ``release_import``) find theirs."""
+    code = ("import sys\nfrom atloc.cli import build_parser, command_word\n"
+            "for argv in (['eval', 'RUN'], ['-v', 'eval', 'RUN', '--seq', 'LOOP1']):\n"
+            "    assert build_parser(command_word(argv)).parse_args(argv).func.__module__ == 'atloc.cli.eval'\n"
+            "assert 'import' in build_parser(command_word(['import', 'CK']))._subparsers._group_actions[0].choices\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('atloc.cli.', 'atloc.data.synth'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert eval(out.stdout) == ["atloc.cli.data", "atloc.cli.dataclass_args", "atloc.cli.eval",
+                                "atloc.cli.release_import"]
+
+
+def test_an_unknown_command_is_refused_naming_the_commands(capsys):
+    assert main(["evaluate", "RUN"]) == 2
+    err = capsys.readouterr().err
+    assert "evaluate" in err and "eval" in err.replace("evaluate", "") and "synth" in err
 
 
 def test_no_command_prints_help(capsys):

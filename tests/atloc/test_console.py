@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import subprocess
+import sys
 
 import pytest
 
@@ -114,3 +116,19 @@ def test_run_cli_turns_an_unknown_flag_into_one_line(capsys):
     assert run_cli(lambda k: None, parser, ["--k", "0"]) == 2
     assert capsys.readouterr().err.strip() == "python -m x: error: argument --k: 0 is below 1 (see python -m x --help)"
     assert run_cli(lambda k: None, parser, ["--k", "2"]) == 0
+
+
+def test_exit_process_keeps_the_status_output_and_atexit_handlers_and_skips_the_final_collection():
+    """The exit status and buffered output arrive, atexit handlers run (after the freeze: what was alive is set
+    aside, so the interpreter's last collection has nothing of it to walk)."""
+    code = ("import atexit, gc, sys\nfrom atloc.console import exit_process\n"
+            "atexit.register(lambda: print('atexit frozen', gc.get_freeze_count() > 1000))\n"
+            "sys.stdout.write('buffered ')\nexit_process(3)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 3 and out.stdout == "buffered atexit frozen True\n", (out.stdout, out.stderr)
+
+
+@pytest.mark.parametrize("entry", [["-m", "atloc"], ["-c", "from atloc.cli import entry_point; entry_point()"]])
+def test_both_atloc_entry_points_exit_with_the_command_status(entry, tmp_path):
+    out = subprocess.run([sys.executable, *entry, "eval", str(tmp_path / "nope")], capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.strip().endswith(f"{tmp_path / 'nope'}: no such run directory")

@@ -157,3 +157,49 @@ def test_eval_scores_each_pose_on_the_image_the_release_paired_it_with(trained_b
                                                              ground_truth="release").positions
     np.testing.assert_allclose(paired_true, release_truth, atol=1e-5)  # scored against the frame's own pose
     np.testing.assert_allclose(exact_true, index.positions, atol=1e-5)
+
+
+def test_atloc_eval_with_its_side_process_writes_what_evaluate_run_writes(trained_basic_run, copy_run):
+    """The CLI hands plots and the checkpoint digest to a side process; the metrics, CSVs and plots are those
+    of ``evaluate_run`` in this process, the digest is the checkpoint's, and the timings add up."""
+    import json
+
+    from atloc.cli import main
+    from atloc.evaluate import evaluate_run
+    from atloc.fileio import file_digest
+    from atloc.runs import RunDir
+
+    run = RunDir(copy_run(trained_basic_run))
+    here = evaluate_run(run.path, workers=0, progress=False)
+    stems = [Path(s["predictions_file"]).stem for s in here["sequences"].values()]
+    csvs = {stem: run.predictions_csv(stem).read_bytes() for stem in stems}
+    for stem in stems:
+        run.trajectory_plot(stem).unlink()
+    assert main(["eval", str(run.path), "--workers", "0", "--no-progress"]) == 0
+    there = json.loads(run.metrics.read_text())
+    assert there["checkpoint_digest"] == here["checkpoint_digest"] == file_digest(there["checkpoint"])
+    assert list(there) == list(here)  # the same keys in the same order
+    timing = there.pop("seconds")
+    here.pop("seconds")
+    assert there == here
+    assert {stem: run.predictions_csv(stem).read_bytes() for stem in stems} == csvs
+    assert all(run.trajectory_plot(stem).read_bytes()[:4] == b"\x89PNG" for stem in stems)
+    assert 0 < timing["forward"] <= timing["predict"] <= timing["evaluate_run"]
+
+
+def test_a_plot_the_side_process_cannot_write_fails_atloc_eval_before_metrics_json(trained_basic_run, copy_run,
+                                                                                   capsys):
+    from atloc.cli import main
+    from atloc.runs import RunDir
+
+    run = RunDir(copy_run(trained_basic_run))
+    assert main(["eval", str(run.path), "--workers", "0", "--no-progress"]) == 0
+    before = run.metrics.read_bytes()
+    plots = sorted(run.path.glob("trajectory_*.png"))
+    plots[-1].unlink()
+    plots[-1].mkdir()  # the rename of the drawn PNG onto it fails
+    capsys.readouterr()
+    assert main(["eval", str(run.path), "--workers", "0", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and plots[-1].name in err[0], err
+    assert run.metrics.read_bytes() == before

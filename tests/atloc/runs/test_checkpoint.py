@@ -59,3 +59,24 @@ def test_a_checkpoint_holding_code_is_refused_and_its_payload_never_runs(trained
 def test_a_checkpoint_of_another_model_names_both(trained_run, trained_basic_run):
     with pytest.raises(CheckpointError, match="holds a 'atloc-basic' model, the run trains 'atloc'"):
         load_checkpoint(RunDir(trained_basic_run).last, "atloc")
+
+
+def test_opening_for_the_weights_maps_the_file_and_reads_the_same_tensors(trained_run, tmp_path):
+    """``load_checkpoint`` (not for resuming) maps ``last.pt``: its tensors equal a full read's, are backed by the
+    file rather than copied out of it; an older, non-zip torch file is read whole by the same call."""
+    from atloc.models.checkpoint import read_torch_file
+
+    last = RunDir(trained_run).last
+    mapped, read = load_checkpoint(last, "atloc"), torch.load(last, weights_only=True)
+    assert mapped["model_state_dict"].keys() == read["model_state_dict"].keys()
+    assert all(torch.equal(mapped["model_state_dict"][k], v) for k, v in read["model_state_dict"].items())
+    assert all(torch.equal(a, b) for a, b in zip(mapped["optim_state_dict"]["state"][0].values(),
+                                                 read["optim_state_dict"]["state"][0].values()))
+    weight = mapped["model_state_dict"]["feature_extractor.conv1.weight"]
+    if os.path.exists("/proc/self/maps"):  # Linux: the tensor's storage lies in a mapping of last.pt
+        spans = [tuple(int(x, 16) for x in line.split()[0].split("-"))
+                 for line in open("/proc/self/maps").read().splitlines() if line.endswith(str(last.resolve()))]
+        assert any(lo <= weight.data_ptr() < hi for lo, hi in spans), spans
+    legacy = tmp_path / "legacy.pt"
+    torch.save({"w": torch.arange(4.0)}, legacy, _use_new_zipfile_serialization=False)
+    assert torch.equal(read_torch_file(legacy, mmap=True)["w"], torch.arange(4.0))

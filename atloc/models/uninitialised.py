@@ -1,0 +1,67 @@
+"""Building a model whose weights are loaded right after: without drawing its random initial weights.
+
+``torch.nn`` layers initialise themselves in their constructors through
+``torch.nn.init`` (a ResNet34 draws about 21 M numbers, twice: the layer's own
+``reset_parameters`` and the ResNet's He init), which is wasted work when a
+checkpoint overwrites every parameter next. Inside ``without_weight_init()``
+the ``torch.nn.init`` functions leave their tensor as ``torch.empty`` made it,
+on the calling thread only: another thread building a model meanwhile gets
+its usual init. Nothing of torch's random stream is drawn inside, so what
+runs after sees the stream as it was before.
+
+The parameters hold arbitrary bytes until loaded: only for a model whose
+``load_state_dict`` (strict) follows.
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from torch import nn
+
+#: The ``torch.nn.init`` functions that fill a tensor in place.
+INIT_FUNCTIONS = tuple(name for name in dir(nn.init)
+                       if name.endswith("_") and not name.startswith("_") and callable(getattr(nn.init, name)))
+
+_skipping = threading.local()
+_lock = threading.Lock()
+_users = 0
+_originals: dict[str, object] = {}
+
+
+def _skippable(original):
+    @functools.wraps(original)
+    def init(tensor, *args, **kwargs):
+        if getattr(_skipping, "depth", 0):
+            return tensor
+        return original(tensor, *args, **kwargs)
+    return init
+
+
+@contextmanager
+def without_weight_init() -> Iterator[None]:
+    """Within: ``torch.nn.init``'s fill functions return their tensor untouched on this thread.
+
+    The functions are wrapped while any thread is inside and restored after the last one leaves.
+    """
+    global _users
+    with _lock:
+        if _users == 0:
+            for name in INIT_FUNCTIONS:
+                _originals[name] = getattr(nn.init, name)
+                setattr(nn.init, name, _skippable(_originals[name]))
+        _users += 1
+    _skipping.depth = getattr(_skipping, "depth", 0) + 1
+    try:
+        yield
+    finally:
+        _skipping.depth -= 1
+        with _lock:
+            _users -= 1
+            if _users == 0:
+                for name, original in _originals.items():
+                    setattr(nn.init, name, original)
+                _originals.clear()
