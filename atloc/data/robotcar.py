@@ -50,6 +50,7 @@ where ``release`` reproduces the release's own wrap (``release_ins_poses``).
 
 from __future__ import annotations
 
+import hashlib
 import io
 import logging
 import os
@@ -58,8 +59,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pandas as pd
-from scipy.spatial.transform import Rotation, Slerp
 
 from atloc.data.aliases import PAPER_SPLITS, merged_aliases, resolve_sequences
 from atloc.data.bayer import demosaic_gbrg
@@ -68,6 +67,7 @@ from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, 
 from atloc.data.undistort import CameraModel
 from atloc.errors import DatasetError, first_line
 from atloc.data.rigid import euler_zyx_to_matrix, make_pose
+from atloc.fileio import atomic_path, default_cache_dir
 
 log = logging.getLogger(__name__)
 
@@ -155,6 +155,8 @@ def read_ins(path: Path, rows: str = "all") -> InsLog:
     Parsed with pandas in one pass after a cheap per-line field count (so a
     malformed line is reported with its number rather than silently padded).
     """
+    import pandas as pd  # here, not at the top: a sequence whose poses are cached never parses its log
+
     path = Path(path)
     if rows not in INS_ROWS:
         raise DatasetError(f"ins rows must be one of {INS_ROWS}, got {rows!r}")
@@ -253,6 +255,8 @@ def interpolate_ins(
         poses (M, 4, 4) float64 body-to-world (identity where not kept) and
         keep (M,) bool: the frames the policy keeps.
     """
+    from scipy.spatial.transform import Rotation, Slerp
+
     t = np.asarray(timestamps, dtype=np.int64)
     tg = ins.timestamps
     n = len(tg)
@@ -328,6 +332,8 @@ def release_ins_poses(ins: InsLog, timestamps: np.ndarray) -> np.ndarray:
     rot[fraction == 1] = ins.rotations[up[fraction == 1]]
     far = (fraction != 0) & (fraction != 1)
     if far.any():  # slerp beyond its ends: along the shorter arc from the lower row, ``fraction`` times over
+        from scipy.spatial.transform import Rotation
+
         r_lo = Rotation.from_matrix(ins.rotations[lo[far]])
         step = (r_lo.inv() * Rotation.from_matrix(ins.rotations[up[far]])).as_rotvec()
         rot[far] = (r_lo * Rotation.from_rotvec(step * f[far])).as_matrix()
@@ -362,6 +368,77 @@ def read_sequence(
     check_ground_truth(ground_truth, max_gap_s, max_extrapolation_s)
     if not seq_dir.is_dir():
         raise DatasetError("sequence folder not found", seq_dir)
+    ids, poses, dropped = sequence_poses(seq_dir, ground_truth, max_gap_s, max_extrapolation_s)
+    if dropped:
+        log.warning(
+            "%s: %d of %d frames dropped (outside the INS coverage of ground truth %s: gap > %g s or more than "
+            "%g s beyond the rows)", seq_dir.name, dropped, len(ids) + dropped, ground_truth, max_gap_s,
+            max_extrapolation_s,
+        )
+    centre = seq_dir / "stereo" / "centre"
+    paths = [centre / f"{ts}.png" for ts in ids]
+    if require_images:
+        present = set(os.listdir(centre)) if centre.is_dir() else set()  # one listing, not 3000 stats
+        for p in paths:
+            if p.name not in present:
+                raise DatasetError("missing image file", p)
+    return Sequence(name=seq_dir.name, frame_ids=ids, image_paths=paths, poses=poses, dropped=dropped)
+
+
+# ---------------------------------------------------------------- the poses of a sequence, cached
+
+#: The poses cache's format; bump it when what ``sequence_poses`` computes from the same files changes
+#: (the key also holds this module's source, so an edit here never reads an older entry).
+POSES_VERSION = 1
+_SOURCE_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
+
+
+def poses_key(seq_dir: Path, ground_truth: str, max_gap_s: float, max_extrapolation_s: float) -> str:
+    """What identifies a sequence's kept frames and poses: the ground-truth policy, the format version and this
+    module's source, and each file read (``stereo.timestamps``, ``gps/ins.csv``) by path, size, mtime and ctime
+    (as the image store's key: a rewrite changes the ctime even where it restores the size and mtime).
+
+    Raises OSError for a file that cannot be stat'ed."""
+    h = hashlib.sha256(f"v{POSES_VERSION}|{_SOURCE_DIGEST}|{ground_truth}|{max_gap_s!r}|{max_extrapolation_s!r}\n"
+                       .encode())
+    for f in (seq_dir / "stereo.timestamps", seq_dir / "gps" / "ins.csv"):
+        st = f.stat()
+        h.update(f"{f.resolve()}|{st.st_size}|{st.st_mtime_ns}|{st.st_ctime_ns}\n".encode())
+    return h.hexdigest()[:24]
+
+
+def sequence_poses(seq_dir: Path, ground_truth: str = "sdk", max_gap_s: float = MAX_GAP_S,
+                   max_extrapolation_s: float = MAX_EXTRAPOLATION_S) -> tuple[np.ndarray, np.ndarray, int]:
+    """(kept image timestamps (K,) int64, their poses (K, 4, 4) float64, how many were dropped) of a sequence.
+
+    Computed from its files once, then read from the cache (``<cache>/poses``, keyed by ``poses_key``;
+    pandas and scipy are imported only to compute). Bad files raise their DatasetError each time: only a
+    result is cached. A cache that cannot be read is recomputed, one that cannot be written is skipped.
+    """
+    try:
+        cached = default_cache_dir() / "poses" / \
+            f"{seq_dir.name}-{poses_key(seq_dir, ground_truth, max_gap_s, max_extrapolation_s)}.npz"
+    except OSError:  # a missing file: computing says which, in its own words
+        cached = None
+    if cached is not None and cached.is_file():
+        try:
+            with np.load(cached) as z:
+                return z["ids"], z["poses"], int(z["dropped"])
+        except (OSError, ValueError, KeyError) as exc:
+            log.debug("%s: unreadable (%s), recomputed", cached, first_line(exc))
+    ids, poses, dropped = compute_sequence_poses(seq_dir, ground_truth, max_gap_s, max_extrapolation_s)
+    if cached is not None:
+        try:
+            with atomic_path(cached) as tmp:
+                np.savez(tmp, ids=ids, poses=poses, dropped=dropped)
+        except OSError as exc:
+            log.debug("%s: not cached (%s)", cached, first_line(exc))
+    return ids, poses, dropped
+
+
+def compute_sequence_poses(seq_dir: Path, ground_truth: str = "sdk", max_gap_s: float = MAX_GAP_S,
+                           max_extrapolation_s: float = MAX_EXTRAPOLATION_S) -> tuple[np.ndarray, np.ndarray, int]:
+    """``sequence_poses`` from the files (module docstring), without the cache."""
     stamps = read_timestamps(seq_dir / "stereo.timestamps")
     ins = read_ins(seq_dir / "gps" / "ins.csv", ROWS_OF[ground_truth])
     if ground_truth == "release":
@@ -375,21 +452,7 @@ def read_sequence(
             f"ground truth {ground_truth})",
             seq_dir / "stereo.timestamps",
         )
-    if dropped:
-        log.warning(
-            "%s: %d of %d frames dropped (outside the INS coverage of ground truth %s: gap > %g s or more than "
-            "%g s beyond the rows)", seq_dir.name, dropped, len(stamps), ground_truth, max_gap_s,
-            max_extrapolation_s,
-        )
-    ids = stamps[keep]
-    centre = seq_dir / "stereo" / "centre"
-    paths = [centre / f"{ts}.png" for ts in ids]
-    if require_images:
-        present = set(os.listdir(centre)) if centre.is_dir() else set()  # one listing, not 3000 stats
-        for p in paths:
-            if p.name not in present:
-                raise DatasetError("missing image file", p)
-    return Sequence(name=seq_dir.name, frame_ids=ids, image_paths=paths, poses=poses[keep], dropped=dropped)
+    return stamps[keep], poses[keep], dropped
 
 
 def read_robotcar(

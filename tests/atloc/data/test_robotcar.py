@@ -443,3 +443,64 @@ def test_real_images_have_the_pose_of_their_own_timestamp(real_index, real_robot
     lead = (ins.timestamps[0] - a.frame_ids[0]) / 1e6
     assert 0.012 < lead < 0.0122
     np.testing.assert_allclose(a.poses[0, :3, 3], ins.positions[0] - lead * ins.velocities[0], atol=1e-9)
+
+
+
+@pytest.fixture
+def counted_computes(tmp_path, monkeypatch):
+    """The calls of the uncached computation (their policy arguments), with a cache folder of this test's own."""
+    import atloc.data.robotcar as robotcar_module
+
+    monkeypatch.setenv("ATLOC_CACHE_DIR", str(tmp_path / "cache"))
+    calls = []
+    compute = robotcar_module.compute_sequence_poses
+    monkeypatch.setattr(robotcar_module, "compute_sequence_poses",
+                        lambda *a, **k: calls.append(a[1:]) or compute(*a, **k))
+    return calls
+
+
+def test_a_sequences_poses_are_computed_once_then_read_until_a_file_or_the_policy_changes(robotcar, tmp_path,
+                                                                                          counted_computes):
+    """The second read comes from ``<cache>/poses`` with the same frames and poses; another ground truth or
+    tolerance, or a rewritten ins.csv, computes afresh; a damaged entry is recomputed and replaced."""
+    root, _ = robotcar
+    read = lambda **k: read_robotcar(root, "loop", sequences=[SEQ_A], require_images=False, **k).sequences[0]  # noqa: E731
+    first = read()
+    assert counted_computes == [("sdk", 5.0, 1.0)]
+    again = read()
+    assert len(counted_computes) == 1
+    np.testing.assert_array_equal(again.frame_ids, first.frame_ids)
+    np.testing.assert_array_equal(again.poses, first.poses)
+    assert again.dropped == first.dropped and again.image_paths == first.image_paths
+    read(ground_truth="sdk-good"), read(max_extrapolation_s=2.0)
+    assert counted_computes[1:] == [("sdk-good", 5.0, 1.0), ("sdk", 5.0, 2.0)]
+    ins = pd.read_csv(_ins_path(root))
+    ins["northing"] += 1.0
+    ins.to_csv(_ins_path(root), index=False)
+    moved = read()
+    assert len(counted_computes) == 4
+    np.testing.assert_allclose(moved.poses[:, 0, 3] - first.poses[:, 0, 3], 1.0, atol=1e-3)
+    entries = sorted((tmp_path / "cache" / "poses").glob(f"{SEQ_A}-*.npz"))
+    assert len(entries) == 4
+    for entry in entries:
+        entry.write_bytes(b"not an npz")
+    np.testing.assert_array_equal(read().poses, moved.poses)
+    assert len(counted_computes) == 5
+
+
+def test_a_cached_sequence_still_warns_of_its_dropped_frames_and_bad_files_still_fail(tmp_path, counted_computes,
+                                                                                       caplog):
+    ins = make_ins(Circle(), np.arange(1.0, 3.0 + 1e-9, 0.02))
+    write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5, 4.2]), ins, images=False)
+    for _ in range(2):
+        with caplog.at_level(logging.WARNING, logger="atloc.data.robotcar"):
+            caplog.clear()
+            seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
+        assert seq.dropped == 2 and len(seq) == 2
+        assert [r.getMessage().split(" (")[0] for r in caplog.records] == ["a: 2 of 4 frames dropped"]
+    assert len(counted_computes) == 1
+    (tmp_path / "s" / "a" / "gps" / "ins.csv").write_text("not,an,ins,log\n")
+    for _ in range(2):  # an error is not cached
+        with pytest.raises(DatasetError, match="ins.csv"):
+            read_robotcar(tmp_path, "s", sequences=["a"], require_images=False)
+    assert len(counted_computes) == 3
