@@ -1,7 +1,7 @@
 """A second process for the work of ``atloc eval`` that needs no torch: the trajectory plots, the checkpoint digest.
 
-``import torch`` keeps one core busy for about two seconds and the forward
-passes keep every core busy after it; matplotlib's import, the first figure's
+``import torch`` keeps one core busy for seconds and the forward passes keep
+every core busy after it (docs/benchmarks.md); matplotlib's import, the first figure's
 font loading and the checkpoint's SHA-256 are single-threaded too. Started
 before torch is imported, a side process (``concurrent.futures``' process
 pool, one worker, spawned so it never inherits torch's threads) does that work
@@ -32,7 +32,7 @@ class InlineExecutor(Executor):
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - the Future carries it to result(), as a pool's would
+        except Exception as exc:  # noqa: BLE001 - the Future carries it to result(), as a pool's would
             future.set_exception(exc)
         return future
 

@@ -92,6 +92,8 @@ def train_concurrently(cfgs: Sequence[TrainConfig], processes: int = 2, progress
     if not cfgs:
         return
     processes = max(1, min(processes, len(cfgs)))
+    # one share for every child, even the last of an odd number that may end up training alone: a run's
+    # thread count changes its float reductions, and it must not depend on when the others finish
     threads = split_threads(processes)
     ctx = mp.get_context("spawn")
     level = logging.getLogger().getEffectiveLevel()

@@ -190,10 +190,11 @@ def test_atloc_eval_with_its_side_process_writes_what_evaluate_run_writes(traine
 def test_a_plot_the_side_process_cannot_write_fails_atloc_eval_before_metrics_json(trained_basic_run, copy_run,
                                                                                    capsys):
     from atloc.cli import main
+    from atloc.evaluate import evaluate_run
     from atloc.runs import RunDir
 
     run = RunDir(copy_run(trained_basic_run))
-    assert main(["eval", str(run.path), "--workers", "0", "--no-progress"]) == 0
+    evaluate_run(run.path, workers=0, progress=False)
     before = run.metrics.read_bytes()
     plots = sorted(run.path.glob("trajectory_*.png"))
     plots[-1].unlink()
