@@ -6,8 +6,10 @@
 checkpoint overwrites every parameter next. Inside ``without_weight_init()``
 the ``torch.nn.init`` functions leave their tensor as ``torch.empty`` made it,
 on the calling thread only: another thread building a model meanwhile gets
-its usual init. Nothing of torch's random stream is drawn inside, so what
-runs after sees the stream as it was before.
+its usual init. Code that bound an init function by name at its own import
+(``from torch.nn.init import ...``) still initialises; the layers of this
+project's models call them through the module, so building one draws
+nothing of torch's random stream (tested for every model).
 
 The parameters hold arbitrary bytes until loaded: only for a model whose
 ``load_state_dict`` (strict) follows.
