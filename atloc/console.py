@@ -97,9 +97,10 @@ def exit_process(code: int) -> NoReturn:
     """End a command-line process with exit status ``code``, without the garbage collection at exit.
 
     At exit the interpreter collects every object still alive: after ``import torch`` a walk over all of
-    torch's objects (docs/benchmarks.md), whose memory the operating system takes back anyway. ``gc.freeze()`` sets them
-    aside first; atexit handlers, ``weakref.finalize`` and buffered output still run as usual (objects still
-    alive at exit are not promised their ``__del__`` either way). For a process's ``__main__`` only.
+    torch's objects (docs/benchmarks.md), whose memory the operating system takes back anyway.
+    ``gc.freeze()`` sets them aside first; atexit handlers, ``weakref.finalize`` and buffered output still
+    run as usual (objects still alive at exit are not promised their ``__del__`` either way). For a
+    process's ``__main__`` only.
     """
     gc.freeze()
     sys.exit(code)

@@ -254,10 +254,11 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     precision = resolve_precision(cfg.precision, device)
     model = fold_batch_norm(opened.model.to(device)).to(memory_format=torch.channels_last)
     normalizer = ImageNormalizer(opened.stats.image).to(device)
-    timing = {"predict": -time.perf_counter()}
+    timing: dict[str, float] = {}
+    predict_start = time.perf_counter()
     outputs = predict(model, eval_loader(dataset, batch_size, workers), normalizer, precision, device,
                       progress=progress, desc=f"evaluating {opened.name}", timing=timing)
-    timing["predict"] += time.perf_counter()
+    predict_s = time.perf_counter() - predict_start
     poses = FramePoses.from_outputs(outputs, index, opened.stats.pose)
     metrics = sequence_metrics(poses, index, opened.stats.train_mean_m)
     metrics.update(model=cfg.model, checkpoint=str(opened.checkpoint_path), checkpoint_epoch=opened.epoch + 1,
@@ -289,7 +290,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     metrics["checkpoint_digest"] = result_of(digest, f"hashing {opened.checkpoint_path}")
     # where the time went (benchmarks/eval_speed.py reads it): the forward passes alone, with the loader
     # (decoding or reading the image store) around them, and the whole of this call
-    metrics["seconds"] = {"forward": timing["forward"], "predict": timing["predict"],
+    metrics["seconds"] = {"forward": timing["forward"], "predict": predict_s,
                           "evaluate_run": time.perf_counter() - started}
     write_json_atomic(run_dir.metrics, metrics)
     return metrics

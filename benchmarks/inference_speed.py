@@ -82,43 +82,42 @@ def quantise_encoder(model: torch.nn.Module, calibration: torch.Tensor) -> torch
     return q
 
 
-def build_paths(model: torch.nn.Module, example: torch.Tensor, calibration: torch.Tensor
-                ) -> dict[str, Callable[[torch.Tensor], torch.Tensor]]:
-    """Each path as a function images (B, 3, H, W) -> outputs (B, 6) float32."""
+def build_paths(model: torch.nn.Module, example: torch.Tensor, calibration: torch.Tensor,
+                names: tuple[str, ...] = PATHS) -> dict[str, Callable[[torch.Tensor], torch.Tensor]]:
+    """Each path of ``names`` (and ``original``, the reference) as a function images (B, 3, H, W) -> outputs
+    (B, 6) float32; only those are built (the int8 one calibrates, the frozen one traces)."""
     model = model.eval()
-    fast = copy.deepcopy(model).to(memory_format=torch.channels_last).eval()
-    folded = fold_batch_norm(copy.deepcopy(model).eval()).to(memory_format=torch.channels_last)
-    with torch.no_grad():
-        frozen = torch.jit.freeze(torch.jit.trace(fast, example.contiguous(memory_format=torch.channels_last),
-                                                  check_trace=False))
-    int8 = quantise_encoder(model, calibration)
 
-    def original(x):
+    def cl(x):
+        return x.contiguous(memory_format=torch.channels_last)
+
+    def run_in(mode, net, layout=cl, autocast=False):
+        def fn(x):
+            with mode():
+                if autocast:
+                    with torch.autocast("cpu", dtype=torch.bfloat16):
+                        return net(layout(x)).float()
+                return net(layout(x))
+        return fn
+
+    def fast():
+        return copy.deepcopy(model).to(memory_format=torch.channels_last).eval()
+
+    def frozen():
         with torch.no_grad():
-            return model(x)
+            return torch.jit.freeze(torch.jit.trace(fast(), cl(example), check_trace=False))
 
-    def channels_last(x):
-        with torch.inference_mode():
-            return fast(x.contiguous(memory_format=torch.channels_last))
-
-    def folded_channels_last(x):  # what atloc eval runs in fp32
-        with torch.inference_mode():
-            return folded(x.contiguous(memory_format=torch.channels_last))
-
-    def jit_freeze(x):
-        with torch.inference_mode():
-            return frozen(x.contiguous(memory_format=torch.channels_last))
-
-    def bf16(x):
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            return fast(x.contiguous(memory_format=torch.channels_last)).float()
-
-    def quantised(x):
-        with torch.inference_mode():
-            return int8(x)
-
-    return {"original": original, "channels_last": channels_last, "folded": folded_channels_last,
-            "jit_freeze": jit_freeze, "bf16": bf16, "int8": quantised}
+    builders = {
+        "original": lambda: run_in(torch.no_grad, model, layout=lambda x: x),
+        "channels_last": lambda: run_in(torch.inference_mode, fast()),
+        # what atloc eval runs in fp32
+        "folded": lambda: run_in(torch.inference_mode,
+                                 fold_batch_norm(copy.deepcopy(model).eval()).to(memory_format=torch.channels_last)),
+        "jit_freeze": lambda: run_in(torch.inference_mode, frozen()),
+        "bf16": lambda: run_in(torch.inference_mode, fast(), autocast=True),
+        "int8": lambda: run_in(torch.inference_mode, quantise_encoder(model, calibration), layout=lambda x: x),
+    }
+    return {name: build() for name, build in builders.items() if name == "original" or name in names}
 
 
 def ms_per_image(fn: Callable[[torch.Tensor], torch.Tensor], images: torch.Tensor, batch: int, repeats: int
@@ -151,7 +150,7 @@ def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None =
         model = build_model("atloc", pretrained=False).eval()
         x = torch.randn(max(images, 8, *batches), 3, crop, crop)
     timed_images = x[:max(images, *batches)] if run is None else x[:max(images, 8, *batches)]
-    fns = build_paths(model, x[:8], x[:64])
+    fns = build_paths(model, x[:8], x[:64], tuple(paths))
     flops = forward_flops(model, x[:1])
     peak = peak_fp32_gflops()
     bound_ms = flops / (peak * 1e9) * 1e3
@@ -166,7 +165,7 @@ def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None =
                     "bound_ms": bound_ms, "paths": {}}
     base = {}
     print(f"{'path':14s} {'batch':>5s} {'ms/image':>9s} {'vs original':>11s} {'/ FLOP-bound':>12s} {'max|dy|/max|y|':>14s}")
-    for name in paths:
+    for name in dict.fromkeys(("original", *paths)):  # the baseline first, for the ratios
         fn = fns[name]
         with torch.no_grad():
             diff = float((fn(x[:8]).float() - reference).abs().max() / reference.abs().max())

@@ -51,9 +51,15 @@ def module_name(command: str | None) -> str | None:
     return "release_import" if command == "import" else command
 
 
+def command_index(argv: list[str]) -> int | None:
+    """Where the subcommand of ``argv`` is: its first word that is no flag (``atloc``'s own flags take no values)."""
+    return next((i for i, word in enumerate(argv) if not word.startswith("-")), None)
+
+
 def command_word(argv: list[str]) -> str | None:
-    """The subcommand of ``argv``: its first word that is no flag (``atloc``'s own flags take no values)."""
-    return next((word for word in argv if not word.startswith("-")), None)
+    """The subcommand of ``argv`` (``command_index``), or None."""
+    i = command_index(argv)
+    return None if i is None else argv[i]
 
 
 def split_analysis_flags(argv: list[str]) -> tuple[list[str], list[str] | None]:
@@ -61,11 +67,9 @@ def split_analysis_flags(argv: list[str]) -> tuple[list[str], list[str] | None]:
 
     The other commands' words are all ``atloc``'s (the second item is None).
     """
-    for i, word in enumerate(argv):
-        if not word.startswith("-"):  # the command: atloc's own flags before it take no values
-            if word == "explain" and i + 1 < len(argv) and not argv[i + 1].startswith("-"):
-                return argv[:i + 2], argv[i + 2:]
-            break
+    i = command_index(argv)
+    if i is not None and argv[i] == "explain" and i + 1 < len(argv) and not argv[i + 1].startswith("-"):
+        return argv[:i + 2], argv[i + 2:]
     return argv, None
 
 

@@ -1,9 +1,10 @@
 """ResNet34 as torchvision builds it, without importing torchvision.
 
 ``import torchvision`` imports ``torch._dynamo`` (through ``torchvision.ops``),
-seconds on top of torch's own import (docs/benchmarks.md), paid by every process that opens a model (``atloc eval``, each analysis, the
-app) though none of them uses anything of torchvision but this network. So the
-network is written out here, module for module as torchvision 0.29's
+seconds on top of torch's own import (docs/benchmarks.md), paid by every
+process that opens a model (``atloc eval``, each analysis, the app) though
+none of them uses anything of torchvision but this network. So the network
+is written out here, module for module as torchvision 0.29's
 ``resnet34()``: the same parameter names (its ImageNet weights, the release's
 checkpoints and ours load unchanged), the same modules created in the same
 order and initialised alike (the same seed gives the same weights), the same
