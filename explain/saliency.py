@@ -272,6 +272,12 @@ def min_max_maps(raw: torch.Tensor) -> torch.Tensor:
     return torch.where(span > 0, scaled, torch.zeros_like(raw)).clamp(0, 1)
 
 
+#: The methods whose attributions have a sign (the gradient, gradient x input, integrated gradients): their signed
+#: map is the sum over the colour channels. The others are non-negative by construction (Grad-CAM's ReLU,
+#: SmoothGrad's |.| of each noisy sample, the release's |.|), so only their absolute map exists.
+SIGNED_METHODS = ("gradxinput", "saliency", "integrated_gradients")
+
+
 def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
                   truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
     """Saliency of ``target`` for a batch of normalised images (B, 3, H, W) -> (B, H, W) in [0, 1].
@@ -279,14 +285,42 @@ def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: s
     ``truth`` (B, 6): normalised ground truth, needed by ``pose_error``. ``target`` None: the method's default
     (``release``'s own, t_norm for the others). Each frame divided by its maximum; ``release`` min-max.
     """
-    raw = raw_saliency_maps(model, images, method, target, truth, options)
+    return absolute_maps(attributions(model, images, method, target, truth, options), method)
+
+
+def absolute_maps(attr: torch.Tensor, method: str) -> torch.Tensor:
+    """(B, C, H, W) attributions -> (B, H, W) in [0, 1]: |.| maximised over channels, normalised per frame."""
+    raw = attr.abs().amax(dim=1)
     return min_max_maps(raw) if method == "release" else normalise_maps(raw)
+
+
+def signed_maps(attr: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) signed attributions -> (B, H, W) in [-1, 1]: the channel sum divided by its largest |.|."""
+    total = attr.sum(dim=1)
+    peak = total.abs().flatten(1).amax(dim=1).clamp_min(torch.finfo(total.dtype).tiny)
+    return (total / peak[:, None, None]).clamp(-1, 1)
+
+
+def saliency_maps_with_sign(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
+                            truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()
+                            ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """(absolute maps (B, H, W) in [0, 1] as ``saliency_maps``, signed maps (B, H, W) in [-1, 1] or None for a
+    method without a sign), from one computation of the attributions."""
+    attr = attributions(model, images, method, target, truth, options)
+    return absolute_maps(attr, method), signed_maps(attr) if method in SIGNED_METHODS else None
 
 
 def raw_saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
                       truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
     """``saliency_maps`` before the per-frame normalisation: (B, H, W), non-negative, in the method's own units
     (so a test can see the scale, which the normalisation removes)."""
+    return attributions(model, images, method, target, truth, options).abs().amax(dim=1)
+
+
+def attributions(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
+                 truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
+    """The method's attributions before any |.| over channels: (B, 3, H, W), signed for ``SIGNED_METHODS``
+    (the gradient itself for ``saliency``), non-negative otherwise; Grad-CAM's is (B, 1, H, W)."""
     target = check_choice(method, target)  # before any work
     model.eval()
     x = images.detach().float().clone().requires_grad_(True)
@@ -297,34 +331,35 @@ def raw_saliency_maps(model: nn.Module, images: torch.Tensor, method: str, targe
     with torch.enable_grad(), frozen_weights(model):
         if method == "gradxinput":
             (grad,) = torch.autograd.grad(forward(x, truth).sum(), x)
-            raw = (grad * x).abs().amax(dim=1)
+            attr = grad * x
         elif method == "gradcam":
             from captum.attr import LayerAttribution, LayerGradCam
 
             layer = gradcam_layer(*x.shape[-2:])
             cam = LayerGradCam(forward, resnet_layer(model, layer.name))
             coarse = cam.attribute(x, additional_forward_args=(truth,), relu_attributions=True)
-            raw = LayerAttribution.interpolate(coarse, tuple(x.shape[-2:]), "bilinear")[:, 0].clamp_min(0)
+            attr = LayerAttribution.interpolate(coarse, tuple(x.shape[-2:]), "bilinear").clamp_min(0)
         elif method == "release":
             from captum.attr import InputXGradient
 
             # The release ran pose.mean().backward() one frame at a time. Here each frame's scalar is the mean of
             # its own six outputs and captum differentiates their sum over the batch, so frame b's gradient comes
             # from b's outputs alone (the model mixes no frames in eval mode): the per-frame map, batched.
-            raw = InputXGradient(forward).attribute(x, additional_forward_args=(truth,)).abs().amax(dim=1)
+            attr = InputXGradient(forward).attribute(x, additional_forward_args=(truth,))
         else:
-            raw = captum_attributions(forward, x, method, truth, options).abs().amax(dim=1)
-    return raw.detach()
+            attr = captum_attributions(forward, x, method, truth, options)
+    return attr.detach()
 
 
 def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: torch.Tensor | None,
                         options: MethodOptions) -> torch.Tensor:
-    """Input attributions (B, 3, H, W) of captum's Saliency, IntegratedGradients or SmoothGrad."""
+    """Input attributions (B, 3, H, W) of captum's Saliency (the signed gradient), IntegratedGradients or
+    SmoothGrad (the mean of |gradient| over noisy copies)."""
     from captum.attr import IntegratedGradients, NoiseTunnel, Saliency
 
     extra = (truth,)
     if method == "saliency":
-        return Saliency(forward).attribute(x, abs=True, additional_forward_args=extra)
+        return Saliency(forward).attribute(x, abs=False, additional_forward_args=extra)
     if method == "integrated_gradients":
         return IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=options.ig_steps,
                                                       internal_batch_size=options.internal_batch_size,

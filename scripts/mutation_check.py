@@ -75,8 +75,8 @@ MUTATIONS = {
     "poses-cache-keeps-errors": ("atloc/data/robotcar.py", "    except OSError:  # a missing file: computing says which, in its own words\n        cached = None", "    except OSError:  # a missing file: computing says which, in its own words\n        return np.zeros(0, np.int64), np.zeros((0, 4, 4)), 0", "tests/atloc/data/test_robotcar.py"),
     "exit-collects": ("atloc/console.py", "    gc.freeze()\n    sys.exit(code)", "    sys.exit(code)", "tests/atloc/test_console.py -k exit"),
     "plan-cuts-slow": ("atloc/demo/plan.py", "                epochs = needed\n", "", "tests/atloc/demo/test_plan.py"),
-    "saliency-no-times-input": ("explain/saliency.py", "raw = (grad * x).abs().amax(dim=1)", "raw = grad.abs().amax(dim=1)", "tests/explain/test_saliency.py -k exact"),
-    "saliency-channel-sum": ("explain/saliency.py", "raw = captum_attributions(forward, x, method, truth, options).abs().amax(dim=1)", "raw = captum_attributions(forward, x, method, truth, options).abs().sum(dim=1)", "tests/explain/test_saliency.py -k exact"),
+    "saliency-no-times-input": ("explain/saliency.py", "            attr = grad * x\n", "            attr = grad\n", "tests/explain/test_saliency.py -k exact"),
+    "saliency-channel-sum": ("explain/saliency.py", "    raw = attr.abs().amax(dim=1)\n    return min_max_maps", "    raw = attr.abs().sum(dim=1)\n    return min_max_maps", "tests/explain/test_saliency.py -k exact"),
     "overlay-bgr": ("explain/render.py", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., :3] * 255)", "return (colormaps[colormap](np.clip(maps, 0, 1))[..., 2::-1] * 255)", "tests/explain/test_render.py -k render"),
     "video-no-bgr": ("explain/render.py", "writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))", "writer.write(frame)", "tests/explain/test_render.py -k video"),
     # (the digest and the target are in a cache file's path and in its key: removing either alone changes nothing)

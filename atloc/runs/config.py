@@ -68,6 +68,10 @@ class DataConfig:
     jitter_contrast: float = field(default=0.7, metadata={"help": "colour jitter: contrast factor range 1 +- x"})
     jitter_saturation: float = field(default=0.7, metadata={"help": "colour jitter: saturation factor range 1 +- x"})
     jitter_hue: float = field(default=0.5, metadata={"help": "colour jitter: hue shift range +- x (of a full turn)"})
+    permute_poses: Optional[int] = field(default=None, metadata={
+        "help": "train on the training frames' poses shuffled among them by this seed (the data-randomisation "
+                "control of the saliency sanity checks: a model that cannot learn where it is); validation and "
+                "test keep the true poses"})
     workers: int = field(default=1, metadata={"help": "DataLoader worker processes"})
     cache_dir: Optional[Path] = field(default=None, metadata={"help": "image store folder (default ~/.cache/atloc)"})
 

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import torch
 from torch.utils.data import DataLoader
 
 from atloc.data.aliases import resolve_sequences
@@ -216,10 +217,20 @@ def make_dataset(index: DatasetIndex, store: ImageStore, stats: RunStats, data: 
                  tuples: bool = False) -> PoseDataset:
     """The PoseDataset of a split with the run's crop, jitter policy and tuples (AtLoc+ training)."""
     jitter = data.jitter if data.jitter is not None else index.kind == "robotcar"
-    return PoseDataset(index, store, stats.pose, data.crop_size, train=train,
-                       jitter=color_jitter(data) if (train and jitter) else None,
-                       tuple_offsets=TUPLE_OFFSETS if tuples else None, random_crop=data.random_crop,
-                       preprocess=data.preprocess)
+    dataset = PoseDataset(index, store, stats.pose, data.crop_size, train=train,
+                          jitter=color_jitter(data) if (train and jitter) else None,
+                          tuple_offsets=TUPLE_OFFSETS if tuples else None, random_crop=data.random_crop,
+                          preprocess=data.preprocess)
+    if train and data.permute_poses is not None:  # one frame's pose given to another: nothing to learn but noise
+        dataset.targets = permuted_targets(dataset.targets, data.permute_poses)
+    return dataset
+
+
+def permuted_targets(targets: torch.Tensor, seed: int) -> torch.Tensor:
+    """(N, 6) targets shuffled among the frames by a permutation drawn from ``seed`` (torch's global random
+    state untouched): every pose is still some frame's, so the poses' statistics are those of the real ones."""
+    order = torch.randperm(len(targets), generator=torch.Generator().manual_seed(int(seed)))
+    return targets[order].clone()
 
 
 def eval_loader(dataset: PoseDataset, batch_size: int, workers: int) -> DataLoader:

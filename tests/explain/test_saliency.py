@@ -14,7 +14,7 @@ from torch import nn
 import explain.render as render
 import explain.saliency as sal
 from atloc.runs import open_run
-from explain.cache import open_sequence, sequence_dir
+from explain.cache import frame_batches, open_sequence, sequence_dir
 from tests.helpers import record_saliency_computations
 
 
@@ -252,7 +252,11 @@ def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
     monkeypatch.setattr(sal, "gradcam_layer", rule)
     new = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
     assert [c[0] for c in computed] == ["gradcam", "gradcam"]
-    assert np.ptp(old, axis=(1, 2)).max() < 1e-3 < np.ptp(new, axis=(1, 2)).min()  # 1x1 is flat; 8x8 is not
+    assert np.ptp(old, axis=(1, 2)).max() < 1e-3  # 1x1 is flat
+    # what is served is the rule's own map, computed directly (it can be all zero: Grad-CAM's ReLU of a
+    # negative channel combination, depending on how the tiny run trained on this CPU)
+    (_, _, x), = frame_batches(ref, 2, np.array([0, 1]))
+    np.testing.assert_allclose(new, sal.saliency_maps(ref.run.model, x, "gradcam", "x").numpy(), atol=2e-3)
     sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
     assert len(computed) == 2
 

@@ -286,6 +286,28 @@ def test_jitter_settings_reach_the_training_set_only(tiny_street, cache_dir, tmp
     assert not make_dataset(index, store, stats, cfg.data, train=True).random_crop
 
 
+def test_permuted_poses_reach_the_training_set_only_and_keep_every_pose(tiny_street, cache_dir, tmp_path):
+    from atloc.data.image_store import ImageStore
+    from atloc.runs.data import compute_run_stats, make_dataset, open_split
+
+    cfg = tiny_config(tiny_street, tmp_path / "run", cache_dir, permute_poses=3)
+    index = open_split(cfg.data, "train")
+    store = ImageStore.for_index(index, cfg.data.resize, cache_dir, progress=False)
+    stats = compute_run_stats(index, store)
+    real = make_dataset(index, store, stats, cfg.data, train=False).targets
+    shuffled = make_dataset(index, store, stats, cfg.data, train=True).targets
+    assert not torch.equal(shuffled, real)
+    # a permutation of the frames' own poses: the same rows, each once
+    order = [int(torch.nonzero((real == row).all(dim=1))[0]) for row in shuffled]
+    assert sorted(order) == list(range(len(real)))
+    assert sum(o != i for i, o in enumerate(order)) > len(real) // 2
+    state = torch.get_rng_state()
+    again = make_dataset(index, store, stats, cfg.data, train=True).targets
+    assert torch.equal(again, shuffled) and torch.equal(torch.get_rng_state(), state)
+    cfg.data.permute_poses = 4
+    assert not torch.equal(make_dataset(index, store, stats, cfg.data, train=True).targets, shuffled)
+
+
 def test_unwritable_run_dir(tiny_street, tmp_path, cache_dir, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -1,0 +1,82 @@
+"""How alike two saliency maps are, frame by frame: the measures of Adebayo et al.'s sanity checks (NeurIPS 2018).
+
+- ``spearman``: Spearman rank correlation of the flattened maps (scipy's
+  ``rankdata`` with average ranks for ties, then Pearson of the ranks: what
+  ``scipy.stats.spearmanr`` computes), of absolute maps or, for methods with a
+  sign, of signed maps;
+- ``ssim``: scikit-image's structural similarity, ``data_range`` 1 (maps in [0, 1]);
+- ``hog``: Pearson correlation of the maps' histograms of oriented gradients
+  (scikit-image's ``hog``), which compares edges and layout rather than values.
+
+All take (N, H, W) arrays and return (N,) float64; a frame where either map
+is constant has no rank or HOG correlation (NaN).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import rankdata
+from skimage.feature import hog as skimage_hog
+from skimage.metrics import structural_similarity
+
+MEASURES = ("spearman", "ssim", "hog")
+
+
+def _check(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape != b.shape or a.ndim != 3:
+        raise ValueError(f"maps must be two (N, H, W) arrays of one shape, got {a.shape} and {b.shape}")
+    return a, b
+
+
+def rows_pearson(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pearson correlation of each row of a and b: (N, D), (N, D) -> (N,); NaN for a constant row."""
+    a = a - a.mean(axis=1, keepdims=True)
+    b = b - b.mean(axis=1, keepdims=True)
+    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, (a * b).sum(axis=1) / np.where(den > 0, den, 1.0), np.nan)
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Spearman rank correlation per frame: (N, H, W), (N, H, W) -> (N,)."""
+    a, b = _check(a, b)
+    n = len(a)
+    return rows_pearson(rankdata(a.reshape(n, -1), axis=1), rankdata(b.reshape(n, -1), axis=1))
+
+
+def ssim(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Structural similarity per frame of maps in [0, 1]: (N, H, W), (N, H, W) -> (N,).
+
+    The window is 7 px (scikit-image's default), smaller for maps under 7 px a side.
+    """
+    a, b = _check(a, b)
+    win = min(7, *a.shape[1:])
+    win -= 1 - win % 2  # odd
+    return np.array([structural_similarity(x, y, data_range=1.0, win_size=win) for x, y in zip(a, b)])
+
+
+def hog_features(maps: np.ndarray) -> np.ndarray:
+    """scikit-image HOG of each map: (N, H, W) -> (N, D); cells of an eighth of the side (at least 2 px), 9 bins."""
+    maps = np.asarray(maps, np.float64)
+    cell = max(2, min(maps.shape[1:]) // 8)
+    return np.stack([skimage_hog(m, orientations=9, pixels_per_cell=(cell, cell), cells_per_block=(2, 2),
+                                 feature_vector=True) for m in maps])
+
+
+def hog(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pearson correlation of the maps' HOG features per frame: (N, H, W), (N, H, W) -> (N,)."""
+    a, b = _check(a, b)
+    return rows_pearson(hog_features(a), hog_features(b))
+
+
+def similarities(a: np.ndarray, b: np.ndarray, signed_a: np.ndarray | None = None,
+                 signed_b: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Every measure of two absolute maps (N, H, W) in [0, 1], and ``spearman_signed`` when both signed maps are given.
+
+    Returns name -> (N,).
+    """
+    out = {"spearman": spearman(a, b), "ssim": ssim(a, b), "hog": hog(a, b)}
+    if signed_a is not None and signed_b is not None:
+        out["spearman_signed"] = spearman(signed_a, signed_b)
+    return out
