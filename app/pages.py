@@ -14,7 +14,8 @@ from app.runs import OpenedRun
 from atloc.errors import AtLocError
 from atloc.models.attention import UNIFORM_ROW_ENTROPY
 from atloc.runs import RunDir
-from explain import attention, curves, distractors, embeddings, feature_distance, neighbours, render, saliency
+from explain import (attention, curves, distractors, embeddings, feature_distance, neighbours, render, saliency,
+                     sanity)
 from explain.annotations import sequence_annotations
 from explain.cache import is_cached, open_sequence, run_labels, sequence_features, split_sequences
 
@@ -161,6 +162,7 @@ def frames_view(opened: list[OpenedRun]) -> None:
         if notes is not None:
             text += "; " + distractors.frame_caption(shares, share_summary, label, frame)
         col.caption(text)
+        col.caption(sanity.verdict_caption(run, seq, method, target))
     if notes is None:
         st.caption("This dataset has no distractor masks (only generated scenes do).")
     else:

@@ -6,6 +6,7 @@ import contextlib
 import glob
 import hashlib
 import json
+import math
 import os
 import socket
 from collections.abc import Iterator
@@ -76,8 +77,22 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 
 def write_json_atomic(path: str | Path, obj, sort_keys: bool = False) -> Path:
-    """``obj`` as indented JSON with a final newline."""
-    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=sort_keys) + "\n")
+    """``obj`` as indented JSON with a final newline; NaN and infinities are written as null (``json_safe``)."""
+    return write_text_atomic(path, json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys) + "\n")
+
+
+def json_safe(obj):
+    """``obj`` with every non-finite float (NaN, inf) as None, recursively through dicts, lists and tuples, and
+    NumPy scalars as Python's: JSON has no NaN (``json.dumps`` would write a token other readers refuse)."""
+    if type(obj).__module__ == "numpy" and getattr(obj, "ndim", None) == 0:  # a NumPy scalar (NumPy not imported here)
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 def file_digest(path: str | Path, length: int = 16) -> str:

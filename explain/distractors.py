@@ -22,13 +22,19 @@ and F_i = {j : |i - j| >= L} the frames at least one block length L away:
   q_i = sum_{j in F_i} C[j, i] / |F_i|, the share of the mean of the other
   frames' unit-mass maps under m_i; it keeps where the run usually looks.
 
+L (``block_length``) is the longest lag at which the area or a run's
+observed share is still autocorrelated.
+
 Per run and sequence: each ratio of means over the counted frames (those
 whose distractors cover at least ``min_area`` of the crop), sum(o) / sum(null),
-with a 95% percentile interval from a moving-block bootstrap over frames
-(``block_bootstrap_indices``; blocks of L consecutive frames, L from the
-autocorrelation of the area and the observed share, ``block_length``).
-"Looks away" is said only when both location-matched intervals lie below 1,
-"looks at" when both lie above; otherwise "no evidence either way". Real
+with a 95% interval from ``explain.intervals``: a block jackknife over groups
+of consecutive frames, as many groups as the independent frames allow (from
+the autocorrelation of each ratio's influence per frame, ``null_influences``),
+with the location-matched nulls recomputed from the frames kept, so their own
+estimation error counts (``null_ratio_intervals``). "Looks away" is said
+only when both location-matched intervals lie below 1, "looks at" when both
+lie above, "too short for an honest interval" when the sequence holds too few
+independent frames for one; otherwise "no evidence either way". Real
 datasets have no masks: their sequences are reported and skipped.
 
     python -m explain.distractors --seq LOOP1 LOOP2 PROBE_STATIC
@@ -39,32 +45,29 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process,
-                           non_negative_int, positive_int, run_cli)
+from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
 from explain.annotations import no_annotations_message, sequence_annotations
 from explain.cache import open_runs, open_sequence, run_labels, split_sequences
+from explain.intervals import LEVEL, METHOD, TOO_SHORT, Interval, jackknife_interval, ratio_of_means
 from explain.saliency import DEFAULT_TARGET, METHODS, TARGETS, check_choice, sequence_saliency
 
 log = logging.getLogger(__name__)
 
 #: Frames whose distractors cover less of the crop than this are left out of the ratios.
 MIN_AREA = 0.01
-#: Block-bootstrap resamples, their seed and the interval's coverage.
-RESAMPLES = 2000
-SEED = 0
-LEVEL = 0.95
 #: The nulls a share is compared with, in the order of the outputs' columns.
 NULLS = ("uniform", "permutation", "mean_map")
-#: What the summary says per run and sequence (docs/study.md reads these words).
+#: What the summary says per run and sequence (docs/study.md reads these words); TOO_SHORT is explain.intervals'.
 LOOKS_AWAY, LOOKS_AT, NO_EVIDENCE = "looks away", "looks at", "no evidence either way"
 
 
@@ -112,23 +115,28 @@ def cross_shares(maps: np.ndarray, masks: np.ndarray) -> np.ndarray:
     return cross
 
 
-def far_frames(n: int, gap: int) -> np.ndarray:
-    """F[i, j]: frame j is at least ``gap`` (>= 1) frames from frame i, so never j = i. (N, N) bool."""
-    rows = np.arange(n)
-    return np.abs(rows[:, None] - rows[None, :]) >= max(1, int(gap))
+def far_frames(frames: np.ndarray, gap: int) -> np.ndarray:
+    """F[i, j]: frame number j is at least ``gap`` (>= 1) from frame number i, so never j = i.
+
+    frames: (N,) int, each row's frame number in the sequence (0 .. N - 1, or a subset of them). (N, N) bool.
+    """
+    frames = np.asarray(frames)
+    return np.abs(frames[:, None] - frames[None, :]) >= max(1, int(gap))
 
 
-def location_nulls(cross: np.ndarray, area: np.ndarray, gap: int) -> tuple[np.ndarray, np.ndarray]:
+def location_nulls(cross: np.ndarray, area: np.ndarray, gap: int,
+                   frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The permutation null and the mean-map null of every frame (the formulas of the module docstring).
 
     cross: (N, N) from ``cross_shares``; area: (N,) each frame's distractor
-    area; gap: frames nearer than this to frame i are left out of its nulls.
-    Returns (permutation (N,), mean_map (N,)); NaN where frame i has no
-    saliency (permutation) or no far frame has distractors (permutation) or
-    saliency (mean map).
+    area; gap: frames nearer than this to frame i are left out of its nulls;
+    frames: (N,) the rows' frame numbers when they are a subset of a sequence
+    (default 0 .. N - 1), so the gap stays one in time. Returns (permutation
+    (N,), mean_map (N,)); NaN where frame i has no saliency (permutation) or
+    no far frame has distractors (permutation) or saliency (mean map).
     """
     area = np.asarray(area, np.float64)
-    far = far_frames(len(area), gap)
+    far = far_frames(np.arange(len(area)) if frames is None else frames, gap)
     has_map = np.isfinite(np.diag(cross))
     c = np.nan_to_num(cross, nan=0.0)
     other_area = far @ area
@@ -161,82 +169,133 @@ def first_uncorrelated_lag(series: np.ndarray) -> int:
 
 
 def block_length(*series: np.ndarray) -> int:
-    """The block length L of the bootstrap and the gap of the nulls: frames closer than L are alike.
+    """The gap L of the nulls: frames closer than L are alike (they show the same cars), so not each other's null.
 
     The longest ``first_uncorrelated_lag`` of the given (N,) series (the
-    distractor area and each run's observed share), at most N // 4 so a
-    resample draws at least four blocks; at least 1.
+    distractor area and each run's observed share), at most N // 4 so most
+    frames keep far frames; at least 1.
     """
     n = len(series[0])
     lag = max(first_uncorrelated_lag(s) for s in series)
     return int(min(max(1, lag), max(1, n // 4)))
 
 
-def block_bootstrap_indices(n: int, block: int, resamples: int, rng: np.random.Generator) -> np.ndarray:
-    """Moving-block bootstrap (Künsch 1989) of N frames in time order: (resamples, N) int frame indices.
-
-    Each row is ceil(N / block) blocks of ``block`` consecutive frames
-    (start uniform in 0 .. N - block, drawn with replacement), concatenated
-    and cut to N, so neighbours, which are alike, stay together. ``block``
-    is clipped to 1 .. N; block 1 is the ordinary bootstrap.
-    """
-    if n < 1:
-        raise ValueError("no frames to resample")
-    block = int(min(max(1, block), n))
-    count = -(-n // block)
-    starts = rng.integers(0, n - block + 1, size=(resamples, count))
-    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n]
-    return index
-
-
-def ratio_of_means(numerator: np.ndarray, denominator: np.ndarray) -> float:
-    """sum(numerator) / sum(denominator) over the frames where both are finite; NaN if the denominator sums to 0."""
-    num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
-    ok = np.isfinite(num) & np.isfinite(den)
-    bottom = den[ok].sum()
-    return float(num[ok].sum() / bottom) if ok.any() and bottom > 0 else math.nan
-
-
-def ratio_interval(numerator: np.ndarray, denominator: np.ndarray, block: int, resamples: int = RESAMPLES,
-                   seed: int = SEED, level: float = LEVEL) -> tuple[float, float]:
-    """Percentile interval of the ratio of means sum(numerator) / sum(denominator) under a block bootstrap.
-
-    numerator, denominator: (N,) per frame in time order; a frame with NaN in
-    either is not counted but keeps its place, so blocks stay contiguous in
-    time. Each resample (``block_bootstrap_indices``, seeded) gives the
-    ratio of the sums over the frames it drew. Returns (lo, hi) at
-    ``level``; (NaN, NaN) when fewer than 2 frames count or more than
-    (1 - level) / 2 of the resamples have nothing in the denominator (then a
-    bound would fall among undefined ratios).
-    """
-    num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
-    ok = np.isfinite(num) & np.isfinite(den)
-    if ok.sum() < 2:
-        return math.nan, math.nan
-    num, den = np.where(ok, num, 0.0), np.where(ok, den, 0.0)
-    index = block_bootstrap_indices(len(num), block, resamples, np.random.default_rng(seed))
-    top, bottom = num[index].sum(axis=1), den[index].sum(axis=1)
-    defined = bottom > 0
-    if (~defined).mean() > (1 - level) / 2:
-        return math.nan, math.nan
-    ratios = top[defined] / bottom[defined]
-    lo, hi = np.quantile(ratios, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
-
-
-def verdict(lo: float, hi: float) -> str:
-    """What an interval of observed / null lets one say: below 1 looks away, above 1 looks at, else nothing."""
+def verdict(lo: float, hi: float, reason: str = "") -> str:
+    """What an interval of observed / null lets one say: below 1 looks away, above 1 looks at, else nothing;
+    no bounds because the sequence is too short (``reason`` from ``explain.intervals.Interval``): TOO_SHORT."""
     if hi < 1:
         return LOOKS_AWAY
     if lo > 1:
         return LOOKS_AT
+    if not (math.isfinite(lo) and math.isfinite(hi)) and reason.startswith(TOO_SHORT):
+        return TOO_SHORT
     return NO_EVIDENCE  # the interval holds 1, or is undefined (NaN)
+
+
+@dataclass(frozen=True, eq=False)
+class NullInputs:
+    """What ``summarise`` needs to recompute the location-matched nulls on a subset of frames.
+
+    cross: per run label (N, N) from ``cross_shares``; area: per run label (N,);
+    gap: the nulls' ``block_length``. ``share_table`` keeps it in the table's
+    ``attrs["null_inputs"]``. Read-only and shared, not copied: pandas copies
+    ``attrs`` with every derived frame, and compares them with == when concatenating.
+    """
+
+    cross: dict[str, np.ndarray]
+    area: dict[str, np.ndarray]
+    gap: int
+
+    def __post_init__(self) -> None:
+        for array in (*self.cross.values(), *self.area.values()):
+            array.flags.writeable = False
+
+    def __deepcopy__(self, memo: dict) -> NullInputs:
+        return self
+
+
+def _subset_nulls(cross: np.ndarray, area: np.ndarray, gap: int):
+    """rows -> the three nulls (uniform, permutation, mean map) of frames ``rows`` from those frames alone;
+    answers are kept, as the three ratios ask for the same subsets in turn."""
+    known: dict[bytes, dict[str, np.ndarray]] = {}
+
+    def nulls(rows: np.ndarray) -> dict[str, np.ndarray]:
+        key = rows.tobytes()
+        if key not in known:
+            if len(rows) == len(area):
+                permutation, mean_map = location_nulls(cross, area, gap)
+            else:
+                permutation, mean_map = location_nulls(cross[np.ix_(rows, rows)], area[rows], gap, frames=rows)
+            known[key] = {"uniform": area[rows], "permutation": permutation, "mean_map": mean_map}
+        return known[key]
+
+    return nulls
+
+
+def null_influences(cross: np.ndarray, area: np.ndarray, counted: np.ndarray, gap: int) -> dict[str, np.ndarray]:
+    """Each frame's first-order influence on each ratio sum(o) / sum(null) over the counted frames. (N,) per null.
+
+    A frame counts as a frame of the ratio (o_j - ratio * null_j) and, through
+    the location-matched nulls, as one of the other frames they average: its
+    mask in the permutation nulls of the frames far from it, its map in their
+    mean-map nulls. Up to a common factor; only their autocorrelation is used
+    (the jackknife's group count).
+    """
+    area = np.asarray(area, np.float64)
+    far = far_frames(np.arange(len(area)), gap)
+    c = np.nan_to_num(cross, nan=0.0)
+    observed = np.diag(cross)
+    has_map = np.isfinite(observed)
+    permutation, mean_map = location_nulls(cross, area, gap)
+    out = {}
+    for name, null in (("uniform", area), ("permutation", permutation), ("mean_map", mean_map)):
+        used = counted & np.isfinite(null)
+        ratio = ratio_of_means(np.where(used, observed, np.nan), np.where(used, null, np.nan))
+        ratio = ratio if math.isfinite(ratio) else 0.0
+        direct = np.where(used, observed - ratio * np.where(used, null, 0.0), 0.0)
+        if name == "uniform":
+            out[name] = direct
+            continue
+        weight = (far & used[:, None]).astype(np.float64)  # rows i: the ratio's frames; columns j: their far frames
+        if name == "permutation":  # d p_i / d w_j = (a_i C[i, j] - a_j p_i) / sum_{far} a
+            weight /= np.where(far @ area > 0, far @ area, np.inf)[:, None]
+            p = np.nan_to_num(permutation)
+            via_null = (weight * (area[:, None] * c)).sum(axis=0) - area * (weight * p[:, None]).sum(axis=0)
+        else:  # d q_i / d w_j = (C[j, i] - q_i) / |far frames with a map|, for j with a map
+            weight *= has_map[None, :]
+            weight /= np.maximum(weight.sum(axis=1), 1)[:, None]
+            q = np.nan_to_num(mean_map)
+            via_null = (weight * c.T).sum(axis=0) - (weight * q[:, None]).sum(axis=0)
+        out[name] = direct - ratio * via_null
+    return out
+
+
+def null_ratio_intervals(cross: np.ndarray, area: np.ndarray, counted: np.ndarray, gap: int,
+                         level: float = LEVEL) -> dict[str, Interval]:
+    """sum(o) / sum(null) over the counted frames for each of ``NULLS``, with its ``explain.intervals`` interval.
+
+    cross: (N, N) from ``cross_shares`` (o its diagonal); area: (N,); counted:
+    (N,) bool, the frames of the ratios; gap: the nulls' ``block_length``. The
+    jackknife recomputes the nulls from the frames it keeps; one group count
+    for the three, from the largest integrated time of their influences.
+    """
+    area = np.asarray(area, np.float64)
+    observed = np.diag(cross)
+    counted = np.asarray(counted, bool) & np.isfinite(observed)
+    nulls = _subset_nulls(cross, area, gap)
+    influences = list(null_influences(cross, area, counted, gap).values())
+
+    def ratio_of(name: str):
+        return lambda rows: ratio_of_means(np.where(counted[rows], observed[rows], np.nan), nulls(rows)[name])
+
+    return {name: jackknife_interval(ratio_of(name), counted, influences, level) for name in NULLS}
 
 
 def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target: str | None = None,
                    min_area: float = MIN_AREA, progress: bool = False) -> pd.DataFrame | None:
-    """Per frame of ``seq``: the distractor area, the block length and, per run, the observed share, both
-    location-matched nulls and the three ratios (``ratio_uniform`` = share / area); None without masks."""
+    """Per frame of ``seq``: the distractor area, the nulls' gap (``block_length``) and, per run, the observed
+    share, both location-matched nulls and the three ratios (``ratio_uniform`` = share / area); None without
+    masks. ``attrs["null_inputs"]`` keeps what ``summarise`` needs to recompute the nulls (``share_table``)."""
     labels = run_labels(runs)
     refs = [open_sequence(run, seq) for run in runs]
     for run, ref in zip(runs[1:], refs[1:]):
@@ -259,9 +318,11 @@ def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray
                 min_area: float = MIN_AREA) -> pd.DataFrame:
     """``sequence_table`` from arrays: maps and masks (N, H, W) per run label, frames in time order.
 
-    One block length for the sequence, for every run (the same resampling
-    and the same far frames): ``block_length`` of the first run's area and
-    every run's observed share. ``distractor_area`` is the first run's.
+    One gap for the sequence, for every run (the same far frames):
+    ``block_length`` of the first run's area and every run's observed share.
+    ``distractor_area`` is the first run's. The cross shares, areas and gap
+    stay in ``table.attrs["null_inputs"]`` (``NullInputs``), so that
+    ``summarise`` can recompute the nulls on subsets of frames.
     """
     labels = list(maps)
     cross = {label: cross_shares(maps[label], masks[label]) for label in labels}
@@ -279,17 +340,42 @@ def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray
         table[f"ratio_uniform_{label}"] = share_ratio(share, area, min_area)
         table[f"ratio_permutation_{label}"] = frame_ratio(share, permutation, area, min_area)
         table[f"ratio_mean_map_{label}"] = frame_ratio(share, mean_map, area, min_area)
+    table.attrs["null_inputs"] = NullInputs(cross, areas, block)
     return table
 
 
-def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA, resamples: int = RESAMPLES,
-              seed: int = SEED, level: float = LEVEL) -> pd.DataFrame:
+def _given_null_intervals(observed: np.ndarray, nulls: dict[str, np.ndarray], counted: np.ndarray,
+                          level: float) -> dict[str, Interval]:
+    """``null_ratio_intervals`` for a table without its ``NullInputs`` (read back from CSV, built by hand):
+    the per-frame nulls as given, so their own estimation error is not counted."""
+    ratios = {name: ratio_of_means(np.where(counted, observed, np.nan), np.where(counted, null, np.nan))
+              for name, null in nulls.items()}
+    linear = [np.where(counted, observed - (r if math.isfinite(r) else 0.0) * nulls[name], np.nan)
+              for name, r in ratios.items()]
+    out = {}
+    for name, null in nulls.items():
+        kept = np.where(counted, null, np.nan)
+        out[name] = jackknife_interval(lambda rows, kept=kept: ratio_of_means(observed[rows], kept[rows]),
+                                       counted & np.isfinite(observed), linear, level)
+    return out
+
+
+def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA, level: float = LEVEL
+              ) -> pd.DataFrame:
     """One row per run of one sequence's ``sequence_table``: frames counted, the means, the ratios of means
-    observed / null for the three nulls with their block-bootstrap intervals, the verdicts, and the old
-    mean ± std of the per-frame uniform ratios (``mean_ratio_uniform``, ``std_ratio_uniform``)."""
+    observed / null for the three nulls with their intervals (``null_ratio_intervals``; from the per-frame
+    nulls as given when the table has no ``attrs["null_inputs"]``), the verdicts, and the old mean ± std of
+    the per-frame uniform ratios (``mean_ratio_uniform``, ``std_ratio_uniform``).
+
+    Beside them: ``block_length``, the nulls' gap; ``interval_method``;
+    ``interval_groups``, the jackknife's groups; ``independent_frames``, the
+    counted frames over their integrated autocorrelation time; and
+    ``interval_reason``, why an interval is missing ('' when none is).
+    """
     rows = []
     area = table["distractor_area"].to_numpy(np.float64)
     block = int(table["block_length"].iloc[0])
+    inputs = table.attrs.get("null_inputs")
     for label in labels:
         share = table[f"share_{label}"].to_numpy(np.float64)
         counted = (area >= min_area) & np.isfinite(share)
@@ -302,30 +388,54 @@ def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA
         for name, null in nulls.items():
             kept = np.where(counted & np.isfinite(null), null, np.nan)
             row[f"mean_null_{name}"] = float(np.nanmean(kept)) if np.isfinite(kept).any() else math.nan
-        for name, null in nulls.items():
-            kept = np.where(counted, null, np.nan)
-            row[f"ratio_{name}"] = ratio_of_means(observed, kept)
-            row[f"ratio_{name}_lo"], row[f"ratio_{name}_hi"] = ratio_interval(observed, kept, block, resamples,
-                                                                              seed, level)
-        for name in ("permutation", "mean_map"):
-            row[f"verdict_{name}"] = verdict(row[f"ratio_{name}_lo"], row[f"ratio_{name}_hi"])
-        # a claim needs both location-matched nulls to say the same
-        row["verdict"] = row["verdict_permutation"] if row["verdict_permutation"] == row["verdict_mean_map"] \
-            else NO_EVIDENCE
+        if isinstance(inputs, NullInputs) and label in inputs.cross:
+            intervals = null_ratio_intervals(inputs.cross[label], inputs.area[label], counted, inputs.gap, level)
+            method = f"{METHOD}; nulls recomputed without each group"
+        else:
+            intervals = _given_null_intervals(observed, nulls, counted, level)
+            method = f"{METHOD}; nulls as given per frame (their error not counted)"
+        for name, interval in intervals.items():
+            row[f"ratio_{name}"], row[f"ratio_{name}_lo"], row[f"ratio_{name}_hi"] = \
+                interval.estimate, interval.lo, interval.hi
+        verdict_nulls = ("permutation", "mean_map")
+        for name in verdict_nulls:
+            row[f"verdict_{name}"] = verdict(intervals[name].lo, intervals[name].hi, intervals[name].reason)
+        # a claim needs both location-matched nulls to say the same; too short for either: too short
+        said = {row[f"verdict_{name}"] for name in verdict_nulls}
+        row["verdict"] = TOO_SHORT if TOO_SHORT in said else said.pop() if len(said) == 1 else NO_EVIDENCE
+        first = intervals["permutation"]
+        row["interval_method"] = method
+        row["interval_groups"] = first.groups  # one group count for the three (null_ratio_intervals)
+        row["independent_frames"] = first.effective_frames
+        row["interval_reason"] = "; ".join(dict.fromkeys(
+            f"{name.replace('_', '-')} null: {intervals[name].reason}" for name in verdict_nulls
+            if intervals[name].reason))
         ratio = table[f"ratio_uniform_{label}"]
         row["mean_ratio_uniform"], row["std_ratio_uniform"] = float(ratio.mean()), float(ratio.std())
         rows.append(row)
     return pd.DataFrame(rows)
 
 
+def _with_interval(r, name: str) -> str:
+    """'1.05 [0.99, 1.11]' for ratio ``name`` of a summary row; the bare ratio when it has no interval."""
+    mid, lo, hi = r[f"ratio_{name}"], r[f"ratio_{name}_lo"], r[f"ratio_{name}_hi"]
+    return f"{mid:.2f} [{lo:.2f}, {hi:.2f}]" if np.isfinite(lo) and np.isfinite(hi) else f"{mid:.2f} (no interval)"
+
+
+def _frames_words(r) -> str:
+    """'192 frames, about 29 independent, 4 groups' for a summary row."""
+    words = f"{r['frames']} frames, about {r['independent_frames']:.0f} independent"
+    return words + (f", {r['interval_groups']} groups" if r["interval_groups"] else "")
+
+
 def verdict_lines(summary: pd.DataFrame) -> list[str]:
-    """One line per run and sequence: both location-matched ratios with their intervals, and the verdict."""
+    """One line per run and sequence: both location-matched ratios with their intervals, and the verdict
+    (with the reason when there is no interval)."""
     out = []
     for _, r in summary.iterrows():
-        out.append(f"{r['sequence']}, {r['run']}: observed / permutation null {r['ratio_permutation']:.2f} "
-                   f"[{r['ratio_permutation_lo']:.2f}, {r['ratio_permutation_hi']:.2f}], observed / mean-map "
-                   f"null {r['ratio_mean_map']:.2f} [{r['ratio_mean_map_lo']:.2f}, {r['ratio_mean_map_hi']:.2f}] "
-                   f"({r['frames']} frames, blocks of {r['block_length']}): {r['verdict']}")
+        said = r["verdict"] + (f" ({r['interval_reason']})" if r["interval_reason"] else "")
+        out.append(f"{r['sequence']}, {r['run']}: observed / permutation null {_with_interval(r, 'permutation')}, "
+                   f"observed / mean-map null {_with_interval(r, 'mean_map')} ({_frames_words(r)}): {said}")
     return out
 
 
@@ -337,13 +447,12 @@ def frame_caption(table: pd.DataFrame, summary: pd.DataFrame, label: str, frame:
     return (f"saliency on distractors {pct(row[f'share_{label}'])} of the mass; nulls: uniform (their area) "
             f"{pct(row['distractor_area'])}, permutation {pct(row[f'null_permutation_{label}'])}, mean map "
             f"{pct(row[f'null_mean_map_{label}'])}. Sequence, observed / null: permutation "
-            f"{seq['ratio_permutation']:.2f} [{seq['ratio_permutation_lo']:.2f}, {seq['ratio_permutation_hi']:.2f}], "
-            f"mean map {seq['ratio_mean_map']:.2f} [{seq['ratio_mean_map_lo']:.2f}, {seq['ratio_mean_map_hi']:.2f}]"
-            f" (95%, {seq['frames']} frames): {seq['verdict']}")
+            f"{_with_interval(seq, 'permutation')}, mean map {_with_interval(seq, 'mean_map')} "
+            f"(95%, {_frames_words(seq)}): {seq['verdict']}")
 
 
 def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list[str], title: str = "") -> Figure:
-    """Left: observed / null per sequence, run and null with its 95% block-bootstrap interval (1 = as the null).
+    """Left: observed / null per sequence, run and null with its 95% block-jackknife interval (1 = as the null).
     Right: the observed share against the permutation null, per frame."""
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     ax_bar, ax_pts = fig.subplots(1, 2)
@@ -361,7 +470,7 @@ def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list
     ax_bar.axhline(1.0, color="k", lw=0.8, ls="--")
     ax_bar.set_xticks(np.arange(len(seqs)) + width * (len(groups) - 1) / 2, [s.split(" ")[0] for s in seqs])
     ax_bar.set_ylabel("observed share / null share")
-    ax_bar.set_title("ratio of means per sequence, 95% block bootstrap")
+    ax_bar.set_title("ratio of means per sequence, 95% block jackknife")
     ax_bar.legend(fontsize=7)
     table = pd.concat(tables)
     for label in labels:
@@ -383,8 +492,7 @@ def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list
 
 def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: str = "gradxinput",
          target: str | None = None, checkpoint: str = "auto", root: Path | None = None, out: Path | None = None,
-         min_area: float = MIN_AREA, resamples: int = RESAMPLES, seed: int = SEED, progress: bool = True
-         ) -> Path | None:
+         min_area: float = MIN_AREA, progress: bool = True) -> Path | None:
     """Write the per-frame CSV, the summary CSV and JSON and the plot; returns the summary CSV (None: no masks).
 
     ``target`` None: the method's default (``explain.saliency.check_choice``)."""
@@ -397,7 +505,7 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
     if not tables:
         print(f"no sequence of {', '.join(names)} has distractor masks (real datasets have none): nothing written")
         return None
-    summary = pd.concat([summarise(t, labels, min_area, resamples, seed) for t in tables], ignore_index=True)
+    summary = pd.concat([summarise(t, labels, min_area) for t in tables], ignore_index=True)
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "distractors"
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{method}_{target}"
@@ -408,21 +516,24 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
     rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
             for r in summary.to_dict(orient="records")]
     write_json_atomic(out / f"summary_{stem}.json", {
-        "method": method, "target": target, "runs": labels, "min_area": min_area, "resamples": resamples,
-        "seed": seed, "level": LEVEL, "nulls": {
+        "method": method, "target": target, "runs": labels, "min_area": min_area, "level": LEVEL, "nulls": {
             "uniform": "the distractors' area a_i (right only for a map spread evenly over the crop)",
             "permutation": "a_i * sum_j C[i, j] / sum_j a_j over frames j with |i - j| >= block_length: "
                            "this frame's map under the other frames' masks, scaled to this frame's area",
             "mean_map": "mean over frames j with |i - j| >= block_length of C[j, i]: the share of the mean of "
                         "the other frames' unit-mass maps under this frame's mask"},
-        "ratio": "sum(observed) / sum(null) over the counted frames (area >= min_area), with a 95% percentile "
-                 "interval from a moving-block bootstrap (blocks of block_length consecutive frames)",
-        "verdict": f"'{LOOKS_AWAY}' / '{LOOKS_AT}' only when both location-matched intervals lie below / above 1",
+        "ratio": "sum(observed) / sum(null) over the counted frames (area >= min_area), with a 95% interval from "
+                 "a block jackknife (explain.intervals): interval_groups groups of consecutive frames, as many as "
+                 "the independent_frames allow, the nulls recomputed without each group, Student's t quantiles",
+        "block_length": "the nulls' gap: frames nearer than this to a frame are left out of its nulls",
+        "verdict": f"'{LOOKS_AWAY}' / '{LOOKS_AT}' only when both location-matched intervals lie below / above 1; "
+                   f"'{TOO_SHORT}' when the sequence holds too few independent frames (interval_reason)",
         "summary": rows})
     with atomic_path(out / f"share_{stem}.png") as tmp:
         share_figure(tables, summary, labels, f"{method} saliency of {target} on distractors").savefig(tmp, dpi=110)
-    shown = summary[["sequence", "run", "frames", "block_length", "mean_area", "mean_share", "mean_null_permutation",
-                     "mean_null_mean_map", "ratio_uniform", "ratio_permutation", "ratio_mean_map"]]
+    shown = summary[["sequence", "run", "frames", "independent_frames", "interval_groups", "mean_area", "mean_share",
+                     "mean_null_permutation", "mean_null_mean_map", "ratio_uniform", "ratio_permutation",
+                     "ratio_mean_map"]]
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print("\n".join(verdict_lines(summary)))
     print(f"wrote {out / f'frames_{stem}.csv'}, {out / f'summary_{stem}.csv'} (and .json), "
@@ -440,9 +551,6 @@ def build_parser(prog: str = "python -m explain.distractors") -> argparse.Argume
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/distractors)")
     parser.add_argument("--min-area", type=float, default=MIN_AREA,
                         help="frames with less distractor area are left out of the ratios")
-    parser.add_argument("--resamples", type=positive_int, default=RESAMPLES,
-                        help=f"block-bootstrap resamples of the intervals (default {RESAMPLES})")
-    parser.add_argument("--seed", type=non_negative_int, default=SEED, help=f"the bootstrap's seed (default {SEED})")
     add_progress_argument(parser)
     return parser
 

@@ -16,13 +16,14 @@ k-th alone. torch's global random state is left as it was.
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from atloc.errors import AtLocError
-from atloc.models import build_model, model_name_of
+from atloc.models import ATTENTION_MODELS, build_model, model_name_of
 
 #: The stages, top (the output) down, and the modules of each, named inside ``AtLoc`` (AtLoc+ nests them in
 #: ``atlocplus``). ``attention`` and ``lstm`` exist in the models that have that block only.
@@ -90,9 +91,23 @@ def fresh_model(model: nn.Module, seed: int) -> nn.Module:
 
     The attention block's init (``paper`` / ``identity``) is the model's own (``attention_init``).
     """
+    return _fresh(*_family(model), seed)
+
+
+def _family(model: nn.Module) -> tuple[str, str | None]:
+    """(model name, attention init or None for a model without attention): what a fresh copy is built from."""
     name = model_name_of(model)
-    inner = getattr(model, "atlocplus", model)
-    kwargs = {"attention_init": inner.attention_init} if name in ("atloc", "atloc-plus") else {}
+    return name, getattr(model, "atlocplus", model).attention_init if name in ATTENTION_MODELS else None
+
+
+@functools.lru_cache(maxsize=2)
+def _fresh_state(name: str, attention_init: str | None, seed: int) -> dict[str, torch.Tensor]:
+    # building (and initialising) a ResNet34 costs more than the saliency of a few frames: once per seed
+    return _fresh(name, attention_init, seed).state_dict()
+
+
+def _fresh(name: str, attention_init: str | None, seed: int) -> nn.Module:
+    kwargs = {"attention_init": attention_init} if attention_init is not None else {}
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return build_model(name, pretrained=False, **kwargs)
@@ -102,13 +117,13 @@ def randomised_copy(model: nn.Module, randomisation: Randomisation) -> nn.Module
     """A copy of ``model`` (eval mode) with the stages of ``randomisation`` re-initialised; ``model`` untouched."""
     names = model_stages(model)
     chosen = randomisation.stages(names)
-    fresh = fresh_model(model, randomisation.seed).state_dict()
+    fresh = _fresh_state(*_family(model), randomisation.seed)
     out = copy.deepcopy(model)
-    state = out.state_dict()
-    for stage in chosen:
-        for key in stage_keys(model, stage):
-            state[key] = fresh[key].clone()
-    out.load_state_dict(state)
+    state = out.state_dict()  # views of the copy's tensors
+    with torch.no_grad():
+        for stage in chosen:
+            for key in stage_keys(model, stage):
+                state[key].copy_(fresh[key])
     return out.eval()
 
 

@@ -116,7 +116,10 @@ MUTATIONS = {
     "annotations-misaligned": ("explain/annotations.py", "    rows = np.array([row_of[int(f)] for f in frame_ids])", "    rows = np.arange(len(frame_ids))[::-1]", "tests/explain/test_distractors_and_attention.py -k crop_masks"),
     # issue 22: the distractor share's location-matched nulls, the block bootstrap, robustness on the crop
     "null-permutation-own-mask": ("explain/distractors.py", "under_others = np.where(other_area > 0, (far * c).sum(axis=1) / other_area, np.nan)", "under_others = np.where(area > 0, np.diag(c) / area, np.nan)", "tests/explain/test_distractor_nulls.py -k definitions"),
-    "bootstrap-single-frames": ("explain/distractors.py", "    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n]", "    index = rng.integers(0, n, size=(resamples, n))", "tests/explain/test_distractor_nulls.py -k contiguous"),
+    # issue 30: intervals that cover (explain/intervals.py, the nulls recomputed without each group)
+    "jackknife-fixed-groups": ("explain/intervals.py", "        groups = int(np.clip(effective // FRAMES_PER_GROUP, MIN_GROUPS, MAX_GROUPS))", "        groups = 8", "tests/explain/test_intervals.py -k more_correlated"),
+    "jackknife-nulls-held": ("explain/distractors.py", "                permutation, mean_map = location_nulls(cross[np.ix_(rows, rows)], area[rows], gap, frames=rows)", "                permutation, mean_map = (v[rows] for v in location_nulls(cross, area, gap))", "tests/explain/test_distractor_nulls.py -k recomputes"),
+    "subset-gap-by-position": ("explain/distractors.py", "    far = far_frames(np.arange(len(area)) if frames is None else frames, gap)", "    far = far_frames(np.arange(len(area)), gap)", "tests/explain/test_distractor_nulls.py -k subset"),
     "crop-masks-linear": ("atloc/data/image_store.py", "    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
     "robustness-render-fraction": ("explain/robustness.py", 'out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}', 'out = {"distractor_fraction": notes.values["distractor_fraction"].astype(np.float64)}', "tests/explain/test_robustness.py -k crops"),
     # the viewers
@@ -188,6 +191,10 @@ MUTATIONS = {
     "release-std-is-variance": ("atloc/data/release.py", "        return tuple(math.sqrt(v) for v in self.image_variance)", "        return tuple(self.image_variance)", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
     "import-ignores-preprocess": ("atloc/runs/data.py", "                       preprocess=data.preprocess)", "                       )", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
     "protocol-default-own": ("atloc/evaluate.py", '        protocol = (read_import(run_dir.path) or {}).get("protocol", "own")', '        protocol = "own"', "tests/atloc/runs/test_release_import.py -k robotcar_run"),
+    # issue 30: faithfulness in pose units (explain/faithfulness.py)
+    "faithfulness-least-salient-first": ("explain/faithfulness.py", 'return np.argsort(-np.asarray(scores, np.float64), axis=1, kind="stable")', 'return np.argsort(np.asarray(scores, np.float64), axis=1, kind="stable")', "tests/explain/test_faithfulness.py -k region_first"),
+    "faithfulness-insertion-deletes": ("explain/faithfulness.py", '    removed = first if curve == "deletion" else ~first\n', "    removed = first\n", "tests/explain/test_faithfulness.py -k replace_exactly"),
+    "faithfulness-road-uniform-weights": ("explain/faithfulness.py", "        diagonal[i] += weight\n", "        diagonal[i] += 1 / 8\n", "tests/explain/test_faithfulness.py tests/explain/test_quantus_peer.py -k road"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

@@ -18,8 +18,8 @@ from functools import partial
 
 #: The analyses, in the order ``atloc explain --help`` lists them: each a module ``explain.<name>`` with
 #: ``build_parser(prog)`` and ``cli(argv, prog)`` (tests/test_layers.py checks no module with a CLI is missing).
-ANALYSES = ("cache", "saliency", "attention", "distractors", "feature_distance", "embeddings", "neighbours",
-            "retrieval", "robustness", "demo")
+ANALYSES = ("cache", "saliency", "sanity", "faithfulness", "attention", "distractors", "feature_distance",
+            "embeddings", "neighbours", "retrieval", "robustness", "demo")
 
 
 def command_name(module: str) -> str:

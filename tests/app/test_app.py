@@ -51,6 +51,7 @@ def test_frames_view_scrubber_and_selectors(app_test):
     assert _types(at).count("image") >= 4  # the frame, two overlays, the attention matrix
     captions = " ".join(c.value for c in at.caption)
     assert "saliency on distractors" in captions and "error" in captions
+    assert "sanity check of gradxinput of t_norm: not run for this checkpoint (`atloc explain sanity" in captions
     nearest = at.dataframe[0].value
     assert len(nearest) == 5 and (nearest["rank"] == [1, 2, 3, 4, 5]).all()
     at.slider(key="frame").set_value(3).run()

@@ -57,3 +57,21 @@ def test_the_next_writer_of_a_file_removes_what_a_killed_one_left(tmp_path):
     with atomic_path(tmp_path / "store.npy") as tmp:
         tmp.write_text("whole")
     assert not left.exists() and (tmp_path / "store.npy").read_text() == "whole"
+
+
+def test_json_written_has_no_nan_token_and_reads_back_with_any_json_reader(tmp_path):
+    import json
+    import math
+
+    import numpy as np
+
+    from atloc.fileio import json_safe, write_json_atomic
+
+    data = {"nan": math.nan, "inf": -math.inf, "np": np.float32(0.25), "n": np.int64(7),
+            "nested": [{"x": np.float64("nan")}, (1.0, math.nan)], "text": "NaN"}
+    path = write_json_atomic(tmp_path / "x.json", data)
+    text = path.read_text()
+    assert "NaN" not in text.replace('"NaN"', "") and "Infinity" not in text
+    back = json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))  # strict: no NaN
+    assert back == {"nan": None, "inf": None, "np": 0.25, "n": 7, "nested": [{"x": None}, [1.0, None]], "text": "NaN"}
+    assert json_safe(data)["np"] == 0.25 and type(json_safe(data)["np"]) is float

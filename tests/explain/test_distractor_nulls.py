@@ -1,8 +1,9 @@
-"""The distractor share's location-matched nulls and the block bootstrap: answers known by hand or computed another way.
+"""The distractor share's location-matched nulls and their intervals: answers known by hand or computed another way.
 
 No runs: hand-made maps and masks (``share_table``, ``location_nulls``), the
-bootstrap's resample indices and its coverage on synthetic series, and the
-masks brought to the crop at the demo's real sizes.
+block jackknife that recomputes the nulls without each group (checked frame
+pair by frame pair), and the masks brought to the crop at the demo's real
+sizes. ``explain.intervals`` itself is tested in test_intervals.py.
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 import explain.distractors as dis
+import explain.intervals as iv
 from atloc.data.image_store import resized_shape
 from atloc.data.synth.light import add_flare
 from explain.annotations import SequenceAnnotations
@@ -24,14 +27,16 @@ def _table(maps: np.ndarray, masks: np.ndarray, min_area: float = dis.MIN_AREA) 
     return dis.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks}, min_area)
 
 
-def _nulls_by_loops(maps: np.ndarray, masks: np.ndarray, gap: int) -> tuple[np.ndarray, np.ndarray]:
-    """The two nulls straight from their definitions, one frame pair at a time."""
+def _nulls_by_loops(maps: np.ndarray, masks: np.ndarray, gap: int,
+                    frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The two nulls straight from their definitions, one frame pair at a time; ``frames``: the frame numbers."""
     n = len(maps)
+    frames = np.arange(n) if frames is None else frames
     area = masks.reshape(n, -1).mean(axis=1)
     unit = [m / m.sum() for m in maps]
     perm, mean_map = np.empty(n), np.empty(n)
     for i in range(n):
-        far = [j for j in range(n) if abs(i - j) >= gap]
+        far = [j for j in range(n) if abs(frames[i] - frames[j]) >= gap]
         perm[i] = area[i] * sum(float((unit[i] * masks[j]).sum()) for j in far) / sum(area[j] for j in far)
         average = sum(unit[j] for j in far) / len(far)  # the mean of the far frames' unit-mass maps
         mean_map[i] = float((average * masks[i]).sum() / average.sum())
@@ -64,7 +69,7 @@ def test_saliency_away_from_where_distractors_ever_are_has_no_ratio():
         np.testing.assert_array_equal(table[col], 0.0)
     assert table["ratio_permutation_m"].isna().all() and table["ratio_mean_map_m"].isna().all()
     assert (table["ratio_uniform_m"] == 0).all()  # the uniform null would call this "looks away"
-    row = dis.summarise(table, ["m"], resamples=200).iloc[0]
+    row = dis.summarise(table, ["m"]).iloc[0]
     assert math.isnan(row["ratio_permutation"]) and math.isnan(row["ratio_mean_map"])
     assert math.isnan(row["ratio_permutation_lo"]) and row["verdict"] == dis.NO_EVIDENCE
     assert row["ratio_uniform"] == 0 and row["ratio_uniform_hi"] == 0
@@ -76,7 +81,7 @@ def test_uniform_saliency_matches_every_null_and_the_area():
     table = _table(np.ones_like(masks), masks)
     for col in ("share_m", "null_permutation_m", "null_mean_map_m"):
         np.testing.assert_allclose(table[col], table["distractor_area"])
-    row = dis.summarise(table, ["m"], resamples=200).iloc[0]
+    row = dis.summarise(table, ["m"]).iloc[0]
     for name in dis.NULLS:
         assert row[f"ratio_{name}"] == pytest.approx(1.0)
         assert row[f"ratio_{name}_lo"] == pytest.approx(1.0) and row[f"ratio_{name}_hi"] == pytest.approx(1.0)
@@ -121,11 +126,12 @@ def test_saliency_following_the_mask_in_one_frame_only():
 
 
 def _summary_of(observed: np.ndarray, perm: np.ndarray, mean_map: np.ndarray, block: int = 5) -> pd.Series:
+    """The summary of a table built by hand: no ``NullInputs``, so the per-frame nulls are taken as given."""
     n = len(observed)
     table = pd.DataFrame({"sequence": "S", "frame": np.arange(n), "distractor_area": 0.1, "block_length": block,
                           "share_m": observed, "null_permutation_m": perm, "null_mean_map_m": mean_map,
                           "ratio_uniform_m": observed / 0.1})
-    return dis.summarise(table, ["m"], resamples=500).iloc[0]
+    return dis.summarise(table, ["m"]).iloc[0]
 
 
 def test_verdict_needs_both_location_matched_intervals_on_one_side_of_one():
@@ -138,7 +144,10 @@ def test_verdict_needs_both_location_matched_intervals_on_one_side_of_one():
     split = _summary_of(0.5 * null * noise, null, 0.5 * null)  # away from one null, as the other
     assert split["verdict_permutation"] == dis.LOOKS_AWAY and split["verdict_mean_map"] == dis.NO_EVIDENCE
     assert split["verdict"] == dis.NO_EVIDENCE
+    assert "as given" in split["interval_method"]
     assert dis.verdict(math.nan, math.nan) == dis.NO_EVIDENCE
+    assert dis.verdict(math.nan, math.nan, f"{dis.TOO_SHORT}: about 2 independent frames in 40") == dis.TOO_SHORT
+    assert dis.verdict(0.5, 0.9, "") == dis.LOOKS_AWAY
 
 
 def test_frames_with_few_distractors_are_not_counted():
@@ -149,29 +158,113 @@ def test_frames_with_few_distractors_are_not_counted():
     maps = rng.random((10, 8, 8))
     table = _table(maps, masks)
     assert table.loc[[3, 4], ["ratio_uniform_m", "ratio_permutation_m", "ratio_mean_map_m"]].isna().all().all()
-    row = dis.summarise(table, ["m"], resamples=100).iloc[0]
+    row = dis.summarise(table, ["m"]).iloc[0]
     keep = table["distractor_area"] >= dis.MIN_AREA
     assert row["frames"] == 8
     assert row["ratio_permutation"] == pytest.approx(table.loc[keep, "share_m"].sum()
                                                      / table.loc[keep, "null_permutation_m"].sum())
 
 
-# ------------------------------------------------------------------------------------------ block bootstrap
+# ------------------------------------------------------------------------------- the intervals of the ratios
 
-def test_resamples_are_contiguous_blocks_with_valid_starts():
+def _moving_scene(n: int, rng: np.random.Generator, size: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Maps and masks (n, size, size) whose places drift smoothly over time, the maps leaning toward the masks."""
+    steps = np.cumsum(rng.standard_normal((n, 2)) * 0.6, axis=0)
+    rows, cols = np.mgrid[:size, :size]
+    centre = (size - 1) / 2 + np.clip(steps, -3.5, 3.5)
+    masks = ((rows - centre[:, :1, None]) ** 2 + (cols - centre[:, 1:, None]) ** 2 < 6).astype(np.float64)
+    maps = rng.random((n, size, size)) ** 2 + 0.6 * masks * rng.random((n, 1, 1))
+    return maps, masks
+
+
+def test_summary_recomputes_the_nulls_without_each_group():
+    # the interval by hand: the jackknife groups, each group's frames dropped, both nulls rebuilt from their
+    # definitions over the frames left (the gap kept in frame numbers), the t quantile of q - 1 degrees of freedom
     rng = np.random.default_rng(6)
-    n, block = 23, 5
-    index = dis.block_bootstrap_indices(n, block, 300, rng)
-    assert index.shape == (300, n) and index.min() >= 0 and index.max() < n
-    for row in index:
-        for start in range(0, n, block):
-            chunk = row[start:start + block]
-            assert chunk[0] <= n - block  # a whole block fits before the end
-            np.testing.assert_array_equal(np.diff(chunk), 1)  # consecutive frames
-    # every start is used: not just a few fixed blocks
-    assert len(np.unique(index[:, ::block])) == n - block + 1
-    # block 1 is the ordinary bootstrap, a block longer than the series the series itself
-    assert dis.block_bootstrap_indices(4, 9, 3, rng).tolist() == [[0, 1, 2, 3]] * 3
+    n = 60
+    maps, masks = _moving_scene(n, rng)
+    table = _table(maps, masks)
+    row = dis.summarise(table, ["m"]).iloc[0]
+    gap, q = int(table["block_length"].iloc[0]), int(row["interval_groups"])
+    assert q >= 2 and row["interval_reason"] == "" and "recomputed" in row["interval_method"]
+    share, area = dis.distractor_share(maps, masks)
+    counted = area >= dis.MIN_AREA
+    labels = iv.group_labels(counted, q)
+    for k, name in enumerate(("permutation", "mean_map")):
+        left_out = []
+        for g in range(q):
+            keep = np.flatnonzero(labels != g)
+            nulls = _nulls_by_loops(maps[keep], masks[keep], gap, frames=keep)[k]
+            kept = counted[keep]
+            left_out.append(share[keep][kept].sum() / nulls[kept].sum())
+        left_out = np.array(left_out)
+        half = stats.t.ppf(0.975, q - 1) * np.sqrt((q - 1) / q * ((left_out - left_out.mean()) ** 2).sum())
+        assert row[f"ratio_{name}_lo"] == pytest.approx(row[f"ratio_{name}"] - half)
+        assert row[f"ratio_{name}_hi"] == pytest.approx(row[f"ratio_{name}"] + half)
+    # with the per-frame nulls held fixed (a table read back without its NullInputs) the interval differs
+    fixed = table.copy()
+    fixed.attrs = {}
+    held = dis.summarise(fixed, ["m"]).iloc[0]
+    assert held["ratio_mean_map"] == pytest.approx(row["ratio_mean_map"])
+    assert held["ratio_mean_map_hi"] != pytest.approx(row["ratio_mean_map_hi"], rel=1e-6)
+
+
+def test_influences_are_the_changes_of_the_ratios_without_one_frame():
+    rng = np.random.default_rng(7)
+    n, gap = 40, 3
+    maps, masks = _moving_scene(n, rng)
+    cross = dis.cross_shares(maps, masks)
+    area = masks.mean(axis=(1, 2))
+    counted = area >= dis.MIN_AREA
+    influences = dis.null_influences(cross, area, counted, gap)
+    share = np.diag(cross)
+    full = dict(zip(("permutation", "mean_map"), dis.location_nulls(cross, area, gap)), uniform=area)
+    for name in dis.NULLS:
+        ratio = share[counted].sum() / full[name][counted].sum()
+        change = []
+        for j in range(n):
+            keep = np.delete(np.arange(n), j)
+            nulls = dict(zip(("permutation", "mean_map"), dis.location_nulls(
+                cross[np.ix_(keep, keep)], area[keep], gap, frames=keep)), uniform=area[keep])[name]
+            kept = counted[keep]
+            change.append(share[keep][kept].sum() / nulls[kept].sum() - ratio)
+        # dropping frame j moves the ratio by about minus its influence (up to one factor for all frames)
+        assert np.corrcoef(change, influences[name])[0, 1] < -0.99, name
+    assert np.abs(influences["mean_map"] - influences["uniform"]).max() > 0  # the nulls' own share of it
+
+
+def test_location_nulls_of_a_subset_keep_the_gap_in_frame_numbers():
+    rng = np.random.default_rng(8)
+    maps, masks = _moving_scene(16, rng)
+    keep = np.array([0, 1, 2, 5, 6, 9, 12, 13, 15])
+    cross = dis.cross_shares(maps, masks)[np.ix_(keep, keep)]
+    perm, mean_map = dis.location_nulls(cross, masks[keep].mean(axis=(1, 2)), 3, frames=keep)
+    want_perm, want_mean = _nulls_by_loops(maps[keep], masks[keep], 3, frames=keep)
+    np.testing.assert_allclose(perm, want_perm)
+    np.testing.assert_allclose(mean_map, want_mean)
+    assert not np.allclose(mean_map, _nulls_by_loops(maps[keep], masks[keep], 3)[1])  # positions are not frames
+
+
+def test_a_sequence_too_short_for_an_interval_says_so_instead_of_a_verdict():
+    rng = np.random.default_rng(9)
+    maps, masks = _moving_scene(8, rng)
+    table = _table(maps, masks)
+    row = dis.summarise(table, ["m"]).iloc[0]
+    assert row["verdict"] == dis.TOO_SHORT == "too short for an honest interval"
+    assert math.isnan(row["ratio_permutation_lo"]) and math.isfinite(row["ratio_permutation"])
+    assert row["interval_reason"].startswith(f"permutation null: {dis.TOO_SHORT}: 8 frames")
+    line = dis.verdict_lines(dis.summarise(table, ["m"]))[0]
+    assert "(no interval)" in line and line.endswith(f"{dis.TOO_SHORT} ({row['interval_reason']})")
+
+
+def test_null_inputs_stay_with_the_table_without_copies():
+    rng = np.random.default_rng(10)
+    table = _table(*_moving_scene(20, rng))
+    inputs = table.attrs["null_inputs"]
+    assert table.iloc[:5].attrs["null_inputs"] is inputs and table.copy().attrs["null_inputs"] is inputs
+    assert not inputs.cross["m"].flags.writeable
+    both = pd.concat([table, _table(*_moving_scene(20, rng))])  # two sequences: no single set of inputs
+    assert "null_inputs" not in both.attrs and len(both) == 40
 
 
 def _ar1(n: int, phi: float, rng: np.random.Generator) -> np.ndarray:
@@ -181,51 +274,6 @@ def _ar1(n: int, phi: float, rng: np.random.Generator) -> np.ndarray:
     for t in range(1, n):
         x[t] = phi * x[t - 1] + e[t]
     return x
-
-
-def _ratio_series(n: int, ratio: float, rng: np.random.Generator, phi: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
-    """Correlated (AR(1)) null shares around 0.1 and observed = ratio * null + correlated noise of mean 0."""
-    null = 0.1 + 0.02 * _ar1(n, phi, rng) * np.sqrt(1 - phi ** 2)
-    observed = ratio * null + 0.03 * _ar1(n, phi, rng) * np.sqrt(1 - phi ** 2)
-    return observed, null
-
-
-def test_interval_covers_the_true_ratio_and_narrows_with_more_frames():
-    rng = np.random.default_rng(7)
-    covered, widths = 0, {}
-    for rep in range(60):
-        observed, null = _ratio_series(300, 0.8, rng)
-        lo, hi = dis.ratio_interval(observed, null, block=10, resamples=400, seed=rep)
-        covered += lo <= 0.8 <= hi
-    assert covered >= 51  # >= 85% of 60 at a nominal 95%
-    for n in (100, 1600):
-        widths[n] = np.mean([np.subtract(*dis.ratio_interval(*_ratio_series(n, 0.8, rng), block=10,
-                                                             resamples=400, seed=s)[::-1]) for s in range(10)])
-    assert widths[1600] < 0.5 * widths[100]  # about 1 / sqrt(16)
-
-
-def test_blocks_widen_the_interval_of_correlated_frames():
-    # single frames treat neighbours as independent and make the interval too narrow; blocks do not
-    rng = np.random.default_rng(8)
-    block_w, single_w = [], []
-    for s in range(10):
-        observed, null = _ratio_series(400, 1.0, rng, phi=0.95)
-        lo, hi = dis.ratio_interval(observed, null, block=dis.block_length(observed, null), resamples=400, seed=s)
-        block_w.append(hi - lo)
-        lo, hi = dis.ratio_interval(observed, null, block=1, resamples=400, seed=s)
-        single_w.append(hi - lo)
-    assert np.mean(block_w) > 1.8 * np.mean(single_w)
-
-
-def test_interval_is_seeded_and_skips_uncounted_frames():
-    observed, null = _ratio_series(200, 0.9, np.random.default_rng(9))
-    a = dis.ratio_interval(observed, null, 8, resamples=300, seed=3)
-    assert a == dis.ratio_interval(observed, null, 8, resamples=300, seed=3)
-    assert a != dis.ratio_interval(observed, null, 8, resamples=300, seed=4)
-    observed[::7] = np.nan  # not counted, but still in the blocks' places
-    lo, hi = dis.ratio_interval(observed, null, 8, resamples=300)
-    assert lo < dis.ratio_of_means(observed, null) < hi
-    assert math.isnan(dis.ratio_interval(np.array([1.0, np.nan]), np.array([1.0, 1.0]), 1)[0])
 
 
 def test_block_length_follows_the_correlation():

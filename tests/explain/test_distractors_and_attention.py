@@ -77,20 +77,20 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
     assert row["verdict"] in (dis.LOOKS_AWAY, dis.LOOKS_AT, dis.NO_EVIDENCE)
     assert row["block_length"] == loop1["block_length"].iloc[0] >= 1
     found = json.loads((folder / "summary_gradxinput_t_norm.json").read_text())
-    assert len(found["summary"]) == 4 and found["resamples"] == dis.RESAMPLES
+    assert len(found["summary"]) == 4 and found["level"] == dis.LEVEL
+    assert "recomputed" in row["interval_method"] and row["interval_groups"] >= 2  # explain.intervals, nulls rebuilt
     assert found["summary"][0]["ratio_permutation_lo"] == pytest.approx(summary.iloc[0]["ratio_permutation_lo"])
     out = capsys.readouterr().out
     assert out.count("observed / permutation null") == 4 and "LOOP1" in out
     assert (folder / "share_gradxinput_t_norm.png").stat().st_size > 10_000
 
 
-def test_summary_is_seeded(atloc_run):
+def test_summary_is_deterministic_and_recomputes_the_nulls(atloc_run):
     run = open_run(atloc_run)
     table = dis.sequence_table([run], "LOOP1")
-    a, b = dis.summarise(table, ["atloc"], resamples=300), dis.summarise(table, ["atloc"], resamples=300)
-    pd.testing.assert_frame_equal(a, b)
-    c = dis.summarise(table, ["atloc"], resamples=300, seed=1)
-    assert c.iloc[0]["ratio_permutation"] == a.iloc[0]["ratio_permutation"]  # the point estimate has no seed
+    a, b = dis.summarise(table, ["atloc"]), dis.summarise(table, ["atloc"])
+    pd.testing.assert_frame_equal(a, b)  # the block jackknife draws nothing at random
+    assert "recomputed" in a.iloc[0]["interval_method"]  # sequence_table keeps the cross shares for it
 
 
 def test_real_data_without_masks_is_reported_not_an_error(atloc_run, basic_run, tmp_path, capsys):
