@@ -169,8 +169,10 @@ def frames_view(opened: list[OpenedRun]) -> None:
         st.caption("Null shares: uniform = the distractors' area; permutation = this frame's map under the other "
                    "frames' masks (frames a block length or more away, scaled to this frame's area); mean map = "
                    "this frame's mask under the mean of the other frames' maps. Sequence ratios are of means "
-                   f"over frames with at least {distractors.MIN_AREA:.0%} distractors, with 95% block-bootstrap "
-                   "intervals; 'looks away' needs both intervals below 1.")
+                   f"over frames with at least {distractors.MIN_AREA:.0%} distractors, with 95% block-jackknife "
+                   "intervals; 'looks away' needs both intervals below 1 and both ratios below those of the "
+                   "controls (the same method on the network with every weight re-initialised, and the input "
+                   "alone) beyond their intervals, else 'not specific to the model'.")
     left, right = st.columns(2)
     with left:
         st.subheader("Place on the route")

@@ -59,6 +59,7 @@ from atloc.runs import Run
 from explain.annotations import no_annotations_message, sequence_annotations
 from explain.cache import open_runs, open_sequence, run_labels, split_sequences
 from explain.intervals import LEVEL, METHOD, TOO_SHORT, Interval, jackknife_interval, ratio_of_means
+from explain import controls
 from explain.saliency import DEFAULT_TARGET, METHODS, TARGETS, check_choice, sequence_saliency
 
 log = logging.getLogger(__name__)
@@ -67,6 +68,12 @@ log = logging.getLogger(__name__)
 MIN_AREA = 0.01
 #: The nulls a share is compared with, in the order of the outputs' columns.
 NULLS = ("uniform", "permutation", "mean_map")
+#: The controls every claim stands beside, and the words their labels add: the run's network with every stage
+#: re-initialised (``explain.controls.fully_random``, seed ``CONTROL_SEED``), and the input alone (no model).
+CONTROLS = {"random": "randomised", "input": "input alone"}
+CONTROL_SEED = 0
+#: The claim when a control makes it too.
+NOT_SPECIFIC = "not specific to the model"
 #: What the summary says per run and sequence (docs/study.md reads these words); TOO_SHORT is explain.intervals'.
 LOOKS_AWAY, LOOKS_AT, NO_EVIDENCE = "looks away", "looks at", "no evidence either way"
 
@@ -292,10 +299,13 @@ def null_ratio_intervals(cross: np.ndarray, area: np.ndarray, counted: np.ndarra
 
 
 def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target: str | None = None,
-                   min_area: float = MIN_AREA, progress: bool = False) -> pd.DataFrame | None:
+                   min_area: float = MIN_AREA, progress: bool = False, with_controls: bool = True
+                   ) -> pd.DataFrame | None:
     """Per frame of ``seq``: the distractor area, the nulls' gap (``block_length``) and, per run, the observed
     share, both location-matched nulls and the three ratios (``ratio_uniform`` = share / area); None without
-    masks. ``attrs["null_inputs"]`` keeps what ``summarise`` needs to recompute the nulls (``share_table``)."""
+    masks. ``attrs["null_inputs"]`` keeps what ``summarise`` needs to recompute the nulls (``share_table``).
+    ``with_controls``: the same columns for each run's controls (``control_label``): its fully randomised
+    network's maps of the method and the input-alone maps, which ``summarise`` sets the run's claim beside."""
     labels = run_labels(runs)
     refs = [open_sequence(run, seq) for run in runs]
     for run, ref in zip(runs[1:], refs[1:]):
@@ -307,11 +317,23 @@ def sequence_table(runs: list[Run], seq: str, method: str = "gradxinput", target
         log.info(no_annotations_message(refs[0]))
         return None
     maps, masks = {}, {}
+    rows = np.arange(len(refs[0]))
     for run, label, ref in zip(runs, labels, refs):
-        masks[label] = notes.crop_masks(run.config.data.resize, run.config.data.crop_size,
-                                        preprocess=run.config.data.preprocess)
+        mask = notes.crop_masks(run.config.data.resize, run.config.data.crop_size, preprocess=run.config.data.preprocess)
+        masks[label] = mask
         maps[label] = sequence_saliency(ref, method, target, progress=progress)
+        if with_controls:  # the same method on the network that learnt nothing, and the input alone: same masks
+            random = controls.model_maps(ref, method, check_choice(method, target), rows,
+                                         controls.fully_random(run.model, CONTROL_SEED))
+            maps[control_label(label, "random")], masks[control_label(label, "random")] = random.absolute, mask
+            maps[control_label(label, "input")] = controls.input_maps(ref, rows).absolute
+            masks[control_label(label, "input")] = mask
     return share_table(refs[0].label, refs[0].index.sequences[0].frame_ids, maps, masks, min_area)
+
+
+def control_label(label: str, control: str) -> str:
+    """``atloc (randomised)``: the label of a run's control in tables and legends."""
+    return f"{label} ({CONTROLS[control]})"
 
 
 def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray], masks: dict[str, np.ndarray],
@@ -413,7 +435,77 @@ def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA
         ratio = table[f"ratio_uniform_{label}"]
         row["mean_ratio_uniform"], row["std_ratio_uniform"] = float(ratio.mean()), float(ratio.std())
         rows.append(row)
-    return pd.DataFrame(rows)
+    return with_control_claims(pd.DataFrame(rows), table, labels, min_area, level)
+
+
+def _ratio_function(table: pd.DataFrame, label: str, name: str):
+    """(rows -> the label's ratio sum(o) / sum(null ``name``) over those frames, (N,) influences of the frames):
+    the nulls recomputed from the frames kept when the table holds its ``NullInputs``, else as given per frame."""
+    inputs = table.attrs.get("null_inputs")
+    observed = table[f"share_{label}"].to_numpy(np.float64)
+    if isinstance(inputs, NullInputs) and label in inputs.cross:
+        nulls = _subset_nulls(inputs.cross[label], inputs.area[label], inputs.gap)
+        influence = null_influences(inputs.cross[label], inputs.area[label], np.isfinite(observed), inputs.gap)[name]
+        return (lambda rows: ratio_of_means(observed[rows], nulls(rows)[name])), influence
+    given = table["distractor_area" if name == "uniform" else f"null_{name}_{label}"].to_numpy(np.float64)
+    r = ratio_of_means(observed, given)
+    return (lambda rows: ratio_of_means(observed[rows], given[rows])), observed - (r if math.isfinite(r) else 0) * given
+
+
+def with_control_claims(summary: pd.DataFrame, table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA,
+                        level: float = LEVEL) -> pd.DataFrame:
+    """The summary with each run's claim set beside its controls (those the table has columns for).
+
+    For a run whose location-matched verdict is "looks away" or "looks at":
+    the difference of its ratio and each control's (``CONTROLS``) for both
+    location-matched nulls, over the frames both count, with its interval
+    (``explain.intervals``' jackknife, both runs' nulls recomputed from the
+    frames kept). The claim stands only when every difference's interval lies
+    on the claim's side of 0; otherwise it is "not specific to the model".
+    Adds ``verdict_nulls`` (the verdict before the controls),
+    ``diff_<control>_<null>`` with ``_lo`` and ``_hi`` (every run with
+    controls, whatever its verdict) and ``verdict_reason``; ``verdict``
+    becomes the claim. The controls' own rows keep their verdicts.
+    """
+    summary = summary.copy()
+    summary["verdict_nulls"] = summary["verdict"]
+    summary["verdict_reason"] = ""
+    area = table["distractor_area"].to_numpy(np.float64)
+    for label in labels:
+        present = [c for c in CONTROLS if f"share_{control_label(label, c)}" in table.columns]
+        at = summary.index[summary["run"] == label]
+        if not present or not len(at):
+            continue
+        said, reasons = summary.at[at[0], "verdict"], []
+        for control in present:
+            other = control_label(label, control)
+            counted = (area >= min_area) & np.isfinite(table[f"share_{label}"].to_numpy(np.float64)) \
+                & np.isfinite(table[f"share_{other}"].to_numpy(np.float64))
+            for name in ("permutation", "mean_map"):
+                mine, mine_influence = _ratio_function(table, label, name)
+                theirs, their_influence = _ratio_function(table, other, name)
+                iv = jackknife_interval(lambda rows, a=mine, b=theirs: a(rows) - b(rows), counted,
+                                        [mine_influence, their_influence], level)
+                key = f"diff_{control}_{name}"
+                for column, value in ((key, iv.estimate), (f"{key}_lo", iv.lo), (f"{key}_hi", iv.hi)):
+                    summary.loc[at[0], column] = value
+                beyond = iv.hi < 0 if said == LOOKS_AWAY else iv.lo > 0
+                if said in (LOOKS_AWAY, LOOKS_AT) and not beyond:
+                    reasons.append(f"its ratio to the {name.replace('_', '-')} null differs from the "
+                                   f"{CONTROLS[control]} control's by {iv.estimate:+.3f} [{iv.lo:+.3f}, {iv.hi:+.3f}]")
+        if said in (LOOKS_AWAY, LOOKS_AT):
+            summary.at[at[0], "verdict"] = NOT_SPECIFIC if reasons else said
+            summary.at[at[0], "verdict_reason"] = "; ".join(reasons) if reasons else \
+                f"beyond both controls ({', '.join(CONTROLS[c] for c in present)}) for both nulls"
+    return summary
+
+
+def summary_labels(table: pd.DataFrame, labels: list[str]) -> list[str]:
+    """The run labels, each followed by the controls the table holds for it: the rows ``summarise`` can give."""
+    out = []
+    for label in labels:
+        out += [label] + [control_label(label, c) for c in CONTROLS if f"share_{control_label(label, c)}" in table.columns]
+    return out
 
 
 def _with_interval(r, name: str) -> str:
@@ -434,6 +526,8 @@ def verdict_lines(summary: pd.DataFrame) -> list[str]:
     out = []
     for _, r in summary.iterrows():
         said = r["verdict"] + (f" ({r['interval_reason']})" if r["interval_reason"] else "")
+        if isinstance(r.get("verdict_reason"), str) and r["verdict_reason"]:
+            said += f" ({r['verdict_reason']})"
         out.append(f"{r['sequence']}, {r['run']}: observed / permutation null {_with_interval(r, 'permutation')}, "
                    f"observed / mean-map null {_with_interval(r, 'mean_map')} ({_frames_words(r)}): {said}")
     return out
@@ -448,7 +542,9 @@ def frame_caption(table: pd.DataFrame, summary: pd.DataFrame, label: str, frame:
             f"{pct(row['distractor_area'])}, permutation {pct(row[f'null_permutation_{label}'])}, mean map "
             f"{pct(row[f'null_mean_map_{label}'])}. Sequence, observed / null: permutation "
             f"{_with_interval(seq, 'permutation')}, mean map {_with_interval(seq, 'mean_map')} "
-            f"(95%, {_frames_words(seq)}): {seq['verdict']}")
+            f"(95%, {_frames_words(seq)}): {seq['verdict']}"
+            + (f" ({seq['verdict_reason']})" if isinstance(seq.get("verdict_reason"), str) and seq["verdict_reason"]
+               else ""))
 
 
 def share_figure(tables: list[pd.DataFrame], summary: pd.DataFrame, labels: list[str], title: str = "") -> Figure:
@@ -505,7 +601,8 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
     if not tables:
         print(f"no sequence of {', '.join(names)} has distractor masks (real datasets have none): nothing written")
         return None
-    summary = pd.concat([summarise(t, labels, min_area) for t in tables], ignore_index=True)
+    shown_labels = summary_labels(tables[0], labels)  # each run, then its controls
+    summary = pd.concat([summarise(t, shown_labels, min_area) for t in tables], ignore_index=True)
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "distractors"
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{method}_{target}"
@@ -513,8 +610,6 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
         pd.concat(tables).to_csv(tmp, index=False)
     with atomic_path(out / f"summary_{stem}.csv") as tmp:
         summary.to_csv(tmp, index=False)
-    rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
-            for r in summary.to_dict(orient="records")]
     write_json_atomic(out / f"summary_{stem}.json", {
         "method": method, "target": target, "runs": labels, "min_area": min_area, "level": LEVEL, "nulls": {
             "uniform": "the distractors' area a_i (right only for a map spread evenly over the crop)",
@@ -526,11 +621,16 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, method: s
                  "a block jackknife (explain.intervals): interval_groups groups of consecutive frames, as many as "
                  "the independent_frames allow, the nulls recomputed without each group, Student's t quantiles",
         "block_length": "the nulls' gap: frames nearer than this to a frame are left out of its nulls",
-        "verdict": f"'{LOOKS_AWAY}' / '{LOOKS_AT}' only when both location-matched intervals lie below / above 1; "
-                   f"'{TOO_SHORT}' when the sequence holds too few independent frames (interval_reason)",
-        "summary": rows})
+        "verdict": f"'{LOOKS_AWAY}' / '{LOOKS_AT}' only when both location-matched intervals lie below / above 1 "
+                   f"and the run's ratios differ from both controls' (its fully randomised network's map, the input "
+                   f"alone) beyond their intervals, for both nulls; '{NOT_SPECIFIC}' when a control makes the same "
+                   f"claim (verdict_reason); '{TOO_SHORT}' when the sequence holds too few independent frames "
+                   f"(interval_reason); verdict_nulls: the verdict before the controls",
+        "controls": {"random": f"the run's network with every stage re-initialised (seed {CONTROL_SEED}), the same "
+                               "method and target", "input": "|normalised input| maximised over channels, no model"},
+        "summary": summary.to_dict(orient="records")})
     with atomic_path(out / f"share_{stem}.png") as tmp:
-        share_figure(tables, summary, labels, f"{method} saliency of {target} on distractors").savefig(tmp, dpi=110)
+        share_figure(tables, summary, shown_labels, f"{method} saliency of {target} on distractors").savefig(tmp, dpi=110)
     shown = summary[["sequence", "run", "frames", "independent_frames", "interval_groups", "mean_area", "mean_share",
                      "mean_null_permutation", "mean_null_mean_map", "ratio_uniform", "ratio_permutation",
                      "ratio_mean_map"]]

@@ -341,3 +341,48 @@ def test_crop_glare_scales_the_strength_by_where_the_flare_falls():
         want[i] = 0.5 * crop.mean() / unit.mean()
     np.testing.assert_allclose(got, want, rtol=1e-4)
     assert got[0] == 0 and got[1] > 0.5 > got[2]  # the blob in the crop counts more, one the crop cuts less
+
+
+def _avoiding_scene(n: int = 60, side: int = 16, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of a distractor that moves about the crop (a square at a random place per frame) and saliency that
+    avoids it: the map is 1 everywhere but 0.05 on the frame's own mask."""
+    rng = np.random.default_rng(seed)
+    masks = np.zeros((n, side, side))
+    for i in range(n):
+        r, c = rng.integers(0, side - 5, size=2)
+        masks[i, r:r + 5, c:c + 5] = 1
+    return np.where(masks > 0, 0.05, 1.0), masks
+
+
+def test_a_claim_stands_only_beyond_both_controls():
+    maps, masks = _avoiding_scene()
+    uniform = np.ones_like(maps)
+    labels = ["m", dis.control_label("m", "random"), dis.control_label("m", "input")]
+    # the controls spread evenly: the map's avoidance of its own distractors is its own
+    table = dis.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, uniform, uniform])),
+                            dict.fromkeys(labels, masks))
+    row = dis.summarise(table, labels).set_index("run").loc["m"]
+    assert row["verdict_nulls"] == dis.LOOKS_AWAY and row["verdict"] == dis.LOOKS_AWAY
+    for control in dis.CONTROLS:
+        for null in ("permutation", "mean_map"):
+            key = f"diff_{control}_{null}"
+            # the difference is the run's ratio minus the control's (the control's is 1: a uniform map)
+            assert row[key] == pytest.approx(row[f"ratio_{null}"] - 1.0, abs=1e-9)
+            assert row[f"{key}_hi"] < 0
+    # the same avoidance in the randomised network's map: the claim is not the model's
+    table = dis.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, maps, uniform])),
+                            dict.fromkeys(labels, masks))
+    summary = dis.summarise(table, labels).set_index("run")
+    assert summary.loc["m", "verdict_nulls"] == dis.LOOKS_AWAY and summary.loc["m", "verdict"] == dis.NOT_SPECIFIC
+    assert "randomised control's" in summary.loc["m", "verdict_reason"]
+    assert summary.loc[dis.control_label("m", "random"), "verdict"] == dis.LOOKS_AWAY  # the control's own row
+    # without controls in the table there is nothing to set the claim beside: the verdict is the nulls' one
+    alone = dis.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks})
+    assert dis.summarise(alone, ["m"]).iloc[0]["verdict"] == dis.LOOKS_AWAY
+
+
+def test_summary_labels_list_each_run_then_its_controls():
+    maps, masks = _avoiding_scene(n=12)
+    labels = {"a": maps, dis.control_label("a", "input"): maps, "b": maps}
+    table = dis.share_table("S", np.arange(12), labels, dict.fromkeys(labels, masks))
+    assert dis.summary_labels(table, ["a", "b"]) == ["a", "a (input alone)", "b"]

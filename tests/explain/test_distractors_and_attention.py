@@ -57,7 +57,8 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
     assert code == 0, capsys.readouterr().err
     folder = atloc_run / "explain" / "distractors"
     summary = pd.read_csv(folder / "summary_gradxinput_t_norm.csv")
-    assert set(summary["run"]) == {"atloc", "atloc-basic"} and len(summary) == 4  # LOOP1, LOOP2 x 2 runs
+    controls = [dis.control_label(r, c) for r in ("atloc", "atloc-basic") for c in dis.CONTROLS]
+    assert set(summary["run"]) == {"atloc", "atloc-basic", *controls} and len(summary) == 12  # 2 seqs x 2 runs x 3
     frames = pd.read_csv(folder / "frames_gradxinput_t_norm.csv")
     for label in ("atloc", "atloc-basic"):
         assert {f"{c}_{label}" for c in ("share", "null_permutation", "null_mean_map", "ratio_uniform",
@@ -74,14 +75,22 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
         keep = counted & loop1[null].notna()
         assert row[f"ratio_{name}"] == pytest.approx(loop1.loc[keep, "share_atloc"].sum() / loop1.loc[keep, null].sum())
         assert row[f"ratio_{name}_lo"] <= row[f"ratio_{name}"] <= row[f"ratio_{name}_hi"]
-    assert row["verdict"] in (dis.LOOKS_AWAY, dis.LOOKS_AT, dis.NO_EVIDENCE)
+    assert row["verdict"] in (dis.LOOKS_AWAY, dis.LOOKS_AT, dis.NO_EVIDENCE, dis.NOT_SPECIFIC, dis.TOO_SHORT)
+    # beside it, its controls: the difference of its ratio and each control's, as their own rows give them
+    for control in dis.CONTROLS:
+        theirs = summary[(summary["run"] == dis.control_label("atloc", control))
+                         & summary["sequence"].str.startswith("LOOP1")].iloc[0]
+        for name in ("permutation", "mean_map"):
+            key = f"diff_{control}_{name}"
+            assert row[key] == pytest.approx(row[f"ratio_{name}"] - theirs[f"ratio_{name}"])
+            assert row[f"{key}_lo"] <= row[key] <= row[f"{key}_hi"]
     assert row["block_length"] == loop1["block_length"].iloc[0] >= 1
     found = json.loads((folder / "summary_gradxinput_t_norm.json").read_text())
-    assert len(found["summary"]) == 4 and found["level"] == dis.LEVEL
+    assert len(found["summary"]) == 12 and found["level"] == dis.LEVEL
     assert "recomputed" in row["interval_method"] and row["interval_groups"] >= 2  # explain.intervals, nulls rebuilt
     assert found["summary"][0]["ratio_permutation_lo"] == pytest.approx(summary.iloc[0]["ratio_permutation_lo"])
     out = capsys.readouterr().out
-    assert out.count("observed / permutation null") == 4 and "LOOP1" in out
+    assert out.count("observed / permutation null") == 12 and "LOOP1" in out
     assert (folder / "share_gradxinput_t_norm.png").stat().st_size > 10_000
 
 
