@@ -195,6 +195,14 @@ MUTATIONS = {
     "faithfulness-least-salient-first": ("explain/faithfulness.py", 'return np.argsort(-np.asarray(scores, np.float64), axis=1, kind="stable")', 'return np.argsort(np.asarray(scores, np.float64), axis=1, kind="stable")', "tests/explain/test_faithfulness.py -k region_first"),
     "faithfulness-insertion-deletes": ("explain/faithfulness.py", '    removed = first if curve == "deletion" else ~first\n', "    removed = first\n", "tests/explain/test_faithfulness.py -k replace_exactly"),
     "faithfulness-road-uniform-weights": ("explain/faithfulness.py", "        diagonal[i] += weight\n", "        diagonal[i] += 1 / 8\n", "tests/explain/test_faithfulness.py tests/explain/test_quantus_peer.py -k road"),
+    # issue 30: sanity checks, controls beside every distractor claim
+    "randomise-params-only": ("explain/randomise.py", "    return [k for k in model.state_dict() if k.startswith(wanted)]", "    return [k for k, _ in model.named_parameters() if k.startswith(wanted)]", "tests/explain/test_randomise.py"),
+    "randomise-cascade-is-one-stage": ("explain/randomise.py", "        return names[:self.depth] if self.mode == \"cascade\" else [names[self.depth - 1]]", "        return [names[self.depth - 1]]", "tests/explain/test_randomise.py"),
+    "sanity-ignores-the-input": ("explain/sanity.py", "    if d.lo > 0:\n        reasons.append(f\"the map is closer to the input alone", "    if False:\n        reasons.append(f\"the map is closer to the input alone", "tests/explain/test_sanity.py -k closer_to_the_input"),
+    "sanity-key-without-seed": ("explain/controls.py", "where = None if randomisation is None else {**asdict(randomisation),", "where = None if randomisation is None else {\"mode\": randomisation.mode, \"depth\": randomisation.depth,", "tests/explain/test_sanity.py -k cached"),
+    "distractors-controls-ignored": ("explain/distractors.py", "summary.at[at[0], \"verdict\"] = NOT_SPECIFIC if reasons else said", "summary.at[at[0], \"verdict\"] = said", "tests/explain/test_distractor_nulls.py -k claim"),
+    "permute-poses-ignored": ("atloc/runs/data.py", "    if train and data.permute_poses is not None:", "    if False:", "tests/atloc/train/test_train.py -k permuted"),
+    "json-keeps-nan": ("atloc/fileio.py", "        return obj if math.isfinite(obj) else None", "        return obj", "tests/atloc/test_fileio.py"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:
