@@ -83,6 +83,10 @@ from explain.saliency import (DEFAULT_TARGET, METHODS, TARGETS, MethodOptions, c
 log = logging.getLogger(__name__)
 
 IMPUTATIONS = ("blur", "mean", "road")
+#: What runs when none is named: the blur alone. At 256 px a frame's curves cost about 70 forward passes per
+#: imputation, and ROAD's solves as much again (benchmarks/explain_cost.py): all three on 100 frames would take
+#: over half an hour on a 2-core CPU; ``--imputation blur mean road`` asks for them.
+DEFAULT_IMPUTATIONS = ("blur",)
 ORDERS = ("map", "random", "input", "sobel")
 ORDER_HELP = {"map": "the method's saliency map", "random": "a random order (seeded per frame)",
               "input": "the input alone, |x| max over channels (no model)",
@@ -538,7 +542,7 @@ def mean_curves(curves: Curves) -> np.ndarray:
 
 
 def check_imputations(imputations: list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
-    chosen = tuple(dict.fromkeys(imputations or IMPUTATIONS))
+    chosen = tuple(dict.fromkeys(imputations or DEFAULT_IMPUTATIONS))
     for name in chosen:
         if name not in IMPUTATIONS:
             raise AtLocError(f"imputation {name!r} does not exist; imputations: {', '.join(IMPUTATIONS)}")
@@ -652,7 +656,8 @@ def build_parser(prog: str = "python -m explain.faithfulness") -> argparse.Argum
     parser.add_argument("--target", default=None, help=f"one of {', '.join(TARGETS)} (default {DEFAULT_TARGET})")
     parser.add_argument("--frames", type=int, nargs="+", default=None, help="frame rows (default: all)")
     parser.add_argument("--imputation", nargs="+", default=None,
-                        help=f"one or more of {', '.join(IMPUTATIONS)} (default: all)")
+                        help=f"one or more of {', '.join(IMPUTATIONS)} (default: {', '.join(DEFAULT_IMPUTATIONS)}; "
+                             "ROAD's costs about twice the others at 256 px)")
     parser.add_argument("--steps", type=positive_int, default=10, help="steps of each curve (default 10)")
     parser.add_argument("--block", type=positive_int, default=None,
                         help="block side in crop pixels (default: 8 at 256 px, 4 at 32 px)")

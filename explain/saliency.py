@@ -6,7 +6,8 @@ Methods (``METHODS``):
   channels (x the normalised input), in one batched backward pass;
 - ``saliency``, ``integrated_gradients``, ``smoothgrad``, ``gradcam``:
   captum's Saliency, IntegratedGradients (zero baseline = the training mean
-  image, ``internal_batch_size``), NoiseTunnel over Saliency (SmoothGrad,
+  image; its steps in passes of ``pass_images`` images, a frame's steps in
+  one captum call: ``integrated_gradients``), NoiseTunnel over Saliency (SmoothGrad,
   its noise seeded by ``MethodOptions.seed``: the same frame and seed give
   the same map), and LayerGradCam upsampled to the input, on the deepest
   ResNet stage whose map is at least 7x7 for the crop (``gradcam_layer``:
@@ -42,7 +43,7 @@ import contextlib
 import json
 import logging
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -96,15 +97,33 @@ TARGET_HELP = {
 }
 
 
+#: Pixels in one forward+backward pass of IntegratedGradients and SmoothGrad when ``internal_batch_size`` is None:
+#: 16 images at 256x256 (256 at 64x64). At 256x256, weights frozen, a pass of 16 costs per image within about 5%
+#: of the best batch measured (32 on two threads; on one, 8 and 16 alike), and integrated gradients then peak
+#: 0.9 GB above the model, against 1.6 GB at 32 and 2.9 GB (3.6 GB resident) for the captum call with 64 before
+#: (benchmarks/explain_cost.py, a 2-core Xeon under load).
+PASS_PIXELS = 16 * 256 * 256
+
+
 @dataclass(frozen=True)
 class MethodOptions:
-    """Settings of the costlier methods (part of the cache key)."""
+    """Settings of the costlier methods (part of the cache key, but for ``internal_batch_size``: ``key_options``)."""
 
     ig_steps: int = 32
     smoothgrad_samples: int = 16
     smoothgrad_stdev: float = 0.5  # in normalised input units (about 0.12 of a channel's range)
-    internal_batch_size: int = 64
+    internal_batch_size: int | None = None  # images per forward+backward pass; None: ``PASS_PIXELS`` (``pass_images``)
     seed: int = 0  # SmoothGrad's noise: each frame's draws start from it, so a call gives the same maps again
+
+
+def pass_images(options: MethodOptions, height: int, width: int) -> int:
+    """Images in one forward+backward pass of IntegratedGradients and SmoothGrad at height x width: the options'
+    ``internal_batch_size``, or as many as hold ``PASS_PIXELS`` (at least one)."""
+    if options.internal_batch_size is not None:
+        if options.internal_batch_size < 1:
+            raise AtLocError(f"internal batch size {options.internal_batch_size}: must be at least 1")
+        return options.internal_batch_size
+    return max(1, PASS_PIXELS // (height * width))
 
 
 def target_values(outputs: torch.Tensor, target: str, truth: torch.Tensor | None = None) -> torch.Tensor:
@@ -218,6 +237,8 @@ def key_options(method: str, options: MethodOptions, crop: int) -> dict:
     if method == "gradcam":
         return {"layer": gradcam_layer(crop, crop).name}
     if method in ("integrated_gradients", "smoothgrad"):
+        # the pass size changes speed and memory, not the maps (float rounding, far below the fp16 they are stored in)
+        options = replace(options, internal_batch_size=None)
         return vars(options)
     return {}
 
@@ -355,15 +376,12 @@ def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: 
                         options: MethodOptions) -> torch.Tensor:
     """Input attributions (B, 3, H, W) of captum's Saliency (the signed gradient), IntegratedGradients or
     SmoothGrad (the mean of |gradient| over noisy copies)."""
-    from captum.attr import IntegratedGradients, NoiseTunnel, Saliency
+    from captum.attr import NoiseTunnel, Saliency
 
-    extra = (truth,)
     if method == "saliency":
-        return Saliency(forward).attribute(x, abs=False, additional_forward_args=extra)
+        return Saliency(forward).attribute(x, abs=False, additional_forward_args=(truth,))
     if method == "integrated_gradients":
-        return IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=options.ig_steps,
-                                                      internal_batch_size=options.internal_batch_size,
-                                                      additional_forward_args=extra)
+        return integrated_gradients(forward, x, truth, options)
     # SmoothGrad, one frame at a time with its noise seeded: a frame's map depends on the frame and the seed
     # alone (not on the batch it came in, nor on torch's global random state, which is left as it was)
     tunnel = NoiseTunnel(Saliency(forward))
@@ -372,10 +390,37 @@ def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: 
         with seeded(options.seed, x.device):
             maps.append(tunnel.attribute(
                 x[i:i + 1].detach(), nt_type="smoothgrad", nt_samples=options.smoothgrad_samples,
-                nt_samples_batch_size=max(1, min(options.smoothgrad_samples, options.internal_batch_size)),
+                nt_samples_batch_size=min(options.smoothgrad_samples, pass_images(options, *x.shape[-2:])),
                 stdevs=options.smoothgrad_stdev, abs=True,
                 additional_forward_args=(None if truth is None else truth[i:i + 1],)))
     return torch.cat(maps)
+
+
+def integrated_gradients(forward: Callable, x: torch.Tensor, truth: torch.Tensor | None,
+                         options: MethodOptions) -> torch.Tensor:
+    """captum's IntegratedGradients (zero baseline, ``options.ig_steps`` steps, Gauss-Legendre) of (B, 3, H, W),
+    its forward+backward passes of ``pass_images`` images each.
+
+    captum runs ``internal_batch_size // frames`` steps of every frame of a call in one pass (at least one), so
+    one call over a whole batch makes passes of ``internal_batch_size`` images or more (64, 4 frames of 256x256:
+    3.7 GB resident; 100 frames: passes of 100 images). So each call here gets as many frames as fill one pass
+    with all their steps (``pass // steps``, at least one), and a frame with more steps than a pass takes its
+    steps a pass at a time: no pass holds more than ``pass_images`` images and, for the default 32 steps, each
+    holds exactly that many (16 of 256x256: two passes a frame; 8 frames of 64x64 in one). The terms summed are
+    the same, so the maps are captum's plain call's to float rounding, whatever the batch a frame came in.
+    """
+    from captum.attr import IntegratedGradients
+
+    per_pass = pass_images(options, *x.shape[-2:])
+    frames_per_call = max(1, per_pass // options.ig_steps)
+    explainer = IntegratedGradients(forward)
+    parts = []
+    for start in range(0, len(x), frames_per_call):
+        frames = x[start:start + frames_per_call].detach()
+        rows = None if truth is None else truth[start:start + frames_per_call]
+        parts.append(explainer.attribute(frames, baselines=torch.zeros_like(frames), n_steps=options.ig_steps,
+                                         internal_batch_size=per_pass, additional_forward_args=(rows,)))
+    return torch.cat(parts)
 
 
 def check_choice(method: str, target: str | None) -> str:

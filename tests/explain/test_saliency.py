@@ -284,3 +284,65 @@ def test_bad_choices_are_one_line_errors(atloc_run, capsys, args, message):
     code = sal.cli(["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+class CurvedPose(nn.Module):
+    """A small convolutional net with saturating units: integrated gradients depend on the steps, so a step
+    summed twice or left out, or a frame given another frame's steps or truth rows, changes the map. Records
+    the batch size of every forward pass."""
+
+    def __init__(self, seed: int = 0):
+        super().__init__()
+        torch.manual_seed(seed)
+        self.conv = nn.Conv2d(3, 4, 3, padding=1)
+        self.head = nn.Linear(4, 6)
+        self.passes: list[int] = []
+
+    def forward(self, x):
+        self.passes.append(len(x))
+        return self.head(torch.tanh(2 * self.conv(x)).mean(dim=(2, 3)))
+
+
+def plain_integrated_gradients(model: nn.Module, x: torch.Tensor, target: str, truth: torch.Tensor | None,
+                               steps: int) -> torch.Tensor:
+    """captum's IntegratedGradients in one call, every step of every frame in one pass (no internal batching)."""
+    from captum.attr import IntegratedGradients
+
+    forward = lambda inp, rows: sal.target_values(model(inp), target, rows)  # noqa: E731
+    with torch.enable_grad():
+        return IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=steps,
+                                                      additional_forward_args=(truth,)).detach()
+
+
+@pytest.mark.parametrize("steps,per_pass", [(5, 1), (5, 3), (5, 5), (5, 12), (4, 20), (7, None)])
+@pytest.mark.parametrize("target", ["x", "pose_error"])
+def test_batched_integrated_gradients_equal_captums_plain_call_per_frame(steps, per_pass, target):
+    model = CurvedPose()
+    x = torch.randn(5, 3, 6, 6, generator=torch.Generator().manual_seed(3))
+    truth = torch.randn(5, 6, generator=torch.Generator().manual_seed(4))
+    options = sal.MethodOptions(ig_steps=steps, internal_batch_size=per_pass)
+    batched = sal.attributions(model, x, "integrated_gradients", target, truth, options)
+    passes, model.passes = model.passes, []
+    whole = plain_integrated_gradients(model, x, target, truth, steps)
+    per_frame = torch.cat([plain_integrated_gradients(model, x[i:i + 1], target, truth[i:i + 1], steps)
+                           for i in range(len(x))])
+    torch.testing.assert_close(batched, whole, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(batched, per_frame, rtol=1e-5, atol=1e-7)
+    # every step of every frame once, no pass above the pass size
+    limit = sal.pass_images(options, 6, 6)
+    assert sum(passes) == len(x) * steps and max(passes) <= limit
+    alone = sal.attributions(model, x[3:4], "integrated_gradients", target, truth[3:4], options)
+    torch.testing.assert_close(alone, batched[3:4], rtol=1e-5, atol=1e-7)  # whatever the batch the frame came in
+
+
+def test_integrated_gradients_fill_passes_of_the_default_pixels():
+    model = CurvedPose()
+    for side, frames, expected in ((256, 3, [16] * 6), (64, 10, [256, 64])):
+        model.passes = []
+        sal.attributions(model, torch.randn(frames, 3, side, side), "integrated_gradients", "x")
+        assert model.passes == expected, side  # 32 steps: 16 images of 256x256 a pass, 8 frames of 64x64
+    base = sal.MethodOptions()
+    assert sal.key_options("integrated_gradients", base, 64) == sal.key_options(
+        "integrated_gradients", sal.MethodOptions(internal_batch_size=3), 64)  # the pass size is not in the key
+    assert sal.key_options("integrated_gradients", base, 64) != sal.key_options(
+        "integrated_gradients", sal.MethodOptions(ig_steps=8), 64)
