@@ -8,8 +8,8 @@ Three measurements, each printed with the CPU, its flags, torch's kernel level, 
   maps, the similarities, the summary, the figures). The controls are two copies of the run itself (so their maps
   cost what a trained control's cost; no training is timed), the cache overwritten every repeat;
 - (b) ``atloc explain faithfulness`` of gradient x input, |t|, with the module's defaults (``explain.faithfulness.
-  main``: every imputation, deletion and insertion, the map and its three control orders, captum's infidelity
-  and sensitivity), the maps recomputed every repeat; and whether (a) + (b) fit in 10 minutes;
+  main``: the default imputation, blur, deletion and insertion, the map and its three control orders, captum's
+  infidelity and sensitivity), the maps recomputed every repeat; and whether (a) + (b) fit in 10 minutes;
 - (c) integrated gradients (``explain.saliency``, 32 steps, the default options) per frame against the floor the
   issue sets: 32 x one forward + backward (weights frozen, input gradients only) at the best batch of the sweep,
   target 1.3x; the same at other pass sizes, and the project's call before (one captum call over the batch,
