@@ -25,7 +25,10 @@ def test_threads_are_split_and_a_gpu_trains_one_at_a_time():
 
 @pytest.mark.slow
 def test_runs_trained_at_once_equal_runs_trained_here_with_the_same_threads(tiny_street, cache_dir, tmp_path):
-    cfgs = [tiny_config(tiny_street, tmp_path / f"child-s{seed}", cache_dir, epochs=1, seed=seed) for seed in (0, 1)]
+    # fp32 named: "auto" is a timing each process may take anew (the cache is keyed by the thread count), and on a
+    # CPU where bf16 is near the threshold (AMX under load) two timings can choose differently
+    cfgs = [tiny_config(tiny_street, tmp_path / f"child-s{seed}", cache_dir, epochs=1, seed=seed, precision="fp32")
+            for seed in (0, 1)]
     train_concurrently(cfgs, processes=2, progress=False)
     # the first config trained in this process with the threads each child had (the cores split in two)
     before = torch.get_num_threads()
