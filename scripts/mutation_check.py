@@ -202,6 +202,7 @@ MUTATIONS = {
     "sanity-key-without-seed": ("explain/controls.py", "where = None if randomisation is None else {**asdict(randomisation),", "where = None if randomisation is None else {\"mode\": randomisation.mode, \"depth\": randomisation.depth,", "tests/explain/test_sanity.py -k cached"),
     "distractors-controls-ignored": ("explain/distractors.py", "summary.at[at[0], \"verdict\"] = NOT_SPECIFIC if reasons else said", "summary.at[at[0], \"verdict\"] = said", "tests/explain/test_distractor_nulls.py -k claim"),
     "permute-poses-ignored": ("atloc/runs/data.py", "    if train and data.permute_poses is not None:", "    if False:", "tests/atloc/train/test_train.py -k permuted"),
+    "smoothgrad-abs-of-mean": ("explain/saliency.py", "stdevs=options.smoothgrad_stdev, abs=True,", "stdevs=options.smoothgrad_stdev, abs=False,", "tests/explain/test_saliency.py -k absolute_gradient_of_each"),
     "json-keeps-nan": ("atloc/fileio.py", "        return obj if math.isfinite(obj) else None", "        return obj", "tests/atloc/test_fileio.py"),
 }
 

@@ -4,6 +4,7 @@ shapes and ranges on the real model, the rendering, caching, CLI."""
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -346,3 +347,26 @@ def test_integrated_gradients_fill_passes_of_the_default_pixels():
         "integrated_gradients", sal.MethodOptions(internal_batch_size=3), 64)  # the pass size is not in the key
     assert sal.key_options("integrated_gradients", base, 64) != sal.key_options(
         "integrated_gradients", sal.MethodOptions(ig_steps=8), 64)
+
+
+class SquarePose(nn.Module):
+    """x (the first output) = sum of the input squared: its gradient 2 x changes sign with x, so SmoothGrad's |.| of
+    each noisy sample (what the method takes) and the |.| of their mean differ, and by a known amount at x = 0."""
+
+    def forward(self, x):
+        s = (x * x).flatten(1).sum(dim=1)
+        return torch.stack([s, *[torch.zeros_like(s)] * 5], dim=1)
+
+
+def test_smoothgrad_takes_the_absolute_gradient_of_each_noisy_sample():
+    # at x = 0 the gradient of a sample x + n is 2 n: the mean of |2 n| is 2 sigma sqrt(2 / pi) per value, while the
+    # mean of 2 n (|.| after averaging) would shrink toward 0 as 1 / sqrt(samples)
+    sigma, samples = 0.5, 64
+    x = torch.zeros(1, 3, 16, 16)
+    options = sal.MethodOptions(smoothgrad_samples=samples, smoothgrad_stdev=sigma)
+    attr = sal.attributions(SquarePose(), x, "smoothgrad", "x", options=options)
+    expected = 2 * sigma * math.sqrt(2 / math.pi)
+    assert float(attr.mean()) == pytest.approx(expected, rel=0.03)  # 768 values x 64 samples
+    assert float(attr.min()) >= 0  # |.| per sample: nothing cancels
+    # the plain gradient of the same model at x = 0 is exactly 0: the noise alone makes SmoothGrad's map
+    assert float(sal.attributions(SquarePose(), x, "saliency", "x").abs().max()) == 0
