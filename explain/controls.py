@@ -23,7 +23,8 @@ from torch import nn
 from explain.cache import SequenceRef, frame_batches, read_cached, sequence_dir, write_cached
 from explain.cache_key import cache_key
 from explain.randomise import Randomisation, model_stages, randomised_copy
-from explain.saliency import MethodOptions, key_options, saliency_maps_with_sign
+from explain.saliency import MethodOptions, key_options, normalise_maps, saliency_maps_with_sign, signed_maps
+
 
 @dataclass(frozen=True)
 class Maps:
@@ -36,11 +37,8 @@ class Maps:
 def input_alone_maps(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The maps of the input alone, no model: (B, 3, H, W) normalised -> (|x| max over channels, divided by its
     maximum, (B, H, W) in [0, 1]; the channel sum of x divided by its largest |.|, (B, H, W) in [-1, 1])."""
-    absolute = x.abs().amax(dim=1)
-    absolute = absolute / absolute.flatten(1).amax(dim=1).clamp_min(torch.finfo(x.dtype).tiny)[:, None, None]
-    total = x.sum(dim=1)
-    signed = total / total.abs().flatten(1).amax(dim=1).clamp_min(torch.finfo(x.dtype).tiny)[:, None, None]
-    return absolute, signed
+    # x itself as the attributions: the |.| max and channel-sum maps every method's are made with
+    return normalise_maps(x.abs().amax(dim=1)), signed_maps(x)
 
 
 def variant_name(randomisation: Randomisation | None) -> str:

@@ -350,7 +350,7 @@ def main(run: Path, seq: str | None = None, method: list[str] | None = None, tar
     opened = open_run(run, checkpoint, root)
     if train_controls:
         train_missing_controls(opened, progress)
-    seed_name = SEED_CONTROL.format(seed=TrainConfig.load(opened.dir.config).seed + 1)
+    seed_name = SEED_CONTROL.format(seed=opened.config.seed + 1)
     seed_other = control_run(opened, seed_run, seed_name, checkpoint, root)
     permuted_other = control_run(opened, permuted_run, PERMUTED_CONTROL, checkpoint, root)
     ref = open_sequence(opened, seq or split_sequences(opened, "test")[0])
@@ -364,7 +364,7 @@ def main(run: Path, seq: str | None = None, method: list[str] | None = None, tar
     stages = model_stages(opened.model)
     out = Path(out) if out is not None else opened.dir.path / "explain" / "sanity" / ref.stem
     out.mkdir(parents=True, exist_ok=True)
-    images = np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows])
+    images = np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows]) if examples else None
     for m, t in pairs:
         table, maps = sanity_table(ref, m, t, rows, seed_ref, permuted_ref, randomisation_seed, MethodOptions(),
                                    batch_size, overwrite, progress)
@@ -386,8 +386,8 @@ def main(run: Path, seq: str | None = None, method: list[str] | None = None, tar
                         for d, s in enumerate(stages, start=1)]
             columns += [(name, name) for name in ("seed", "permuted", "input") if name in maps]
             grid = example_maps(images, maps, columns, picks)
-            cv2.imwrite(str(out / f"examples_{stem}.png.tmp.png"), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
-            (out / f"examples_{stem}.png.tmp.png").replace(out / f"examples_{stem}.png")
+            with atomic_path(out / f"examples_{stem}.png") as tmp:
+                cv2.imwrite(str(tmp), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
         tests = summary["tests"]
         said = ", ".join(f"{k} {v['estimate']:+.3f} [{v['lo']:+.3f}, {v['hi']:+.3f}]" for k, v in tests.items())
         print(f"{ref.label}, {m} of {t} ({len(rows)} frames): {summary['verdict']} — {summary['reason']}"
