@@ -3,9 +3,10 @@ a 256x256 model, and integrated gradients per frame against the forward+backward
 
 Three measurements, each printed with the CPU, its flags, torch's kernel level, the threads and the load average:
 
-- (a) ``atloc explain sanity`` of gradient x input, |t| (``explain.sanity.main``, all it does: cascading and
-  independent randomisation of every stage, heads down to conv1, the second seed's and the permuted-pose model's
-  maps, the similarities, the summary, the figures). The controls are two copies of the run itself (so their maps
+- (a) ``atloc explain sanity`` of gradient x input, |t| (``explain.sanity.main`` with its defaults, all it does:
+  the cascading randomisation of every stage, heads down to conv1, the second seed's and the permuted-pose model's
+  maps, the input-alone maps, the similarities, the summary, the figures; ``--modes cascade independent`` adds
+  one stage at a time, twice the maps). The controls are two copies of the run itself (so their maps
   cost what a trained control's cost; no training is timed), the cache overwritten every repeat;
 - (b) ``atloc explain faithfulness`` of gradient x input, |t|, with the module's defaults (``explain.faithfulness.
   main``: the default imputation, blur, deletion and insertion, the map and its three control orders, captum's
@@ -371,9 +372,8 @@ def main(args) -> dict:
     try:
         if "sanity" in args.parts:
             result["sanity_s"] = time_sanity(args, scratch)
-            # the trained model, every cascading step, the independent ones but the heads (the cascade's first),
-            # the second seed and the permuted-pose model
-            models = 1 + 2 * len(stages) - 1 + 2
+            # the trained model, every cascading step, the second seed and the permuted-pose model
+            models = 1 + len(stages) + 2
             print(f"(a) sanity check of {METHOD} of {TARGET}, {args.frames} frames, {models} models' maps "
                   f"({len(stages)} stages: {', '.join(stages)}): {result['sanity_s']:.1f} s = "
                   f"{result['sanity_s'] / args.frames:.2f} s/frame (median of {args.command_repeats}; {load()})")

@@ -6,7 +6,9 @@ order: a block's score is its mean over the order's map, highest first, ties to 
 so an order is deterministic. The orders compared (``ORDERS``):
 
 - ``map``: the method's saliency map of the target (``explain.saliency.sequence_saliency``, cached);
-- ``random``: uniform block scores drawn per frame from ``numpy.random.default_rng([seed, frame])``;
+- ``random``: uniform block scores drawn per frame from ``numpy.random.default_rng([seed, frame])``; insertion
+  reads this order from its other end (the reverse of a uniformly random order is one too), so its images are
+  deletion's, step k of one being step steps - k of the other, and each is made and passed once;
 - ``input``: the input alone, |x| maximised over the channels (no model);
 - ``sobel``: the input's edges, OpenCV's 3x3 Sobel magnitude of each channel of x, maximised over the channels
   (no model).
@@ -74,6 +76,7 @@ from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path, write_json_atomic
+from atloc.models.resnet import inference_copy
 from atloc.runs import open_run
 from explain.cache import check_frames, frame_batches, open_sequence, split_sequences
 from explain.intervals import mean_interval
@@ -87,8 +90,13 @@ IMPUTATIONS = ("blur", "mean", "road")
 #: imputation, and ROAD's solves as much again (benchmarks/explain_cost.py): all three on 100 frames would take
 #: over half an hour on a 2-core CPU; ``--imputation blur mean road`` asks for them.
 DEFAULT_IMPUTATIONS = ("blur",)
+#: Steps of each curve when none is given: an eighth of the blocks a step, 50 forward passes a frame at 256 px
+#: (ten steps take 64): the sanity check and these curves of 100 frames then fit in 10 minutes on a 2-core AVX2
+#: CPU (benchmarks/explain_cost.py, docs/benchmarks.md).
+DEFAULT_STEPS = 8
 ORDERS = ("map", "random", "input", "sobel")
-ORDER_HELP = {"map": "the method's saliency map", "random": "a random order (seeded per frame)",
+ORDER_HELP = {"map": "the method's saliency map",
+              "random": "a random order (seeded per frame; insertion reads it from the other end)",
               "input": "the input alone, |x| max over channels (no model)",
               "sobel": "Sobel edge magnitude of x, max over channels (no model)"}
 CURVES = ("deletion", "insertion")
@@ -268,12 +276,14 @@ def frame_rng(seed: int, row: int, *stream: int) -> np.random.Generator:
     return np.random.default_rng([seed, int(row), *stream])
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def model_outputs(model: nn.Module, images: np.ndarray | torch.Tensor, batch_size: int = 64) -> np.ndarray:
-    """The network's outputs for normalised images, in eval mode: (N, C, S, S) -> (N, 6) float64."""
+    """The network's outputs for normalised images, in eval mode: (N, C, S, S) -> (N, 6) float64. The batches go
+    in channels-last, the layout ``atloc.models.resnet.inference_copy``'s weights are in."""
     model.eval()
     images = torch.as_tensor(images, dtype=torch.float32)
-    parts = [model(images[i:i + batch_size]).double() for i in range(0, len(images), batch_size)]
+    parts = [model(images[i:i + batch_size].contiguous(memory_format=torch.channels_last)).double()
+             for i in range(0, len(images), batch_size)]
     return torch.cat(parts).numpy() if parts else np.zeros((0, 6))
 
 
@@ -281,7 +291,7 @@ def model_outputs(model: nn.Module, images: np.ndarray | torch.Tensor, batch_siz
 class Settings:
     """How the curves are made (each value is written to the summary)."""
 
-    steps: int = 10
+    steps: int = DEFAULT_STEPS
     block: int = 4
     imputations: tuple[str, ...] = IMPUTATIONS
     blur_sigma: float = 1.0
@@ -342,8 +352,9 @@ def faithfulness_curves(model: nn.Module, x: np.ndarray | torch.Tensor, scores: 
     ``block_order`` of them); rows (B,): the frames' rows in the sequence (they seed ROAD's noise; default
     0..B-1); truth (B, 6), poses (B, 4, 4), pose_stats: as ``curve_quantities``. The unperturbed image goes
     through the model once, and per imputation the fully imputed one (deletion's last step, insertion's first) and
-    every inner step of every curve and order in one pass of full batches (so B frames hold
-    2 x orders x (steps - 1) + 1 perturbed images each at a time: 73 at 10 steps, 57 MB a frame at 256 px).
+    every inner step of every curve and order in one pass of full batches, an image made once however many
+    steps remove its pixels (so B frames hold 2 x orders x (steps - 1) + 1 perturbed images each at a time, less
+    the random order's insertion, which reads deletion's: 50 at 8 steps, 39 MB a frame at 256 px).
     ``bar`` is advanced once per frame, curve and order.
     """
     x = np.asarray(x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else x, np.float32)
@@ -361,27 +372,46 @@ def faithfulness_curves(model: nn.Module, x: np.ndarray | torch.Tensor, scores: 
                                 None if truth is None else torch.as_tensor(truth, dtype=torch.float64)).numpy()
     base = curve_quantities(base_outputs[:, None], target, base_target, truth, poses, pose_stats)
     ordered = {name: block_order(s) for name, s in scores.items()}
+
+    def curve_order(c: int, o: int) -> np.ndarray:
+        # insertion reads the random order from its other end: still a uniformly random order, and its images
+        # are deletion's (step k of one is step steps - k of the other), made and passed once
+        order = ordered[orders[o]]
+        return order[:, ::-1] if orders[o] == "random" and CURVES[c] == "insertion" else order
+
     for i, imputation in enumerate(settings.imputations):
         blur = blurred(x, settings.blur_sigma) if imputation == "blur" else None
         # which step of which curve and order needs an image of its own: none removed is x, all removed is the
-        # fully imputed image, the same for every curve and order
+        # fully imputed image, the same for every curve and order; an inner step whose removed pixels another
+        # step already removes (for every frame) reads that step's image
         removed_counts = {(c, o, k): n if curve == "deletion" else blocks - n for c, curve in enumerate(CURVES)
                           for o in range(len(orders)) for k, n in enumerate(taken)}
-        inner = [key for key, n in removed_counts.items() if 0 < n < blocks]
+        made: dict[bytes, int] = {}  # the removed pixels (packed) -> the image's place in the stack
+        inner: dict[tuple[int, int, int], int] = {}
+        masks = []
+        for key, n in removed_counts.items():
+            if 0 < n < blocks:
+                c, o, k = key
+                removed = removed_pixels(curve_order(c, o), int(taken[k]), settings.block, CURVES[c])
+                packed = np.packbits(removed).tobytes()
+                if packed not in made:
+                    made[packed] = 1 + len(masks)
+                    masks.append((key, removed))
+                inner[key] = made[packed]
         # every perturbed image of this imputation goes through the model in one pass (full batches): the fully
         # imputed one first, then the inner steps
-        stack = np.empty((1 + len(inner), *x.shape), np.float32)
+        stack = np.empty((1 + len(masks), *x.shape), np.float32)
         stack[0] = impute(x, np.ones((b, side, side), bool), imputation, settings.blur_sigma, settings.road_noise,
                           [frame_rng(settings.seed, r, 0) for r in rows], blur)
-        for j, (c, o, k) in enumerate(inner, start=1):
-            removed = removed_pixels(ordered[orders[o]], int(taken[k]), settings.block, CURVES[c])
+        for j, ((c, o, k), removed) in enumerate(masks, start=1):
             stack[j] = impute(x, removed, imputation, settings.blur_sigma, settings.road_noise,
                               [frame_rng(settings.seed, r, 1 + c, o, k) for r in rows], blur)
+        del masks
         passed = model_outputs(model, stack.reshape(-1, *x.shape[1:]), batch_size).reshape(len(stack), b, 6)
         outputs = np.empty((len(CURVES), len(orders), b, settings.steps + 1, 6))
         for (c, o, k), n in removed_counts.items():
             outputs[c, o, :, k] = base_outputs if n == 0 else passed[0]
-        for j, (c, o, k) in enumerate(inner, start=1):
+        for (c, o, k), j in inner.items():
             outputs[c, o, :, k] = passed[j]
         for c in range(len(CURVES)):
             for o in range(len(orders)):
@@ -401,7 +431,7 @@ def infidelity_scores(model: nn.Module, x: torch.Tensor, maps: torch.Tensor, tar
     from captum.metrics import infidelity
 
     def forward(inp: torch.Tensor, truth_rows: torch.Tensor | None) -> torch.Tensor:
-        return target_values(model(inp), target, truth_rows)
+        return target_values(model(inp.contiguous(memory_format=torch.channels_last)), target, truth_rows)
 
     def perturb(inp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         noise = torch.randn_like(inp) * sigma
@@ -550,7 +580,7 @@ def check_imputations(imputations: list[str] | tuple[str, ...] | None) -> tuple[
 
 
 def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: str | None = None,
-         frames: list[int] | None = None, imputation: list[str] | None = None, steps: int = 10,
+         frames: list[int] | None = None, imputation: list[str] | None = None, steps: int = DEFAULT_STEPS,
          block: int | None = None, seed: int = 0, blur_sigma: float | None = None, road_noise: float = ROAD_NOISE,
          perturb_samples: int = PERTURB_SAMPLES, checkpoint: str = "auto", root: Path | None = None,
          out: Path | None = None, batch_size: int = 32, overwrite: bool = False, progress: bool = True) -> Path:
@@ -578,6 +608,7 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     where = {int(r): i for i, r in enumerate(rows)}
     model = opened.model
     model.eval()
+    fast = inference_copy(model)  # the curves' and infidelity's forward passes, no gradients
     truth_all = ref.dataset.targets
     poses_all = ref.index.poses
     frame_ids = ref.index.sequences[0].frame_ids.astype(np.int64)
@@ -592,9 +623,9 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
             chunk_maps = maps[k]
             truth = truth_all[chunk_rows]
             scores = order_scores(x.numpy(), chunk_maps, chunk_rows, block, seed)
-            parts.append(faithfulness_curves(model, x, scores, target, settings, chunk_rows, truth.numpy(),
+            parts.append(faithfulness_curves(fast, x, scores, target, settings, chunk_rows, truth.numpy(),
                                              poses_all[chunk_rows], opened.stats.pose, batch_size, bar))
-            infidelity.append(infidelity_scores(model, x, torch.from_numpy(chunk_maps), target, truth, chunk_rows,
+            infidelity.append(infidelity_scores(fast, x, torch.from_numpy(chunk_maps), target, truth, chunk_rows,
                                                 seed, perturb_samples))
             sensitivity.append(sensitivity_scores(model, x, method, target, truth, chunk_rows, seed, options,
                                                   perturb_samples))
@@ -658,7 +689,8 @@ def build_parser(prog: str = "python -m explain.faithfulness") -> argparse.Argum
     parser.add_argument("--imputation", nargs="+", default=None,
                         help=f"one or more of {', '.join(IMPUTATIONS)} (default: {', '.join(DEFAULT_IMPUTATIONS)}; "
                              "ROAD's costs about twice the others at 256 px)")
-    parser.add_argument("--steps", type=positive_int, default=10, help="steps of each curve (default 10)")
+    parser.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS,
+                        help=f"steps of each curve (default {DEFAULT_STEPS}: an eighth of the blocks a step)")
     parser.add_argument("--block", type=positive_int, default=None,
                         help="block side in crop pixels (default: 8 at 256 px, 4 at 32 px)")
     parser.add_argument("--seed", type=non_negative_int, default=0,

@@ -5,8 +5,9 @@ model's map is compared with the maps of:
 
 - **model-parameter randomisation** (``explain.randomise``): the network with
   its stages re-initialised as its own init does (seeded), *cascading* from
-  the pose heads down to conv1 (the last step is a fully random network) and
-  *independently* one stage at a time;
+  the pose heads down to conv1 (the last step is a fully random network), and
+  with ``--modes cascade independent`` also *independently* one stage at a
+  time (twice the maps; the verdict reads only the cascade);
 - **data randomisation**: a model trained on the same frames with their poses
   shuffled among them (``atloc train --permute-poses SEED``), when present;
 - **references**: a second model trained alike with another seed (how alike
@@ -58,11 +59,11 @@ from atloc.runs.config import TrainConfig
 from explain.cache import SequenceRef, check_frames, open_sequence, split_sequences
 from explain.controls import Maps, fully_random, input_maps, model_maps, variant_name
 from explain.intervals import TOO_SHORT, Interval, mean_interval
-from explain.randomise import Randomisation, model_stages, randomisations
+from explain.randomise import MODES, Randomisation, model_stages, randomisations
 from explain.render import Display, render_saliency
 from explain.saliency import (CHEAP_METHODS, DEFAULT_TARGET, METHODS, SIGNED_METHODS, TARGETS, MethodOptions,
                               check_choice)
-from explain.similarity import similarities
+from explain.similarity import MapFeatures, compare_features, map_features
 
 log = logging.getLogger(__name__)
 
@@ -72,11 +73,19 @@ VERDICT_MEASURE = "spearman"
 #: Where ``--train-controls`` puts the control runs, under the run's folder, and their names.
 CONTROLS = Path("explain") / "sanity" / "controls"
 SEED_CONTROL, PERMUTED_CONTROL = "seed-{seed}", "permuted-poses"
+#: The randomisations made by default: the cascade, which the verdict reads (its last step is the network that
+#: learnt nothing); ``--modes cascade independent`` adds one stage at a time, doubling the maps to make.
+DEFAULT_MODES = ("cascade",)
 
 
-def compare(a: Maps, b: Maps) -> dict[str, np.ndarray]:
-    """Every similarity measure of two models' maps, per frame (``explain.similarity.similarities``)."""
-    return similarities(a.absolute, b.absolute, a.signed, b.signed)
+def check_modes(modes: tuple[str, ...] | list[str] | None) -> tuple[str, ...]:
+    """The randomisation modes asked for, in ``MODES`` order (default: the cascade), or a one-line error."""
+    chosen = tuple(modes or DEFAULT_MODES)
+    unknown = [m for m in chosen if m not in MODES]
+    if unknown or not chosen:
+        raise AtLocError(f"randomisation mode {unknown[0] if unknown else chosen!r}: must be one or more of "
+                         f"{', '.join(MODES)}")
+    return tuple(m for m in MODES if m in chosen)
 
 
 def interval_row(values: np.ndarray) -> dict:
@@ -183,19 +192,21 @@ def control_run(run: Run, given: Path | None, name: str, checkpoint: str, root: 
 
 def sanity_table(ref: SequenceRef, method: str, target: str, rows: np.ndarray, seed_ref: SequenceRef | None,
                  permuted_ref: SequenceRef | None, seed: int = 0, options: MethodOptions = MethodOptions(),
-                 batch_size: int = 16, overwrite: bool = False, progress: bool = False
-                 ) -> tuple[pd.DataFrame, dict[str, Maps]]:
-    """Per frame and comparison, every similarity measure (long format), and the maps compared (by variant)."""
+                 batch_size: int = 16, overwrite: bool = False, progress: bool = False,
+                 modes: tuple[str, ...] = DEFAULT_MODES) -> tuple[pd.DataFrame, dict[str, Maps]]:
+    """Per frame and comparison, every similarity measure (long format), and the maps compared (by variant).
+    ``modes``: the randomisations made, cascading and/or independent (the verdict reads the cascade's last)."""
     model = ref.run.model
     stages = model_stages(model)
-    steps = randomisations(model, seed)
+    steps = [r for r in randomisations(model, seed) if r.mode in check_modes(modes)]
     bar = tqdm(total=len(steps) + 1 + (seed_ref is not None) + (permuted_ref is not None), disable=not progress,
                desc=f"sanity {method} {target} {ref.label}", unit="model", leave=False)
     maps: dict[str, Maps] = {"trained": model_maps(ref, method, target, rows, None, options, batch_size, overwrite)}
     bar.update()
     for r in steps:
-        if r.mode == "independent" and r.depth == 1:  # heads alone is the cascade's first step
-            maps[variant_name(r)] = maps[variant_name(Randomisation("cascade", 1, seed))]
+        heads_alone = Randomisation("cascade", 1, seed)
+        if r.mode == "independent" and r.depth == 1 and variant_name(heads_alone) in maps:
+            maps[variant_name(r)] = maps[variant_name(heads_alone)]  # heads alone is the cascade's first step
         else:
             maps[variant_name(r)] = model_maps(ref, method, target, rows, r, options, batch_size, overwrite)
         bar.update()
@@ -213,9 +224,19 @@ def sanity_table(ref: SequenceRef, method: str, target: str, rows: np.ndarray, s
         pairs["seed"] = ("trained", "seed", "reference", 0, "two trained seeds")
     if permuted_ref is not None:
         pairs["permuted"] = ("trained", "permuted", "data", 0, "trained on permuted poses")
+    # ranks and HOG made once a variant; kept only for the maps compared more than once
+    kept = {"trained", "input", full}
+    features: dict[str, MapFeatures] = {}
+
+    def features_of(name: str) -> MapFeatures:
+        made = features.get(name) or map_features(maps[name].absolute, maps[name].signed)
+        if name in kept:
+            features[name] = made
+        return made
+
     parts = []
     for name, (a, b, mode, depth, label) in pairs.items():
-        for measure, values in compare(maps[a], maps[b]).items():
+        for measure, values in compare_features(features_of(a), features_of(b)).items():
             parts.append(pd.DataFrame({"sequence": ref.label, "method": method, "target": target, "frame": rows,
                                        "comparison": name, "mode": mode, "depth": depth, "label": label,
                                        "measure": measure, "similarity": values}))
@@ -246,12 +267,13 @@ def summarise(table: pd.DataFrame, stages: list[str], seed: int) -> dict:
 
 def sanity_figure(summary: dict, stages: list[str], title: str = "") -> Figure:
     """Adebayo et al.'s figure: similarity to the trained map against the stages randomised (left: cascading,
-    right: one stage alone), each measure with its interval, and the references as horizontal lines."""
-    fig = Figure(figsize=(12, 4.4), layout="constrained")
-    axes = fig.subplots(1, 2, sharey=True)
+    right, when made: one stage alone), each measure with its interval, and the references as horizontal lines."""
     rows = pd.DataFrame(summary["similarities"])
+    modes = [m for m in MODES if (rows["mode"] == m).any()] or list(DEFAULT_MODES)
+    fig = Figure(figsize=(6 * len(modes), 4.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(modes), sharey=True))
     measures = list(dict.fromkeys(rows["measure"]))
-    for ax, mode in zip(axes, ("cascade", "independent")):
+    for ax, mode in zip(axes, modes):
         part = rows[rows["mode"] == mode]
         for k, measure in enumerate(measures):
             m = part[part["measure"] == measure].sort_values("depth")
@@ -273,7 +295,7 @@ def sanity_figure(summary: dict, stages: list[str], title: str = "") -> Figure:
         ax.set_xlabel("stages randomised, from the output down" if mode == "cascade" else "stage randomised alone")
         ax.set_title("cascading randomisation" if mode == "cascade" else "independent randomisation")
     axes[0].set_ylabel("similarity to the trained model's map")
-    axes[1].legend(fontsize=7, loc="upper right")
+    axes[-1].legend(fontsize=7, loc="upper right")
     fig.suptitle(f"{title}: {summary['verdict']}" if title else summary["verdict"])
     return fig
 
@@ -339,14 +361,15 @@ def verdict_caption(run: Run, seq: str, method: str, target: str | None) -> str:
 def main(run: Path, seq: str | None = None, method: list[str] | None = None, target: list[str] | None = None,
          frames: list[int] | None = None, checkpoint: str = "auto", root: Path | None = None,
          seed_run: Path | None = None, permuted_run: Path | None = None, train_controls: bool = False,
-         randomisation_seed: int = 0, batch_size: int = 16, examples: int = 3, out: Path | None = None,
-         overwrite: bool = False, progress: bool = True) -> Path:
+         randomisation_seed: int = 0, modes: list[str] | None = None, batch_size: int = 16, examples: int = 3,
+         out: Path | None = None, overwrite: bool = False, progress: bool = True) -> Path:
     """Run the sanity checks for every method and target given; returns the output folder
     (``RUN/explain/sanity/<seq>``: ``frames_<method>_<target>.csv``, ``summary_<method>_<target>.json``,
     ``sanity_<method>_<target>.png``, ``examples_<method>_<target>.png``)."""
     methods = method or ["gradxinput"]
     targets = target or [None]
     pairs = [(m, check_choice(m, t)) for m in methods for t in (targets if m != "release" else [None])]
+    modes = check_modes(modes)
     opened = open_run(run, checkpoint, root)
     if train_controls:
         train_missing_controls(opened, progress)
@@ -367,9 +390,10 @@ def main(run: Path, seq: str | None = None, method: list[str] | None = None, tar
     images = np.stack([ref.dataset[int(i)]["image"].numpy() for i in rows]) if examples else None
     for m, t in pairs:
         table, maps = sanity_table(ref, m, t, rows, seed_ref, permuted_ref, randomisation_seed, MethodOptions(),
-                                   batch_size, overwrite, progress)
+                                   batch_size, overwrite, progress, modes)
         summary = {"sequence": ref.label, "method": m, "target": t, "frames": len(rows),
                    "checkpoint_digest": opened.digest, "stages": stages, "randomisation_seed": randomisation_seed,
+                   "modes": list(modes),
                    "seed_run": None if seed_other is None else str(seed_other.dir.path),
                    "permuted_run": None if permuted_other is None else str(permuted_other.dir.path),
                    "signed": m in SIGNED_METHODS, **summarise(table, stages, randomisation_seed)}
@@ -414,6 +438,9 @@ def build_parser(prog: str = "python -m explain.sanity") -> argparse.ArgumentPar
                              "into RUN/explain/sanity/controls/")
     parser.add_argument("--randomisation-seed", type=non_negative_int, default=0,
                         help="seed of the re-initialised weights (default 0)")
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=None,
+                        help=f"randomisations (default {' '.join(DEFAULT_MODES)}: the verdict reads its last step; "
+                             "independent re-initialises one stage at a time, twice the maps)")
     parser.add_argument("--batch-size", type=positive_int, default=16)
     parser.add_argument("--examples", type=non_negative_int, default=3, help="frames in the example-maps figure")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/sanity/<seq>)")

@@ -9,10 +9,15 @@
   (scikit-image's ``hog``), which compares edges and layout rather than values.
 
 All take (N, H, W) arrays and return (N,) float64; a frame where either map
-is constant has no rank or HOG correlation (NaN).
+is constant has no rank or HOG correlation (NaN). ``map_features`` makes what
+the measures read of one model's maps once (ranks, HOG), and
+``compare_features`` compares two: a sanity check compares the trained maps
+with a dozen others, and ranking and HOG were two thirds of a comparison's cost.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import rankdata
@@ -30,7 +35,8 @@ def _check(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rows_pearson(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pearson correlation of each row of a and b: (N, D), (N, D) -> (N,); NaN for a constant row."""
+    """Pearson correlation of each row of a and b: (N, D), (N, D) -> (N,) in float64; NaN for a constant row."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     a = a - a.mean(axis=1, keepdims=True)
     b = b - b.mean(axis=1, keepdims=True)
     den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
@@ -41,8 +47,7 @@ def rows_pearson(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def spearman(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Spearman rank correlation per frame: (N, H, W), (N, H, W) -> (N,)."""
     a, b = _check(a, b)
-    n = len(a)
-    return rows_pearson(rankdata(a.reshape(n, -1), axis=1), rankdata(b.reshape(n, -1), axis=1))
+    return rows_pearson(map_ranks(a), map_ranks(b))
 
 
 def ssim(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -70,13 +75,53 @@ def hog(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return rows_pearson(hog_features(a), hog_features(b))
 
 
+@dataclass(frozen=True)
+class MapFeatures:
+    """What the measures read of one model's maps, made once so that comparing it with many others costs only the
+    correlations: the absolute maps (N, H, W) float64 (for SSIM), their flattened ranks (N, H*W), their HOG features
+    (N, D) and the signed maps' ranks (N, H*W) or None. Ranks are whole or half numbers below 2^23: float32 holds
+    them exactly."""
+
+    absolute: np.ndarray
+    ranks: np.ndarray
+    hog: np.ndarray
+    signed_ranks: np.ndarray | None = None
+
+
+def map_ranks(maps: np.ndarray) -> np.ndarray:
+    """Average ranks of each flattened map (scipy's ``rankdata``, ties averaged): (N, H, W) -> (N, H*W) float32."""
+    maps = np.asarray(maps, np.float64)
+    return rankdata(maps.reshape(len(maps), -1), axis=1).astype(np.float32)
+
+
+def map_features(absolute: np.ndarray, signed: np.ndarray | None = None) -> MapFeatures:
+    """The features of absolute maps (N, H, W) in [0, 1] and, when given, their signed maps (N, H, W)."""
+    absolute = np.asarray(absolute, np.float64)
+    if absolute.ndim != 3:
+        raise ValueError(f"maps must be an (N, H, W) array, got {absolute.shape}")
+    if signed is not None and np.shape(signed) != absolute.shape:
+        raise ValueError(f"signed maps must have the absolute maps' shape {absolute.shape}, got {np.shape(signed)}")
+    return MapFeatures(absolute, map_ranks(absolute), hog_features(absolute),
+                       None if signed is None else map_ranks(signed))
+
+
+def compare_features(a: MapFeatures, b: MapFeatures) -> dict[str, np.ndarray]:
+    """Every measure of two models' maps from their features; ``spearman_signed`` when both have signed maps.
+
+    Returns name -> (N,)."""
+    _check(a.absolute, b.absolute)
+    out = {"spearman": rows_pearson(a.ranks, b.ranks), "ssim": ssim(a.absolute, b.absolute),
+           "hog": rows_pearson(a.hog, b.hog)}
+    if a.signed_ranks is not None and b.signed_ranks is not None:
+        out["spearman_signed"] = rows_pearson(a.signed_ranks, b.signed_ranks)
+    return out
+
+
 def similarities(a: np.ndarray, b: np.ndarray, signed_a: np.ndarray | None = None,
                  signed_b: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Every measure of two absolute maps (N, H, W) in [0, 1], and ``spearman_signed`` when both signed maps are given.
 
     Returns name -> (N,).
     """
-    out = {"spearman": spearman(a, b), "ssim": ssim(a, b), "hog": hog(a, b)}
-    if signed_a is not None and signed_b is not None:
-        out["spearman_signed"] = spearman(signed_a, signed_b)
-    return out
+    _check(a, b)
+    return compare_features(map_features(a, signed_a), map_features(b, signed_b))

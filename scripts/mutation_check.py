@@ -203,6 +203,12 @@ MUTATIONS = {
     "distractors-controls-ignored": ("explain/distractors.py", "summary.at[at[0], \"verdict\"] = NOT_SPECIFIC if reasons else said", "summary.at[at[0], \"verdict\"] = said", "tests/explain/test_distractor_nulls.py -k claim"),
     "permute-poses-ignored": ("atloc/runs/data.py", "    if train and data.permute_poses is not None:", "    if False:", "tests/atloc/train/test_train.py -k permuted"),
     "smoothgrad-abs-of-mean": ("explain/saliency.py", "stdevs=options.smoothgrad_stdev, abs=True,", "stdevs=options.smoothgrad_stdev, abs=False,", "tests/explain/test_saliency.py -k absolute_gradient_of_each"),
+    # issue 30, cost: the sanity check's features made once, faithfulness's images made once
+    "features-signed-are-absolute": ("explain/similarity.py", "        out[\"spearman_signed\"] = rows_pearson(a.signed_ranks, b.signed_ranks)", "        out[\"spearman_signed\"] = rows_pearson(a.ranks, b.ranks)", "tests/explain/test_similarity.py"),
+    "sanity-independent-by-default": ("explain/sanity.py", "DEFAULT_MODES = (\"cascade\",)", "DEFAULT_MODES = MODES", "tests/explain/test_sanity.py -k main_writes"),
+    "faithfulness-random-insertion-forwards": ("explain/faithfulness.py", "        return order[:, ::-1] if orders[o] == \"random\" and CURVES[c] == \"insertion\" else order", "        return order", "tests/explain/test_faithfulness.py -k random_insertion"),
+    "faithfulness-images-shared-wrongly": ("explain/faithfulness.py", "                packed = np.packbits(removed).tobytes()", "                packed = np.packbits(removed[:, 0]).tobytes()", "tests/explain/test_faithfulness.py"),
+    "inference-copy-in-place": ("atloc/models/resnet.py", "        fast = copy.deepcopy(model)", "        fast = model", "tests/atloc/test_resnet.py -k inference_copy"),
     "json-keeps-nan": ("atloc/fileio.py", "        return obj if math.isfinite(obj) else None", "        return obj", "tests/atloc/test_fileio.py"),
 }
 

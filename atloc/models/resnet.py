@@ -117,3 +117,19 @@ def fold_batch_norm(model: nn.Module) -> nn.Module:
                 conv, bn = block.downsample
                 block.downsample = nn.Sequential(fold(conv, bn), nn.Identity())
     return model
+
+
+def inference_copy(model: nn.Module) -> nn.Module:
+    """A copy of ``model`` for forward passes without gradients: eval mode, batch norm folded
+    (``fold_batch_norm``), weights channels-last; give it channels-last batches. Its outputs equal the model's to
+    float rounding (within 1e-3 at 256 px). At 256 px a forward pass costs about 11% less than the model's
+    (docs/benchmarks.md). ``model`` is left as it was."""
+    import copy
+
+    was_training = model.training
+    model.eval()
+    try:
+        fast = copy.deepcopy(model)
+    finally:
+        model.train(was_training)
+    return fold_batch_norm(fast).to(memory_format=torch.channels_last)

@@ -105,3 +105,27 @@ def test_folding_batch_norm_keeps_the_outputs(name):
     torch.testing.assert_close(after, before, rtol=1e-4, atol=1e-5 * before.abs().max().item())
     with pytest.raises(ValueError, match="eval mode"):
         fold_batch_norm(build_model(name, pretrained=False).train())
+
+
+def test_the_inference_copy_gives_the_outputs_and_leaves_the_model_as_it_was():
+    from atloc.models import build_model
+    from atloc.models.resnet import inference_copy
+
+    torch.manual_seed(1)
+    model = build_model("atloc", pretrained=False).train()
+    with torch.no_grad():
+        for m in model.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.3, 2.0)
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    fast = inference_copy(model)
+    assert model.training and not fast.training  # the model's mode is its own again
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fast.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in state.items())
+    x = torch.randn(2, 3, 64, 64, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        want = model.eval()(x)
+        got = fast(x.contiguous(memory_format=torch.channels_last))
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5 * want.abs().max().item())

@@ -159,6 +159,49 @@ def test_linear_model_curves_equal_the_sums_worked_out_block_by_block():
                     assert got["r_error_deg"] == pytest.approx(math.degrees(2 * np.linalg.norm(out[3:])), rel=1e-4)
 
 
+class Counted(nn.Module):
+    """A model that counts the images it is given."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model, self.images = model, 0
+
+    def forward(self, x):
+        self.images += len(x)
+        return self.model(x)
+
+
+@pytest.mark.parametrize("steps", [5, 8])
+def test_random_insertion_reads_the_random_order_backwards_and_reuses_deletions_images(steps):
+    x = images(2, seed=5)
+    model = Counted(LinearPose(seed=2))
+    W = model.model.W.detach().double().numpy().reshape(6, 3, SIDE, SIDE)
+    scores = fa.order_scores(x.numpy(), np.random.default_rng(6).random((2, SIDE, SIDE)), np.array([4, 9]), BLOCK,
+                             seed=3)
+    curves = fa.faithfulness_curves(model, x, scores, "y", fa.Settings(steps=steps, block=BLOCK,
+                                                                       imputations=("mean",)), rows=np.array([4, 9]))
+    # x, the fully imputed image, every order's inner steps of both curves, less random insertion's
+    assert model.images == 2 * (2 + (2 * len(fa.ORDERS) - 1) * (steps - 1))
+    o = fa.ORDERS.index("random")
+    change = curves.values["target_change"][0, :, o]  # (curves, B, steps + 1)
+    xd = x.double().numpy()
+    for b in range(2):
+        order = np.argsort(-scores["random"][b], kind="stable")
+        for k in range(steps + 1):
+            kept = order[::-1][:int(fa.steps_blocks(steps, GRID * GRID)[k])]  # insertion puts these back first
+            xk = np.zeros_like(xd[b])
+            for j in kept:
+                r, c = divmod(int(j), GRID)
+                xk[:, r * BLOCK:(r + 1) * BLOCK, c * BLOCK:(c + 1) * BLOCK] = xd[b, :, r * BLOCK:(r + 1) * BLOCK,
+                                                                                  c * BLOCK:(c + 1) * BLOCK]
+            want = abs((W[1] * xk).sum() - (W[1] * xd[b]).sum())
+            assert change[1, b, k] == pytest.approx(want, rel=1e-4, abs=1e-5)
+            assert change[1, b, k] == change[0, b, steps - k]  # the very image deletion made
+    # the map's insertion still reads the map first: its images are its own
+    m = fa.ORDERS.index("map")
+    assert not np.array_equal(curves.values["target_change"][0, 1, m], curves.values["target_change"][0, 0, m, :, ::-1])
+
+
 def test_a_model_that_ignores_its_input_has_flat_curves_and_zero_areas():
     x = images(2)
     scores = fa.order_scores(x.numpy(), np.random.default_rng(0).random((2, SIDE, SIDE)), np.arange(2), BLOCK, 0)

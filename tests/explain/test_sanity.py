@@ -13,6 +13,7 @@ from scipy.stats import spearmanr
 
 import explain.controls as controls
 import explain.sanity as san
+from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.cache import frame_batches, open_sequence
 from explain.randomise import Randomisation, fresh_model, randomised_copy
@@ -67,7 +68,8 @@ def test_every_similarity_is_the_one_computed_from_maps_made_directly(atloc_run)
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
     rows = np.arange(6)
-    table, maps = san.sanity_table(ref, "gradxinput", "t_norm", rows, seed_ref=ref, permuted_ref=None, seed=2)
+    table, maps = san.sanity_table(ref, "gradxinput", "t_norm", rows, seed_ref=ref, permuted_ref=None, seed=2,
+                                  modes=("cascade", "independent"))
     stages = san.model_stages(run.model)
     # a stage randomised: the maps of the copy made by hand, their Spearman correlation with the trained maps
     trained = _direct_maps(run.model, ref, rows)
@@ -125,6 +127,10 @@ def test_main_writes_the_tables_figures_and_a_verdict_the_app_reads(atloc_run, c
         assert (out / f"sanity_{stem}.png").stat().st_size > 10_000
         assert (out / f"examples_{stem}.png").stat().st_size > 5_000
     assert "spearman_signed" in set(pd.read_csv(out / "frames_gradxinput_x.csv")["measure"])
+    # by default the cascade alone: the verdict's randomisation, one map per stage, none one stage at a time
+    cascade = pd.read_csv(out / "frames_gradxinput_x.csv")
+    assert set(cascade["mode"]) == {"cascade", "reference"} and summary["modes"] == ["cascade"]
+    assert cascade[cascade["mode"] == "cascade"]["depth"].nunique() == 8
     assert "spearman_signed" not in set(pd.read_csv(out / "frames_gradcam_x.csv")["measure"])  # no sign
     run = open_run(atloc_run)
     said = san.read_verdict(run, "LOOP1", "gradxinput", "x")
@@ -141,6 +147,14 @@ def test_the_command_line_and_its_one_line_errors(atloc_run, capsys):
     assert atloc_main(["explain", "sanity", "--run", str(atloc_run), "--seq", "LOOP1", "--frames", "0", "1", "2",
                        "--examples", "0", "--no-progress"]) == 0
     assert "gradxinput of t_norm (3 frames): fails — no second trained seed" in capsys.readouterr().out
+    assert atloc_main(["explain", "sanity", "--run", str(atloc_run), "--frames", "0", "1", "--examples", "0",
+                       "--modes", "independent", "cascade", "--no-progress"]) == 0
+    capsys.readouterr()
+    (written,) = (atloc_run / "explain" / "sanity").glob("*/frames_gradxinput_t_norm.csv")
+    both = pd.read_csv(written)
+    assert set(both["mode"]) == {"cascade", "independent", "reference"}
+    with pytest.raises(AtLocError, match="randomisation mode 'sideways'"):
+        san.check_modes(["sideways"])
     assert atloc_main(["explain", "sanity", "--run", str(atloc_run), "--method", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "method 'nope' does not exist" in err[0]

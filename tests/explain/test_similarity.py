@@ -58,3 +58,20 @@ def test_signed_spearman_only_with_both_signed_maps():
     np.testing.assert_allclose(both["spearman_signed"], sim.spearman(a, b))  # a shift keeps the ranks
     with pytest.raises(ValueError, match="one shape"):
         sim.spearman(a, b[:, :8])
+
+
+def test_features_made_once_give_every_measure_of_the_maps():
+    a, b = _maps(8), _maps(9)
+    a[:, :3] = 0.25  # ties, ranked alike either way
+    fa, fb = sim.map_features(a, a - 0.5), sim.map_features(b, 0.5 - b)
+    got = sim.compare_features(fa, fb)
+    want = {"spearman": [spearmanr(x.ravel(), y.ravel()).statistic for x, y in zip(a, b)],
+            "spearman_signed": [spearmanr(x.ravel(), -y.ravel()).statistic for x, y in zip(a, b)],
+            "ssim": [structural_similarity(x, y, data_range=1.0) for x, y in zip(a, b)],
+            "hog": sim.hog(a, b)}
+    assert set(got) == set(want)
+    for name, values in want.items():
+        np.testing.assert_allclose(got[name], values, atol=1e-12, err_msg=name)
+    assert "spearman_signed" not in sim.compare_features(fa, sim.map_features(b))
+    with pytest.raises(ValueError, match="shape"):
+        sim.map_features(a, a[:, :8])
