@@ -221,7 +221,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     (the image the release scored the frame's pose with, ``atloc.data.pairing``);
     ``protocol``: ``PROTOCOLS`` (default: ``release`` for a run ``atloc import``
     wrote, else ``own``), which sets the ground truth and pairing not given;
-    ``side``: where the plots are drawn and the checkpoint hashed
+    ``side``: where the plots are drawn
     (``atloc.side_process``; default: here, one after the other).
     Returns the metrics dict written to ``<run>/metrics.json``, with
     ``protocol`` and ``differs_from_own`` (setting -> value).
@@ -235,8 +235,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
 
     started = time.perf_counter()
     side = side or InlineExecutor()
-    opened = open_run(run, checkpoint, root=root)
-    digest = side.submit(file_digest, opened.checkpoint_path)
+    opened = open_run(run, checkpoint, root=root)  # hashes the checkpoint bytes it loads
     run_dir, cfg = opened.dir, opened.config
     if protocol is None:
         protocol = (read_import(run_dir.path) or {}).get("protocol", "own")
@@ -287,7 +286,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
                                         f"{s['median_r_deg']:.1f}°")))
     for plot, done in plots:  # before metrics.json, which comes last: the plots it announces exist
         result_of(done, f"drawing {plot}")
-    metrics["checkpoint_digest"] = result_of(digest, f"hashing {opened.checkpoint_path}")
+    metrics["checkpoint_digest"] = opened.digest
     # where the time went (benchmarks/eval_speed.py reads it): the forward passes alone, with the loader
     # (decoding or reading the image store) around them, and the whole of this call
     metrics["seconds"] = {"forward": timing["forward"], "predict": predict_s,

@@ -104,6 +104,41 @@ def file_digest(path: str | Path, length: int = 16) -> str:
     return h.hexdigest()[:length]
 
 
+class FileChanged(OSError):
+    """A file was written while it was being read."""
+
+
+def file_identity(path: str | Path) -> tuple[int, ...]:
+    """What changes whenever a file's bytes do: its size, modification and change times (ns), inode and device.
+    A file rewritten in place with its old size and mtime has a new ctime; one replaced by a rename, a new inode."""
+    st = os.stat(path)
+    return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev
+
+
+#: ``content_digest``'s memory: (absolute path, identity) -> digest, the last ``_DIGESTS_KEPT`` files read.
+_DIGESTS: dict[tuple[str, tuple[int, ...]], str] = {}
+_DIGESTS_KEPT = 256
+
+
+def content_digest(path: str | Path) -> str:
+    """``file_digest`` of ``path``, hashed once per version of the file (``file_identity``) in this process.
+
+    Raises ``FileChanged`` when the file's identity differs after the hash from before it (it was written while
+    being read): the digest would belong to no version of it."""
+    where = str(Path(path).absolute())
+    before = file_identity(where)
+    held = _DIGESTS.get((where, before))
+    if held is not None:
+        return held
+    digest = file_digest(where)
+    if file_identity(where) != before:
+        raise FileChanged(f"{where}: written while it was being read")
+    if len(_DIGESTS) >= _DIGESTS_KEPT:
+        _DIGESTS.pop(next(iter(_DIGESTS)))
+    _DIGESTS[(where, before)] = digest
+    return digest
+
+
 def default_cache_dir() -> Path:
     """``$ATLOC_CACHE_DIR``, else ``$XDG_CACHE_HOME/atloc`` (``~/.cache/atloc``): image stores, machine timings."""
     if os.environ.get("ATLOC_CACHE_DIR"):

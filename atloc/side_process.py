@@ -1,8 +1,9 @@
-"""A second process for the work of ``atloc eval`` that needs no torch: the trajectory plots, the checkpoint digest.
+"""A second process for the work of ``atloc eval`` that needs no torch: the trajectory plots.
 
 ``import torch`` keeps one core busy for seconds and the forward passes keep
-every core busy after it (docs/benchmarks.md); matplotlib's import, the first figure's
-font loading and the checkpoint's SHA-256 are single-threaded too. Started
+every core busy after it (docs/benchmarks.md); matplotlib's import and the first figure's
+font loading are single-threaded too. (The checkpoint's SHA-256 was hashed here too, until it had to be
+of the very bytes the weights were loaded from: ``open_run`` hashes them as it loads.) Started
 before torch is imported, a side process (``concurrent.futures``' process
 pool, one worker, spawned so it never inherits torch's threads) does that work
 on the core the import leaves idle, and the caller waits only for what is not
@@ -64,7 +65,7 @@ def side_process() -> Executor:
         pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
         pool.submit(_warm_up)  # a pool spawns its worker at the first submit
     except (OSError, NotImplementedError, ImportError) as exc:
-        log.debug("no side process (%s): plotting and hashing in this one", first_line(exc))
+        log.debug("no side process (%s): plotting in this one", first_line(exc))
         return InlineExecutor()
     return pool
 

@@ -6,10 +6,13 @@ differs (``explain.cache.cached``). ``cache_key(ref, kind=..., **options)``,
 the key of a result over one sequence, holds:
 
 - ``version`` (``CACHE_VERSION``, the key's format) and ``code``: a digest of
-  the source of the modules the computation runs (``COMPUTED_BY[kind]``), read
-  once per process, so a changed computation recomputes without anyone
-  bumping a number;
-- ``digest``: the checkpoint's content hash;
+  the source of the modules the computation runs (``COMPUTED_BY[kind]``) and
+  of the versions of the libraries that compute with it (``LIBRARIES``,
+  OpenCV), read once per process, so a changed computation recomputes without
+  anyone bumping a number;
+- ``digest``: the content hash of the checkpoint bytes the model was loaded
+  from (``atloc.runs.open_run`` hashes them as it loads), and ``stats``: the
+  normalisation statistics the frames and poses are normalised with;
 - the frames: ``sequence``, ``frames``, ``first_frame``; ``images``, the image
   store's key of the sequence's frames (each file's path, size, mtime, ctime
   and inode, the resize, the loader with its undistortion table: a file
@@ -38,7 +41,6 @@ import functools
 import hashlib
 import importlib.util
 import json
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -46,7 +48,7 @@ import numpy as np
 
 from atloc.data.index import ANNOTATIONS_FILE
 from atloc.errors import AtLocError
-from atloc.fileio import file_digest
+from atloc.fileio import content_digest
 from atloc.runs.config import DataConfig
 from atloc.runs.data import image_store_key, reader_settings
 
@@ -115,10 +117,36 @@ def source_digest(files: list[tuple[str, Path]]) -> str:
     return h.hexdigest()[:16]
 
 
+#: The libraries whose versions are part of every result's ``code`` (distribution names): each computes part of a
+#: result (torch the passes, captum the attributions, scikit-learn and umap-learn the embeddings and their
+#: metrics, OpenCV the images, scikit-image the similarities, numpy and scipy everywhere).
+LIBRARIES = ("torch", "torchvision", "captum", "scikit-learn", "umap-learn", "scikit-image", "numpy", "scipy")
+
+
+def library_versions() -> dict[str, str | None]:
+    """The installed version of each of ``LIBRARIES`` (None: not installed) and OpenCV's (``cv2.__version__``:
+    its wheels go by several names, headless or not)."""
+    from importlib import metadata
+
+    import cv2
+
+    versions: dict[str, str | None] = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    versions["opencv"] = cv2.__version__
+    return versions
+
+
 @functools.cache
 def code_version(kind: str | None) -> str:
-    """The version of the code that computes ``kind``: the digest of its modules' source, once per process."""
-    return source_digest(source_files(kind))
+    """The version of the code that computes ``kind``: the digest of its modules' source and of the libraries'
+    versions (``library_versions``), once per process."""
+    h = hashlib.sha256(source_digest(source_files(kind)).encode())
+    h.update(json.dumps(library_versions(), sort_keys=True).encode())
+    return h.hexdigest()[:16]
 
 
 def frames_identity(ref: SequenceRef) -> str:
@@ -141,16 +169,9 @@ def annotations_digest(ref: SequenceRef) -> str | None:
     """Content digest of the sequence's ``atloc_annotations.npz``; None when it has none (real data)."""
     path = ref.index.scene_dir / ref.name / ANNOTATIONS_FILE
     try:
-        st = os.stat(path)
+        return content_digest(path)
     except FileNotFoundError:
         return None
-    return _file_digest(str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
-
-
-@functools.lru_cache(maxsize=256)
-def _file_digest(path: str, *identity: int) -> str:
-    """``file_digest``, read once per version of the file (``identity``: its size, times and inode)."""
-    return file_digest(path)
 
 
 def data_options(data: DataConfig) -> dict:
@@ -167,7 +188,7 @@ def result_key(kind: str | None, **options) -> dict:
 def cache_key(ref: SequenceRef, kind: str | None = None, **more) -> dict:
     """The key of a result of ``kind`` over the sequence ``ref`` (module docstring); ``more``: its options."""
     data = ref.run.config.data
-    return result_key(kind, digest=ref.run.digest, sequence=ref.name, frames=len(ref),
-                      first_frame=int(ref.index.sequences[0].frame_ids[0]), images=frames_identity(ref),
+    return result_key(kind, digest=ref.run.digest, stats=ref.run.stats.to_dict(), sequence=ref.name,
+                      frames=len(ref), first_frame=int(ref.index.sequences[0].frame_ids[0]), images=frames_identity(ref),
                       poses=poses_digest(ref), annotations=annotations_digest(ref), data=data_options(data),
                       reader=reader_settings(data, ref.run.kind), precision=PRECISION, **more)

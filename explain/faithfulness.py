@@ -94,6 +94,9 @@ DEFAULT_IMPUTATIONS = ("blur",)
 #: (ten steps take 64): the sanity check and these curves of 100 frames then fit in 10 minutes on a 2-core AVX2
 #: CPU (benchmarks/explain_cost.py, docs/benchmarks.md).
 DEFAULT_STEPS = 8
+#: Images per forward pass of the curves: the best of 4..32 at 256 px for the folded model in AVX2-only mode here,
+#: a few percent ahead of 32 (docs/benchmarks.md), and a smaller peak of activations.
+CURVE_BATCH = 8
 ORDERS = ("map", "random", "input", "sobel")
 ORDER_HELP = {"map": "the method's saliency map",
               "random": "a random order (seeded per frame; insertion reads it from the other end)",
@@ -624,7 +627,7 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
             truth = truth_all[chunk_rows]
             scores = order_scores(x.numpy(), chunk_maps, chunk_rows, block, seed)
             parts.append(faithfulness_curves(fast, x, scores, target, settings, chunk_rows, truth.numpy(),
-                                             poses_all[chunk_rows], opened.stats.pose, batch_size, bar))
+                                             poses_all[chunk_rows], opened.stats.pose, CURVE_BATCH, bar))
             infidelity.append(infidelity_scores(fast, x, torch.from_numpy(chunk_maps), target, truth, chunk_rows,
                                                 seed, perturb_samples))
             sensitivity.append(sensitivity_scores(model, x, method, target, truth, chunk_rows, seed, options,

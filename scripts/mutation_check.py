@@ -68,7 +68,7 @@ MUTATIONS = {
     "no-init-ignored": ("atloc/models/__init__.py", "    with nullcontext() if init_weights else without_weight_init():", "    with nullcontext():", "tests/atloc/test_uninitialised.py"),
     "checkpoint-read-whole": ("atloc/runs/checkpoint.py", 'read_torch_file(path, "a checkpoint", mmap=not for_resume)', 'read_torch_file(path, "a checkpoint")', "tests/atloc/runs/test_checkpoint.py -k maps"),
     "cli-builds-every-parser": ("atloc/cli/__init__.py", "    names = [module_name(command)] if module_name(command) in SUBCOMMANDS else SUBCOMMANDS", "    names = SUBCOMMANDS", "tests/atloc/test_cli.py"),
-    "side-hashes-the-config": ("atloc/evaluate.py", "    digest = side.submit(file_digest, opened.checkpoint_path)", "    digest = side.submit(file_digest, run_dir.config)", "tests/atloc/test_evaluate.py -k side_process"),
+    "eval-digest-of-the-config": ("atloc/evaluate.py", '    metrics["checkpoint_digest"] = opened.digest', '    metrics["checkpoint_digest"] = file_digest(run_dir.config)', "tests/atloc/test_evaluate.py -k side_process"),
     "side-plots-not-awaited": ("atloc/evaluate.py", '        result_of(done, f"drawing {plot}")', "        pass", "tests/atloc/test_side_process.py tests/atloc/test_evaluate.py -k side_process"),
     "poses-cache-ignores-ins": ("atloc/data/robotcar.py", '    for f in (seq_dir / "stereo.timestamps", seq_dir / "gps" / "ins.csv"):', '    for f in (seq_dir / "stereo.timestamps",):', "tests/atloc/data/test_robotcar.py -k computed_once"),
     "poses-cache-ignores-policy": ("atloc/data/robotcar.py", 'f"v{POSES_VERSION}|{_SOURCE_DIGEST}|{ground_truth}|', 'f"v{POSES_VERSION}|{_SOURCE_DIGEST}|', "tests/atloc/data/test_robotcar.py -k computed_once"),
@@ -205,6 +205,14 @@ MUTATIONS = {
     "smoothgrad-abs-of-mean": ("explain/saliency.py", "stdevs=options.smoothgrad_stdev, abs=True,", "stdevs=options.smoothgrad_stdev, abs=False,", "tests/explain/test_saliency.py -k absolute_gradient_of_each"),
     # issue 30, cost: the sanity check's features made once, faithfulness's images made once
     "features-signed-are-absolute": ("explain/similarity.py", "        out[\"spearman_signed\"] = rows_pearson(a.signed_ranks, b.signed_ranks)", "        out[\"spearman_signed\"] = rows_pearson(a.ranks, b.ranks)", "tests/explain/test_similarity.py"),
+    # issue 31: a cached result is keyed by the checkpoint bytes loaded, the statistics and the libraries
+    "digest-after-the-load": ("atloc/runs/open.py", "            return Run(run_dir, cfg, stats, model, ck_path, epoch, cfg.data.root, digest)", "            return Run(run_dir, cfg, stats, model, ck_path, epoch, cfg.data.root)", "tests/explain/test_cache_key.py -k filed_under"),
+    "open-trusts-a-rewritten-file": ("atloc/runs/open.py", "        if file_identity(ck_path) == before:", "        if True:", "tests/explain/test_cache_key.py -k rewritten_while"),
+    "digest-of-a-file-being-written": ("atloc/fileio.py", "    if file_identity(where) != before:\n        raise FileChanged", "    if False:\n        raise FileChanged", "tests/explain/test_cache_key.py -k written_while"),
+    "key-without-stats": ("explain/cache_key.py", "digest=ref.run.digest, stats=ref.run.stats.to_dict(), sequence=ref.name,", "digest=ref.run.digest, sequence=ref.name,", "tests/explain/test_cache_key.py -k field"),
+    "code-without-libraries": ("explain/cache_key.py", "    h.update(json.dumps(library_versions(), sort_keys=True).encode())", "    pass", "tests/explain/test_cache_key.py -k libraries"),
+    "ranks-signed-zeros-apart": ("explain/similarity.py", "    bits = (half + np.float16(0)).view(np.uint16)", "    bits = half.view(np.uint16)", "tests/explain/test_similarity.py -k counted"),
+    "ranks-ties-not-averaged": ("explain/similarity.py", "        out[i] = (below + (counts + 1) / 2)[row]", "        out[i] = (below + 1)[row]", "tests/explain/test_similarity.py -k counted"),
     "sanity-independent-by-default": ("explain/sanity.py", "DEFAULT_MODES = (\"cascade\",)", "DEFAULT_MODES = MODES", "tests/explain/test_sanity.py -k main_writes"),
     "faithfulness-random-insertion-forwards": ("explain/faithfulness.py", "        return order[:, ::-1] if orders[o] == \"random\" and CURVES[c] == \"insertion\" else order", "        return order", "tests/explain/test_faithfulness.py -k random_insertion"),
     "faithfulness-images-shared-wrongly": ("explain/faithfulness.py", "                packed = np.packbits(removed).tobytes()", "                packed = np.packbits(removed[:, 0]).tobytes()", "tests/explain/test_faithfulness.py"),

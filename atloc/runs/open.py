@@ -2,8 +2,8 @@
 
 Everything that reads runs (``atloc eval``, the explain layer, the viewers,
 the app) goes through it: the config, the normalisation statistics, the
-model from a chosen checkpoint (with its content hash, the key of anything
-computed from it), and the run's dataset with its sequences and aliases.
+model from a chosen checkpoint (with the content hash of the bytes it was
+loaded from, the key of anything computed from it), and the run's dataset with its sequences and aliases.
 
 Paths: a run records its data root as an absolute path. When the data has
 moved, opening says where it looked (the recorded path, and the absolute
@@ -23,7 +23,7 @@ from atloc.data.image_store import ImageStore
 from atloc.data.index import DatasetIndex
 from atloc.data.datasets import PoseDataset
 from atloc.errors import AtLocError, CheckpointError
-from atloc.fileio import file_digest
+from atloc.fileio import FileChanged, content_digest, file_identity
 from atloc.models import build_model
 from atloc.runs.checkpoint import load_checkpoint
 from atloc.runs.config import TrainConfig
@@ -32,6 +32,8 @@ from atloc.runs.layout import RunDir, RunStats
 
 #: ``checkpoint="auto"``: best.pt when the run validated on frames outside the test split, else last.pt.
 CHECKPOINT_CHOICES = ("auto", "best", "last")
+#: How often a checkpoint rewritten while it is opened is read again before giving up.
+LOAD_TRIES = 3
 
 
 @dataclass
@@ -57,9 +59,10 @@ class Run:
 
     @property
     def digest(self) -> str:
-        """Content hash of the checkpoint file: caches keyed by it never serve a retrained run."""
-        if self._digest is None:
-            self._digest = file_digest(self.checkpoint_path)
+        """Content hash of the checkpoint bytes the model was loaded from (``open_run`` hashes them as it loads):
+        caches keyed by it never serve another checkpoint, even one written to the same path since."""
+        if self._digest is None:  # a Run made by hand, not by open_run: the file as it is now
+            self._digest = content_digest(self.checkpoint_path)
         return self._digest
 
     @property
@@ -166,17 +169,34 @@ def open_run(path: Path, checkpoint: str = "auto", root: Path | None = None, loa
     stats = RunStats.load(run_dir.stats)
     cfg = locate_data(cfg, run_dir.config, root)
     ck_path = choose_checkpoint(run_dir, cfg, checkpoint)
-    model = None
+    for _ in range(LOAD_TRIES):
+        # the digest must be of the bytes the weights came from: the file's identity is the same before the load
+        # and after the hash, or it was rewritten meanwhile (training writes last.pt every epoch) and is read again
+        before = file_identity(ck_path)
+        model, epoch = load_weights(ck_path, cfg, load_model)
+        try:
+            digest = content_digest(ck_path)
+        except FileChanged:
+            continue
+        if file_identity(ck_path) == before:
+            return Run(run_dir, cfg, stats, model, ck_path, epoch, cfg.data.root, digest)
+    raise CheckpointError(f"{ck_path}: rewritten while it was being read, {LOAD_TRIES} times; open the run again "
+                          f"once it is written")
+
+
+def load_weights(ck_path: Path, cfg: TrainConfig, load_model: bool = True) -> tuple[nn.Module | None, int]:
+    """(the model of the run's family with the checkpoint's weights, eval mode, or None without ``load_model``;
+    the checkpoint's 0-based epoch)."""
     ck = load_checkpoint(ck_path, cfg.model)
     epoch = int(ck["epoch"])
-    if load_model:
-        model = build_model(cfg.model, pretrained=False, dropout=cfg.dropout, attention_init=cfg.attention_init,
-                            init_weights=False)  # every parameter is loaded next (strict)
-        try:
-            model.load_state_dict(ck["model_state_dict"])
-        except RuntimeError as exc:
-            raise CheckpointError(f"{ck_path}: weights do not fit {cfg.model!r} "
-                                  f"({' '.join(str(exc).split())[:200]})") from None
-        model.eval()
-    return Run(run_dir, cfg, stats, model, ck_path, epoch, cfg.data.root)
+    if not load_model:
+        return None, epoch
+    model = build_model(cfg.model, pretrained=False, dropout=cfg.dropout, attention_init=cfg.attention_init,
+                        init_weights=False)  # every parameter is loaded next (strict)
+    try:
+        model.load_state_dict(ck["model_state_dict"])  # copied out of the file's mapped pages
+    except RuntimeError as exc:
+        raise CheckpointError(f"{ck_path}: weights do not fit {cfg.model!r} "
+                              f"({' '.join(str(exc).split())[:200]})") from None
+    return model.eval(), epoch
 

@@ -160,8 +160,8 @@ def test_eval_scores_each_pose_on_the_image_the_release_paired_it_with(trained_b
 
 
 def test_atloc_eval_with_its_side_process_writes_what_evaluate_run_writes(trained_basic_run, copy_run):
-    """The CLI hands plots and the checkpoint digest to a side process; the metrics, CSVs and plots are those
-    of ``evaluate_run`` in this process, the digest is the checkpoint's, and the timings add up."""
+    """The CLI hands the plots to a side process; the metrics, CSVs and plots are those of ``evaluate_run`` in
+    this process, the digest is the checkpoint's (hashed as it was loaded), and the timings add up."""
     import json
 
     from atloc.cli import main

@@ -244,6 +244,12 @@ def other_reader(ref, root, tmp, mp):
     return ref
 
 
+def other_stats(ref, root, tmp, mp):
+    stats = ref.run.stats
+    pose = dataclasses.replace(stats.pose, t_mean=np.asarray(stats.pose.t_mean) + 0.5)
+    return dataclasses.replace(ref, run=dataclasses.replace(ref.run, stats=dataclasses.replace(stats, pose=pose)))
+
+
 def other_precision(ref, root, tmp, mp):
     mp.setattr(ck, "PRECISION", "bf16")
     return ref
@@ -255,6 +261,7 @@ FIELD_CHANGES = {
     "code": other_code,
     "kind": None,  # the kind of result: test_kind_and_options_are_in_the_key
     "digest": lambda ref, root, tmp, mp: dataclasses.replace(ref, run=dataclasses.replace(ref.run, _digest="0" * 16)),
+    "stats": other_stats,
     "sequence": lambda ref, root, tmp, mp: dataclasses.replace(ref, name="elsewhere"),
     "frames": lambda ref, root, tmp, mp: subsequence(ref, slice(0, -1)),
     "first_frame": lambda ref, root, tmp, mp: subsequence(ref, slice(1, None)),
@@ -269,7 +276,7 @@ FIELD_CHANGES = {
 
 def test_every_field_of_the_key_is_tested():
     assert set(FIELD_CHANGES) == set(ck.result_key("features")) | {
-        "digest", "sequence", "frames", "first_frame", "images", "poses", "annotations", "data", "reader",
+        "digest", "stats", "sequence", "frames", "first_frame", "images", "poses", "annotations", "data", "reader",
         "precision"}
 
 
@@ -380,3 +387,105 @@ def test_code_version_changes_when_a_computing_module_changes(atloc_run, tmp_pat
     assert ck.cache_key(cache.open_sequence(run, SEQ), kind="features")["code"] == after
     cache.sequence_features(run, SEQ)
     assert counting["features"] == 2  # computed again by the changed code
+
+
+# ---------------------------------------------------------------- the checkpoint the results came from
+
+
+def scaled_checkpoint(path: Path, factor: float, in_place: bool) -> None:
+    """Write ``path`` again with every floating weight times ``factor``: in place (the same inode, as torch.save
+    onto it does) or through a rename (as training does)."""
+    import torch
+
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt["model_state_dict"] = {k: v * factor if v.is_floating_point() else v
+                                for k, v in ckpt["model_state_dict"].items()}
+    if in_place:
+        torch.save(ckpt, path)
+    else:
+        torch.save(ckpt, path.with_suffix(".new"))
+        os.replace(path.with_suffix(".new"), path)
+
+
+@pytest.mark.parametrize("in_place", [True, False])
+def test_results_are_filed_under_the_checkpoint_bytes_they_came_from(atloc_run, counting, in_place):
+    """Open a run, replace its checkpoint, compute: the results belong to the bytes loaded, and a run opened
+    on the new checkpoint computes its own (a cached result served for another checkpoint was the defect)."""
+    from atloc.fileio import file_digest
+
+    old = open_run(atloc_run, "last")
+    loaded = file_digest(old.checkpoint_path)
+    scaled_checkpoint(old.checkpoint_path, 1.01, in_place)
+    assert old.digest == loaded != file_digest(old.checkpoint_path)
+    first = cache.sequence_features(old, SEQ)  # the old model's forward pass, filed under the old bytes
+    new = open_run(atloc_run, "last")
+    assert new.digest == file_digest(new.checkpoint_path) != old.digest
+    served = cache.sequence_features(new, SEQ)
+    assert counting["features"] == 2  # not read from the old model's file
+    own = cache.compute_features(cache.open_sequence(new, SEQ))
+    np.testing.assert_array_equal(served.outputs, own["outputs"])
+    assert not np.allclose(served.outputs, first.outputs)
+    # and the old model, opened again on its own bytes, reads its own results
+    scaled_checkpoint(new.checkpoint_path, 1 / 1.01, in_place=False)
+    again = open_run(atloc_run, "last")
+    if again.digest == old.digest:  # the weights round-tripped to the very bytes
+        cache.sequence_features(again, SEQ)
+        assert counting["features"] == 2
+
+
+def test_a_checkpoint_rewritten_while_it_is_opened_is_read_again(atloc_run, monkeypatch):
+    import atloc.runs.open as opening
+    from atloc.fileio import file_digest
+
+    real = opening.load_weights
+    calls = []
+
+    def rewritten_once(path, cfg, load_model=True):
+        out = real(path, cfg, load_model)
+        calls.append(1)
+        if len(calls) == 1:  # training writes the next epoch's checkpoint just after the load
+            scaled_checkpoint(path, 2.0, in_place=True)
+        return out
+
+    monkeypatch.setattr(opening, "load_weights", rewritten_once)
+    run = open_run(atloc_run, "last")
+    assert len(calls) == 2 and run.digest == file_digest(run.checkpoint_path)
+    fresh = real(run.checkpoint_path, run.config)[0]
+    assert all(np.array_equal(a.numpy(), b.numpy()) for a, b in zip(run.model.state_dict().values(),
+                                                                      fresh.state_dict().values()))
+    monkeypatch.setattr(opening, "load_weights", lambda path, cfg, load_model=True: (
+        scaled_checkpoint(path, 1.0, in_place=True), real(path, cfg, load_model))[1])
+    with pytest.raises(Exception, match="rewritten while it was being read, 3 times"):
+        open_run(atloc_run, "last")
+
+
+def test_a_file_written_while_it_is_hashed_has_no_digest(tmp_path, monkeypatch):
+    import atloc.fileio as fio
+
+    path = tmp_path / "weights.pt"
+    path.write_bytes(b"a" * 1000)
+    real = fio.file_digest
+
+    def hashed_while_written(where, length=16):
+        out = real(where, length)
+        Path(where).write_bytes(b"b" * 1000)
+        return out
+
+    monkeypatch.setattr(fio, "file_digest", hashed_while_written)
+    with pytest.raises(fio.FileChanged, match="weights.pt: written while it was being read"):
+        fio.content_digest(path)
+    monkeypatch.setattr(fio, "file_digest", real)
+    assert fio.content_digest(path) == real(path)
+    os.utime(path, ns=(0, 0))  # a new version (its times), hashed again: the same bytes, the same digest
+    assert fio.content_digest(path) == real(path)
+
+
+def test_the_code_version_follows_the_libraries_versions(fresh_code_version, monkeypatch):
+    before = ck.code_version("saliency")
+    versions = ck.library_versions()
+    assert set(versions) == set(ck.LIBRARIES) | {"opencv"}
+    assert versions["torch"].split("+")[0] == __import__("torch").__version__.split("+")[0]
+    assert versions["opencv"] == cv2.__version__
+    monkeypatch.setattr(ck, "library_versions", lambda: {**versions, "captum": "0.0.1"})
+    ck.code_version.cache_clear()
+    assert ck.code_version("saliency") != before

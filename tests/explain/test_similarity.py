@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.stats import pearsonr, spearmanr
+from scipy.stats import pearsonr, rankdata, spearmanr
 from skimage.feature import hog as skimage_hog
 from skimage.metrics import structural_similarity
 
@@ -75,3 +75,20 @@ def test_features_made_once_give_every_measure_of_the_maps():
     assert "spearman_signed" not in sim.compare_features(fa, sim.map_features(b))
     with pytest.raises(ValueError, match="shape"):
         sim.map_features(a, a[:, :8])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.booleans())
+def test_ranks_counted_for_float16_maps_are_scipys(seed, signed):
+    rng = np.random.default_rng(seed)
+    maps = rng.normal(size=(3, 12, 12)) if signed else rng.random((3, 12, 12))
+    maps = maps.astype(np.float16).astype(np.float32)  # what the caches hold
+    maps[0, :3] = maps[0, 5, 5]  # ties
+    maps[1, 0, :4] = [0.0, -0.0, 0.0, -0.0]  # equal zeros of both signs
+    maps[2, 1, :2] = [65504.0, -65504.0]  # float16's extremes
+    want = np.stack([rankdata(m.ravel()) for m in maps.astype(np.float64)])
+    np.testing.assert_array_equal(sim.map_ranks(maps), want)
+    # not float16 numbers: scipy's own ranking
+    other = maps + np.float32(1e-6) * rng.random(maps.shape, np.float32)
+    np.testing.assert_array_equal(sim.map_ranks(other),
+                                  np.stack([rankdata(m.ravel()) for m in other.astype(np.float64)]))
