@@ -5,9 +5,11 @@ Methods (``METHODS``):
 - ``gradxinput``: the paper's map, |dy/dx * x| maximised over the colour
   channels (x the normalised input), in one batched backward pass;
 - ``saliency``, ``integrated_gradients``, ``smoothgrad``, ``gradcam``:
-  captum's Saliency, IntegratedGradients (zero baseline = the training mean
+  captum's Saliency, IntegratedGradients (zero baseline in normalised units:
+  every pixel the training images' per-channel mean colour, not a mean
   image; its steps in passes of ``pass_images`` images, a frame's steps in
-  one captum call: ``integrated_gradients``), NoiseTunnel over Saliency (SmoothGrad,
+  one captum call: ``integrated_gradients``; each frame's completeness, the
+  attributions' sum minus F(x) - F(0), kept beside its map: ``completeness``), NoiseTunnel over Saliency (SmoothGrad,
   its noise seeded by ``MethodOptions.seed``: the same frame and seed give
   the same map), and LayerGradCam upsampled to the input, on the deepest
   ResNet stage whose map is at least 7x7 for the crop (``gradcam_layer``:
@@ -21,9 +23,20 @@ Methods (``METHODS``):
   under a target it was not computed for.
 
 Targets (``TARGETS``) are scalars per frame computed from the network
-output: the position components and their norm (normalised units, so
-relative to the training mean), the log-quaternion components, the rotation
-magnitude, and the pose error against the ground truth.
+output: the position components and their norm (normalised units: on
+RobotCar relative to the training positions' mean and in their std, on
+7-Scenes, whose poses are not normalised, the world frame in metres), the
+log-quaternion components, the rotation magnitude, and the pose error
+against the ground truth (Euclidean norms of the position and log-quaternion
+errors, summed). The default, ``t_norm``, is a poor one for a route: around
+a loop the mean is the loop's centre, so |t| is the distance from it (the
+demo's LOOP1, a route sweeping 352°: 1.40 ± 0.20 std for its 192 true
+positions, 1.24 ± 0.35 predicted by the demo's AtLoc) and its gradient is
+what moves the prediction towards or away from the centre, not along the
+route; on 7-Scenes it is the distance from wherever the world origin lies.
+It stays the default because every earlier figure was made with it; for a
+claim about what places a frame along a route, ask for the position
+components (``x``, ``y``), or ``pose_error`` for what the error depends on.
 
 Every map is (N, S, S) in [0, 1], divided by its frame's maximum (``release``:
 min-max, as the release, so its minimum is 0). Maps are
@@ -48,6 +61,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import torch
 from torch import nn
 from tqdm import tqdm
@@ -90,10 +104,13 @@ DEFAULT_TARGET = "t_norm"
 TARGETS = ("x", "y", "z", "t_norm", "wx", "wy", "wz", "rotation", "pose_error")
 TARGET_HELP = {
     "x": "predicted position x (normalised)", "y": "predicted position y", "z": "predicted position z",
-    "t_norm": "|t|: distance of the predicted position from the training mean (normalised)",
+    "t_norm": "|t| of the normalised predicted position: on RobotCar its distance from the training positions' "
+              "mean in their std (around a loop, from its centre: nearly constant along it), on 7-Scenes (poses "
+              "not normalised) from the world origin, in metres",
     "wx": "log-quaternion x", "wy": "log-quaternion y", "wz": "log-quaternion z",
     "rotation": "rotation magnitude |log q|",
-    "pose_error": "|t - t_true| + |log q - log q_true| (normalised units, the loss without learned weights)",
+    "pose_error": "|t - t_true|_2 + |log q - log q_true|_2 (normalised units; Euclidean norms, where the training "
+                  "loss takes L1 distances with learned weights)",
 }
 
 
@@ -442,12 +459,32 @@ def check_choice(method: str, target: str | None) -> str:
 
 def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: np.ndarray, batch_size: int,
                               options: MethodOptions, progress: bool) -> dict[str, np.ndarray]:
+    """The maps of ``rows`` (float16) and, for integrated gradients, each frame's completeness: ``ig_gap``, the
+    target's change from the baseline to the frame, F(x) - F(0), and ``ig_delta``, the attributions' sum minus
+    that change (captum's convergence delta: 0 for an exact integral)."""
     model = ref.run.model
     truth_all = ref.dataset.targets
-    maps = []
+    parts: dict[str, list[np.ndarray]] = {"maps": [], "ig_gap": [], "ig_delta": []}
     for chunk, _, x in frame_batches(ref, batch_size, rows, progress, desc=f"{method} {target} {ref.label}"):
-        maps.append(saliency_maps(model, x, method, target, truth_all[chunk], options).half().numpy())
-    return {"maps": np.concatenate(maps), "rows": rows}
+        truth = truth_all[chunk]
+        attr = attributions(model, x, method, target, truth, options)
+        parts["maps"].append(absolute_maps(attr, method).half().numpy())
+        if method == "integrated_gradients":
+            gap, delta = completeness(model, x, attr, target, truth)
+            parts["ig_gap"].append(gap.numpy())
+            parts["ig_delta"].append(delta.numpy())
+    return {"rows": rows, **{k: np.concatenate(v) for k, v in parts.items() if v}}
+
+
+@torch.no_grad()
+def completeness(model: nn.Module, x: torch.Tensor, attr: torch.Tensor, target: str,
+                 truth: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Integrated gradients' completeness of each frame, against the zero baseline: (F(x) - F(0), the sum of the
+    attributions (B, 3, H, W) minus it), each (B,) float64. F is the target of the model's output."""
+    model.eval()
+    gap = (target_values(model(x.float()), target, truth) -
+           target_values(model(torch.zeros_like(x, dtype=torch.float32)), target, truth)).double()
+    return gap, attr.double().flatten(1).sum(dim=1) - gap
 
 
 def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str | None = None,
@@ -469,13 +506,30 @@ def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str 
         return held["maps"][[where[int(r)] for r in rows]].astype(np.float32)
     todo = rows if held is None else np.setdiff1d(rows, held["rows"])
     new = compute_sequence_saliency(ref, method, target, todo, batch_size, options, progress)
-    if held is not None:  # merge with what was cached, kept in frame order
+    if held is not None:  # merge with what was cached, kept in frame order (every per-frame array alike)
         all_rows = np.concatenate([held["rows"], new["rows"]])
         order = np.argsort(all_rows, kind="stable")
-        new = {"rows": all_rows[order], "maps": np.concatenate([held["maps"], new["maps"]])[order]}
+        new = {"rows": all_rows[order], **{k: np.concatenate([held[k], new[k]])[order]
+                                            for k in new if k != "rows" and k in held}}
     write_cached(path, key, new)
     where = {int(r): i for i, r in enumerate(new["rows"])}
     return new["maps"][[where[int(r)] for r in rows]].astype(np.float32)
+
+
+def sequence_completeness(ref: SequenceRef, target: str, frames: list[int] | np.ndarray | None = None,
+                          options: MethodOptions = MethodOptions(), batch_size: int = 32) -> pd.DataFrame:
+    """Integrated gradients' completeness per frame (``completeness``), from the maps' cache (computed there if
+    missing): frame, F(x) - F(0), the attributions' sum minus it, and that delta relative to |F(x) - F(0)|."""
+    rows = check_frames(ref, frames)
+    sequence_saliency(ref, "integrated_gradients", target, rows, batch_size, options)
+    held = read_cached(sequence_dir(ref) / f"saliency_integrated_gradients_{target}.npz",
+                       saliency_key(ref, "integrated_gradients", target, options))
+    where = {int(r): i for i, r in enumerate(held["rows"])}
+    k = [where[int(r)] for r in rows]
+    gap, delta = held["ig_gap"][k], held["ig_delta"][k]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        relative = np.abs(delta) / np.abs(gap)
+    return pd.DataFrame({"frame": rows, "target_gap": gap, "delta": delta, "relative_delta": relative})
 
 
 def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
@@ -518,6 +572,20 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     if method == "gradcam":
         layer = gradcam_layer(crop, crop)
         meta["gradcam_layer"] = {"name": layer.name, "size": list(layer.size), "fallback": layer.fallback}
+    if method == "integrated_gradients":
+        table = sequence_completeness(ref, target, rows, options, batch_size)
+        with atomic_path(out / "completeness.csv") as tmp:
+            table.to_csv(tmp, index=False)
+        meta["completeness"] = {
+            "reading": "sum of the attributions minus F(x) - F(baseline), per frame (captum's convergence delta); "
+                       "0 for an exact path integral: more steps bring it down",
+            "steps": options.ig_steps, "median_abs_delta": float(np.median(np.abs(table["delta"]))),
+            "median_relative_delta": float(np.nanmedian(table["relative_delta"])),
+            "max_relative_delta": float(np.nanmax(table["relative_delta"]))}
+        print(f"{ref.label}: integrated gradients' completeness, {options.ig_steps} steps: median |delta| "
+              f"{meta['completeness']['median_abs_delta']:.3g} ({meta['completeness']['median_relative_delta']:.1%} "
+              f"of |F(x) - F(0)|, at most {meta['completeness']['max_relative_delta']:.1%}); per frame in "
+              f"completeness.csv")
     with atomic_path(out / "saliency.json") as tmp:
         tmp.write_text(json.dumps(meta, indent=1) + "\n")
     print(f"{ref.label}: {what} on {len(rows)} frames; {len(shown)} PNGs in {out}")

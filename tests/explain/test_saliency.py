@@ -370,3 +370,54 @@ def test_smoothgrad_takes_the_absolute_gradient_of_each_noisy_sample():
     assert float(attr.min()) >= 0  # |.| per sample: nothing cancels
     # the plain gradient of the same model at x = 0 is exactly 0: the noise alone makes SmoothGrad's map
     assert float(sal.attributions(SquarePose(), x, "saliency", "x").abs().max()) == 0
+
+
+class TanhPose(nn.Module):
+    """outputs = tanh(W x.flatten()): along the path s x the target is tanh(s a), no polynomial, so integrated
+    gradients' Gauss-Legendre sum over a few steps misses the integral by a known, captum-computed delta."""
+
+    def __init__(self, size: int = 8, seed: int = 2):
+        super().__init__()
+        self.W = nn.Parameter(0.1 * torch.randn(6, 3 * size * size, generator=torch.Generator().manual_seed(seed)))
+
+    def forward(self, x):
+        return torch.tanh(x.flatten(1) @ self.W.T)
+
+
+def test_integrated_gradients_completeness_is_captums_convergence_delta(toy):
+    from captum.attr import IntegratedGradients
+
+    linear, x = toy
+    attr = sal.attributions(linear, x, "integrated_gradients", "y")
+    gap, delta = sal.completeness(linear, x, attr, "y")
+    np.testing.assert_allclose(gap, (linear(x) - linear(torch.zeros_like(x)))[:, 1].detach(), rtol=1e-5)
+    assert np.abs(delta.numpy()).max() < 1e-4 * np.abs(gap.numpy()).max()  # exact on a linear model
+    model = TanhPose()
+    worst = {}
+    for steps in (2, 8):
+        options = sal.MethodOptions(ig_steps=steps)
+        attr = sal.attributions(model, x, "integrated_gradients", "t_norm", options=options)
+        gap, delta = sal.completeness(model, x, attr, "t_norm")
+        forward = lambda inp: sal.target_values(model(inp), "t_norm")  # noqa: E731
+        _, want = IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=steps,
+                                                         return_convergence_delta=True)
+        np.testing.assert_allclose(delta, want.detach().double(), rtol=1e-3, atol=1e-6 * float(gap.abs().max()))
+        worst[steps] = np.abs(delta.numpy()).max() / np.abs(gap.numpy()).max()
+    assert worst[2] > 1e-4 and worst[8] < worst[2] / 10  # not exact (tanh is no polynomial); more steps converge
+
+
+def test_the_saliency_command_writes_integrated_gradients_completeness(atloc_run, capsys):
+    out = sal.main(atloc_run, "LOOP1", method="integrated_gradients", target="x", frames=[0, 3, 5], video=False,
+                   pngs=0, progress=False)
+    table = __import__("pandas").read_csv(out / "completeness.csv")
+    assert table["frame"].tolist() == [0, 3, 5]
+    meta = json.loads((out / "saliency.json").read_text())["completeness"]
+    assert meta["median_abs_delta"] == pytest.approx(float(np.median(np.abs(table["delta"]))))
+    # the same numbers worked out here from the maps' own attributions
+    run = open_run(atloc_run)
+    ref = open_sequence(run, "LOOP1")
+    (_, _, x), = frame_batches(ref, 3, np.array([0, 3, 5]))
+    attr = sal.attributions(run.model, x, "integrated_gradients", "x")
+    np.testing.assert_allclose(table["delta"], attr.double().flatten(1).sum(1) - (
+        run.model(x)[:, 0] - run.model(torch.zeros_like(x))[:, 0]).detach().double(), rtol=1e-3, atol=1e-4)
+    assert "completeness, 32 steps" in capsys.readouterr().out
