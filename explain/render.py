@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import itertools
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -57,7 +57,11 @@ class Display:
     colour at value 1 (value v: ``alpha * v``); ``greyscale``: the crop in
     grey under the map (its own colours, e.g. demosaicing fringes, are then
     not read as saliency); ``raw``: the map alone, its crop pixels as blocks
-    (nearest, no blur), instead of the overlay.
+    (nearest, no blur), instead of the overlay; ``scale``: ``frame``, each
+    map divided by its own ``percentile``-th value (so two frames' colours
+    are not comparable: each frame's 1 is its own), or ``sequence``, maps
+    given already on one scale for every frame (``sequence_scale``), drawn
+    as they are.
     """
 
     colormap: str = "inferno"
@@ -68,6 +72,7 @@ class Display:
     percentile: float = 99.0
     greyscale: bool = True
     raw: bool = False
+    scale: str = "frame"
 
     def __post_init__(self) -> None:
         if self.colormap not in colormaps:
@@ -81,13 +86,22 @@ class Display:
             raise AtLocError(f"blur sigma {self.blur_sigma}: must be 0 (none) or more crop pixels")
         if not 0 < self.percentile <= 100:
             raise AtLocError(f"display percentile {self.percentile}: must be in (0, 100]")
+        if self.scale not in SCALES:
+            raise AtLocError(f"display scale {self.scale!r}: must be one of {', '.join(SCALES)}")
 
     def blur_text(self) -> str:
         return f"blur sigma {self.blur_sigma:g} crop px" if self.blur_sigma > 0 and not self.raw else "no blur"
 
+    def scale_text(self) -> str:
+        """What 1 is: ``1 = the frame's 99th pct (frames not comparable)`` or the sequence's."""
+        top = "max" if self.percentile >= 100 else f"{self.percentile:g}th pct"
+        if self.scale == "sequence":
+            return f"1 = the sequence's {top} (one scale for every frame)"
+        return f"1 = the frame's {top} (each frame its own scale)"
+
     def caption(self) -> str:
         """What the picture is, for a caption: ``inferno over the crop dimmed 50%, ...``."""
-        scale = "1 = max" if self.percentile >= 100 else f"1 = {self.percentile:g}th pct"
+        scale = self.scale_text()
         if self.raw:
             return f"raw map ({self.colormap}, {scale}, {self.blur_text()}, nearest to {self.size} px)"
         base = "the grey crop" if self.greyscale else "the crop"
@@ -97,7 +111,19 @@ class Display:
     def bar_label(self) -> str:
         """The colour bar's label: what 1 means."""
         top = "max" if self.percentile >= 100 else f"{self.percentile:g}th pct"
-        return f"saliency (1 = the frame's {top})"
+        return f"saliency (1 = the {'sequence' if self.scale == 'sequence' else 'frame'}'s {top})"
+
+
+#: ``Display.scale``: each frame on its own scale, or one for the whole sequence.
+SCALES = ("frame", "sequence")
+
+
+def sequence_scale(raw: np.ndarray, percentile: float = 99.0) -> tuple[np.ndarray, float]:
+    """Maps in the method's own units (N, H, W), non-negative, put on one scale for the whole sequence: divided by
+    the ``percentile``-th value of all their pixels together and clipped to [0, 1]. -> (maps, that value)."""
+    raw = np.nan_to_num(np.asarray(raw, np.float32))
+    top = float(np.percentile(raw, percentile)) if raw.size else 1.0
+    return np.clip(raw / max(top, float(np.finfo(np.float32).tiny)), 0, 1).astype(np.float32), top
 
 
 def _display_shape(height: int, width: int, size: int) -> tuple[int, int]:
@@ -118,14 +144,15 @@ def _resize(frames: np.ndarray, shape: tuple[int, int], interpolation: int) -> n
 def display_values(maps: np.ndarray, display: Display = Display()) -> np.ndarray:
     """The values drawn: (N, h, w) in [0, 1] -> (N, H, W) in [0, 1] at the display size.
 
-    Blurred (``blur_sigma`` crop pixels), stretched (``percentile``), then
+    Blurred (``blur_sigma`` crop pixels), stretched (``percentile``; not on the ``sequence`` scale), then
     upsampled with bicubic interpolation (clipped back to [0, 1]); raw: only
     stretched, and upsampled by nearest neighbour.
     """
     m = np.clip(np.nan_to_num(np.asarray(maps, np.float32)), 0, 1)
     if display.blur_sigma > 0 and not display.raw:
         m = np.stack([cv2.GaussianBlur(f, (0, 0), display.blur_sigma, borderType=cv2.BORDER_REFLECT) for f in m])
-    m = stretch(m, display.percentile)
+    if display.scale == "frame":  # a sequence's maps come on their one scale already
+        m = stretch(m, display.percentile)
     shape = _display_shape(*m.shape[1:3], display.size)
     return np.clip(_resize(m, shape, cv2.INTER_NEAREST if display.raw else cv2.INTER_CUBIC), 0, 1)
 
@@ -170,22 +197,32 @@ def render_saliency(images: np.ndarray, maps: np.ndarray, display: Display = Dis
 
 def colorbar_figure(display: Display = Display(), width_px: int | None = None):
     """The colour bar of ``render_saliency``: a new matplotlib ``Figure`` (``width_px`` wide, default the
-    display size), 0 to 1 in ``display.colormap``, labelled with what 1 means and the blur."""
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
+    display size), 0 to 1 drawn as the overlay draws it, over mid grey (a mid-grey crop, dimmed) with the colour
+    of value v at weight ``alpha * v`` (so low values are as faint as on the map; raw: the colour map alone),
+    labelled with what 1 means and the blur."""
     from matplotlib.figure import Figure
 
     width = width_px or display.size
     fig = Figure(figsize=(width / 100, 0.66), dpi=100, facecolor="white")
     ax = fig.add_axes((0.05, 0.4, 0.9, 0.24))
-    bar = fig.colorbar(ScalarMappable(Normalize(0, 1), display.colormap), cax=ax, orientation="horizontal",
-                       ticks=[0, 0.25, 0.5, 0.75, 1])
+    ax.imshow(bar_colours(display)[None], extent=(0, 1, 0, 1), aspect="auto", interpolation="nearest")
     points = 7 * min(1.0, width / 220)  # narrow bars: smaller text, so the label fits
-    bar.ax.tick_params(labelsize=points, length=2, pad=1)
-    bar.ax.set_xticklabels(["0", ".25", ".5", ".75", "1"])
-    bar.outline.set_linewidth(0.5)
+    ax.set_yticks([])
+    ax.set_xticks([0, 0.25, 0.5, 0.75, 1], ["0", ".25", ".5", ".75", "1"])
+    ax.tick_params(labelsize=points, length=2, pad=1)
+    for spine in ax.spines.values():
+        spine.set_linewidth(0.5)
     ax.set_title(display.bar_label(), fontsize=points, pad=2)
     return fig
+
+
+def bar_colours(display: Display = Display(), steps: int = 256) -> np.ndarray:
+    """The colour bar's colours at ``steps`` values from 0 to 1: what ``render_saliency`` draws for those values
+    over a mid-grey crop. -> (steps, 3) uint8."""
+    values = np.linspace(0, 1, steps, dtype=np.float32)[None]  # (1, steps): one map row
+    plain = replace(display, size=steps, blur_sigma=0.0, percentile=100.0, scale="sequence")
+    grey = np.full((1, 1, steps, 3), GREY, np.uint8)
+    return render_saliency(grey, values[None], plain)[0, 0] if not display.raw else heatmap(values, display.colormap)[0]
 
 
 @functools.lru_cache(maxsize=16)

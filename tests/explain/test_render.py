@@ -75,27 +75,51 @@ def test_blur_is_a_display_option_in_crop_pixels_named_in_the_caption():
         render.Display(colormap="nope")
 
 
-def test_colour_bar_is_in_the_figure_and_under_every_panel():
+def test_colour_bar_is_drawn_as_the_overlay_draws_and_lies_under_every_panel():
     from matplotlib import colormaps
 
-    fig = render.colorbar_figure(render.Display(colormap="magma"))
-    bars = [ax._colorbar for ax in fig.axes if hasattr(ax, "_colorbar")]
-    assert len(bars) == 1 and bars[0].cmap.name == "magma" and (bars[0].vmin, bars[0].vmax) == (0, 1)
-    assert "99th" in fig.axes[0].get_title()
-    images, maps = _crops(2, 16), np.random.default_rng(1).random((2, 16, 16)).astype(np.float32)
     shown = render.Display(size=64, colormap="magma")
+    fig = render.colorbar_figure(shown)
+    assert "99th" in fig.axes[0].get_title() and "frame" in fig.axes[0].get_title()
+    # the bar's colour at value v: mid grey (a mid-grey crop, dimmed) blended toward the colour map's v by 0.8 v,
+    # worked out here from the colour map itself
+    v = np.linspace(0, 1, 256)
+    want = 128 * (1 - 0.8 * v[:, None]) + np.array(colormaps["magma"](v))[:, :3] * 255 * 0.8 * v[:, None]
+    np.testing.assert_allclose(render.bar_colours(shown), want, atol=1.0)  # the colour map rounded to uint8 first
+    raw = render.bar_colours(render.Display(colormap="magma", raw=True))
+    np.testing.assert_allclose(raw, np.array(colormaps["magma"](v))[:, :3] * 255, atol=0.51)  # raw: the map alone
+    images, maps = _crops(2, 16), np.random.default_rng(1).random((2, 16, 16)).astype(np.float32)
     bar = render.colorbar_image(shown, 64)
     panels = render.saliency_panels(images, maps, shown)
     assert panels.shape == (2, 64 + bar.shape[0], 64 + 4 + 64, 3) and panels.dtype == np.uint8
     np.testing.assert_array_equal(panels[:, :64, :64], render.upsampled_images(images, shown))  # the crop, cubic
     np.testing.assert_array_equal(panels[:, :64, 68:], render.render_saliency(images, maps, shown))
     np.testing.assert_array_equal(panels[0, 64:, 68:], bar)
-    # the bar holds the colour map's ends
-    ends = (np.array([colormaps["magma"](0.0)[:3], colormaps["magma"](1.0)[:3]]) * 255)
-    pixels = bar.reshape(-1, 3).astype(np.float64)
-    assert all(np.abs(pixels - end).sum(axis=1).min() < 30 for end in ends)
+    # the drawn bar holds the overlay's ends (grey at 0, at 1 the top colour at weight 0.8) and its faint low
+    # values, not the colour map's black
+    row = bar[round(bar.shape[0] * 0.48), 8:-8].astype(np.float64)  # inside the bar (axes 0.40-0.64 up, 5-95% across)
+    x = (np.arange(8, 64 - 8) + 0.5) / 64
+    at = np.interp((x - 0.05) / 0.9, v, np.arange(256)).round().astype(int)
+    np.testing.assert_allclose(row, want[at], atol=25)  # each pixel the overlay's colour of its value
+    assert np.abs(row - np.array(colormaps["magma"](0.0)[:3]) * 255).sum(axis=1).min() > 60  # never the map's black
     alone = render.saliency_panels(images, maps, shown, with_image=False, titles=[["a"], ["b", "c"]])
     assert alone.shape[2] == 64 and alone.shape[1] > 64 + bar.shape[0]
+
+
+def test_one_scale_for_a_sequence_keeps_a_weak_frame_weak_and_says_so():
+    raw = np.zeros((2, 8, 8), np.float32)
+    raw[0, :4], raw[1, :4] = 2.0, 1.0  # the second frame's saliency half the first's, in the method's units
+    on_one, top = render.sequence_scale(raw, percentile=100)
+    assert top == 2.0
+    np.testing.assert_allclose(on_one[:, 0, 0], [1.0, 0.5])
+    sequence = render.Display(size=8, percentile=100, scale="sequence")
+    np.testing.assert_allclose(render.display_values(on_one, sequence)[:, 0, 0], [1.0, 0.5], atol=1e-6)
+    frame = render.Display(size=8, percentile=100)
+    np.testing.assert_allclose(render.display_values(raw / 2, frame)[:, 0, 0], [1.0, 1.0])  # each its own 1
+    assert "each frame its own scale" in frame.caption() and "one scale for every frame" in sequence.caption()
+    assert "sequence's" in sequence.bar_label()
+    with pytest.raises(AtLocError, match="display scale 'video'"):
+        render.Display(scale="video")
 
 
 def test_video_is_vp9_webm_in_rgb(tmp_path):
