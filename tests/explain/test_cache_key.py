@@ -306,6 +306,18 @@ def test_annotations_key_is_none_without_the_file_and_follows_its_content(atloc_
     ref = cache.open_sequence(open_run(atloc_run, root=data), SEQ)
     digest = ck.annotations_digest(ref)
     assert digest is not None and ck.annotations_digest(ref) == digest
+    # rewritten in place with other bytes of the same size and the same mtime: only its ctime and bytes tell
+    path = sequence_folder(data) / ANNOTATIONS_FILE
+    st = os.stat(path)
+    body = bytearray(path.read_bytes())
+    body[-1] ^= 0xFF
+    with open(path, "r+b") as fh:
+        fh.write(bytes(body))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    after = os.stat(path)
+    assert (after.st_size, after.st_mtime_ns, after.st_ino) == (st.st_size, st.st_mtime_ns, st.st_ino)
+    from atloc.fileio import file_digest
+    assert ck.annotations_digest(ref) == file_digest(path) != digest
     (sequence_folder(data) / ANNOTATIONS_FILE).unlink()
     assert ck.annotations_digest(ref) is None
 
@@ -359,6 +371,15 @@ def test_code_version_covers_the_modules_that_compute(fresh_code_version):
     assert "explain.saliency" in dict(ck.source_files("saliency")) and "explain.saliency" not in features
     assert "explain.embeddings" in dict(ck.source_files("embedding"))
     assert "explain.nearest" in dict(ck.source_files("embedding-metrics"))
+    # each kind: the forward pass and exactly the modules that compute it
+    forward = set(dict(ck.source_files(None)))
+    assert set(dict(ck.source_files("attention"))) - forward == {"explain.attention"}
+    assert set(dict(ck.source_files("embedding"))) - forward == {"explain.features", "explain.embeddings",
+                                                                  "explain.embedding_metrics"}
+    assert set(dict(ck.source_files("embedding-metrics"))) - forward == {
+        "explain.features", "explain.embeddings", "explain.embedding_metrics", "explain.nearest"}
+    assert set(dict(ck.source_files("sanity"))) - forward == {"explain.saliency", "explain.randomise",
+                                                               "explain.controls"}
     with pytest.raises(Exception, match="add the modules that compute it"):
         ck.source_files("no-such-kind")
 
