@@ -276,14 +276,28 @@ def _ar1(n: int, phi: float, rng: np.random.Generator) -> np.ndarray:
     return x
 
 
+def _first_lag_below_band(x: np.ndarray) -> int:
+    """The first lag whose sample autocorrelation sum((x_t - m)(x_{t+k} - m)) / sum((x_t - m)^2) is below
+    2 / sqrt(N), summed term by term (no FFT, no np.correlate)."""
+    d = x - x.mean()
+    power = sum(v * v for v in d)
+    for k in range(1, len(x)):
+        if sum(d[t] * d[t + k] for t in range(len(x) - k)) / power < 2 / np.sqrt(len(x)):
+            return k
+    return len(x)
+
+
 def test_block_length_follows_the_correlation():
     rng = np.random.default_rng(10)
-    assert dis.first_uncorrelated_lag(rng.standard_normal(2000)) <= 2
-    lag = dis.first_uncorrelated_lag(_ar1(2000, 0.9, rng))
-    assert 15 <= lag <= 50  # 0.9^k falls below 2 / sqrt(2000) near k = 29
+    white, ar = rng.standard_normal(400), _ar1(400, 0.9, rng)
+    for series in (white, ar, _ar1(400, 0.5, rng)):
+        assert dis.first_uncorrelated_lag(series) == _first_lag_below_band(series)
+    assert dis.first_uncorrelated_lag(ar) > 10  # 0.9^k falls below 2 / sqrt(400) = 0.1 near k = 22
     assert dis.first_uncorrelated_lag(np.ones(50)) == 1
     assert dis.block_length(np.linspace(0, 1, 40)) == 10  # a trend stays correlated: at most N // 4
-    assert dis.block_length(rng.standard_normal(100), _ar1(100, 0.9, rng)) > 3  # the longer of the two
+    short_white, short_ar = rng.standard_normal(100), _ar1(100, 0.9, rng)
+    want = min(max(_first_lag_below_band(short_white), _first_lag_below_band(short_ar)), 100 // 4)
+    assert dis.block_length(short_white, short_ar) == want  # the longer of the two, capped
 
 
 # ------------------------------------------------------------------------ masks on the crop at the demo's sizes
