@@ -182,8 +182,8 @@ def format_table(metrics: dict, title: str = "") -> str:
 
 
 #: ``--protocol``: ``own``, this project's (the run's ground truth, each pose with its own image); ``release``,
-#: as the original release scored its models (its RobotCar ground truth and its image-pose pairing; the split
-#: files are the scene's, as the release read them). The default is ``release`` for an imported run.
+#: as the original release scored its models (its RobotCar ground truth, its image-pose pairing and its own split
+#: files, comments honoured). The default is ``release`` for an imported run.
 PROTOCOLS = ("own", "release")
 #: What this project's own protocol uses, for saying where another differs.
 OWN_PROTOCOL = {"ground truth": "sdk", "pairing": "exact", "test-time preprocessing": "atloc"}
@@ -223,15 +223,18 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     wrote, else ``own``), which sets the ground truth and pairing not given;
     ``side``: where the plots are drawn
     (``atloc.side_process``; default: here, one after the other).
+    With ``protocol`` ``release`` and no ``sequences`` the split's sequences are the release's
+    (``atloc.runs.release_import.protocol_sequences``).
     Returns the metrics dict written to ``<run>/metrics.json``, with
-    ``protocol`` and ``differs_from_own`` (setting -> value).
+    ``protocol``, ``differs_from_own`` (setting -> value), ``split_source`` (where the sequences came from) and
+    ``unlike_release`` (what the release protocol cannot reproduce for this run, ``release_caveats``).
     """
     from atloc.data.pairing import paired_index
     from atloc.device import default_device, resolve_precision
     from atloc.models.resnet import fold_batch_norm
     from atloc.runs import open_run
     from atloc.runs.data import eval_loader
-    from atloc.runs.release_import import read_import
+    from atloc.runs.release_import import protocol_sequences, read_import, release_caveats
 
     started = time.perf_counter()
     side = side or InlineExecutor()
@@ -241,6 +244,9 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
         protocol = (read_import(run_dir.path) or {}).get("protocol", "own")
     ground_truth, pairing, differs = protocol_settings(protocol, opened.kind, cfg.data.ground_truth,
                                                        cfg.data.preprocess, ground_truth, pairing)
+    split_source = "--seq" if sequences else "the scene's own split files"
+    if protocol == "release" and not sequences:  # the release's split files, not the scene's
+        sequences, split_source = protocol_sequences(run_dir.path, cfg.data, opened.kind, split)
     run_dir.ensure_writable()
     index = opened.index(split, sequences, ground_truth=ground_truth)
     images = paired_index(index, pairing)  # each frame's pose with the image it is scored on
@@ -264,7 +270,9 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
                    checkpoint_digest=None, split=split, precision=precision, dataset=index.kind,
                    scene=index.scene, data_root=str(opened.data_root),
                    ground_truth=(ground_truth or cfg.data.ground_truth) if index.kind == "robotcar" else None,
-                   pairing=pairing, protocol=protocol, differs_from_own=differs)
+                   pairing=pairing, protocol=protocol, differs_from_own=differs, split_source=split_source,
+                   unlike_release=release_caveats(cfg, index.kind, generated=bool(index.metadata))
+                   if protocol == "release" else [])
     folder_alias = {folder: alias for alias, folder in index.aliases.items()}
     for name, s in metrics["sequences"].items():
         s["alias"] = folder_alias.get(name)

@@ -46,7 +46,7 @@ MUTATIONS = {
     "ground-truth-release-true-division": ("atloc/data/robotcar.py", "(t - lower_ts) // np.where(span == 0, 1, span)", "(t - lower_ts) / np.where(span == 0, 1, span)", "tests/atloc/data/test_robotcar_ground_truth.py"),
     "ground-truth-release-every-row": ("atloc/data/robotcar.py", '"release": "good"}', '"release": "all"}', "tests/atloc/data/test_robotcar_ground_truth.py"),
     "pairing-release-no-insert": ("atloc/data/pairing.py", "np.cumsum(n + 1)[:-1]", "np.cumsum(n)[:-1]", "tests/atloc/data/test_pairing.py"),
-    "undistort-xy-swapped": ("atloc/data/undistort.py", "return (lut[0].reshape(height, width).astype(np.float32), lut[1].reshape(height, width).astype(np.float32))", "return (lut[1].reshape(height, width).astype(np.float32), lut[0].reshape(height, width).astype(np.float32))", "tests/atloc/data/test_undistort.py"),
+    "undistort-xy-swapped": ("atloc/data/undistort.py", "return (lut[0].astype(np.float32), lut[1].astype(np.float32))", "return (lut[1].astype(np.float32), lut[0].astype(np.float32))", "tests/atloc/data/test_undistort.py"),
     "validate-skipped": ("atloc/train/loop.py", "    cfg.validate()\n", "", "tests/atloc/test_bad_command_lines.py -k train"),
     "demo-gamma-paper": ("atloc/demo/recipe.py", "    gamma: float = 0.0\n", "    gamma: float = -3.0\n", "tests/atloc/demo/test_recipe.py"),
     "demo-jitter-robotcar": ("atloc/demo/recipe.py", "= (0.4, 0.4, 0.3, 0.1)", "= (0.7, 0.7, 0.7, 0.5)", "tests/atloc/demo/test_recipe.py"),
@@ -219,6 +219,18 @@ MUTATIONS = {
     "faithfulness-images-shared-wrongly": ("explain/faithfulness.py", "                packed = np.packbits(removed).tobytes()", "                packed = np.packbits(removed[:, 0]).tobytes()", "tests/explain/test_faithfulness.py"),
     "inference-copy-in-place": ("atloc/models/resnet.py", "        fast = copy.deepcopy(model)", "        fast = model", "tests/atloc/test_resnet.py -k inference_copy"),
     "json-keeps-nan": ("atloc/fileio.py", "        return obj if math.isfinite(obj) else None", "        return obj", "tests/atloc/test_fileio.py"),
+    # issue 31, the release: its own split files and statistics, process_robotcar's lag, epochs, AtLoc+ LSTM, undistortion
+    "release-protocol-scene-splits": ("atloc/evaluate.py", '    if protocol == "release" and not sequences:  # the release\'s split files, not the scene\'s', "    if False:", "tests/atloc/runs/test_release_import.py -k scored_with_the_release_protocol"),
+    "release-split-comments-kept": ("atloc/data/release.py", '        if line.startswith("#") or not line.strip():', "        if not line.strip():", "tests/atloc/data/test_release.py -k recorded_values"),
+    "import-ignores-stats-splits": ("atloc/data/release.py", "    splits = {split: release_split(path.read_text(), dataset, str(path)) for split, path in present.items()} or None", "    splits = None", "tests/atloc/runs/test_release_import.py -k equals_the_release_eval_loop"),
+    "processed-pairing-once": ("atloc/data/pairing.py", "    return once[starts[once[:, 0]] + once[:, 1]]", "    return once", "tests/atloc/data/test_pairing.py -k processed"),
+    "recorded-stats-mapnet": ("atloc/data/release_files.py", '"RobotCar/loop/pose_stats.txt": "5736292.7289502 620253.0134265 110.5609196\\n', '"RobotCar/loop/pose_stats.txt": "5736292.7439845 620252.9973381 110.5609640\\n', "tests/atloc/data/test_release.py -k recorded_values"),
+    "import-epoch-plus-one": ("atloc/runs/release_import.py", '    payload = {"kind": "inference", "epoch": (trained if trained is not None else 0) - 1,', '    payload = {"kind": "inference", "epoch": (trained if trained is not None else 0),', "tests/atloc/runs/test_release_import.py -k equals_the_release_eval_loop"),
+    "plus-lstm-as-plus": ("atloc/models/checkpoint.py", '    if found == "atloc-plus" and any(k.startswith(PLUS_LSTM) for k in state):', "    if False:", "tests/atloc/runs/test_release_import.py -k atloc_plus_around"),
+    "release-undistort-float32": ("atloc/data/release.py", "            rgb = self.camera.undistort_as_sdk(rgb)", "            rgb = self.camera.undistort(rgb.astype(np.float32))", "tests/atloc/data/test_release.py -k undistorts_as_the_sdk"),
+    "eval-line-without-caveats": ("atloc/cli/eval.py", '    unlike = "".join(f"; unlike the release: {u}" for u in metrics.get("unlike_release", []))', '    unlike = ""', "tests/atloc/runs/test_release_import.py -k scored_with_the_release_protocol"),
+    "lstm-randn-unsaid": ("atloc/runs/release_import.py", '    if cfg.model == "atloc-lstm":', "    if False:", "tests/atloc/runs/test_release_import.py -k variant_is_inferred"),
+    "import-without-scene-check": ("atloc/runs/release_import.py", "    _check_test_split(data, splits)\n", "", "tests/atloc/runs/test_release_import.py -k bad_inputs"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

@@ -22,8 +22,11 @@ def run(args: argparse.Namespace) -> int:
                                progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing,
                                protocol=args.protocol, side=side)
     differs = ", ".join(f"{k} {v} (own: {OWN_PROTOCOL[k]})" for k, v in metrics["differs_from_own"].items())
+    unlike = "".join(f"; unlike the release: {u}" for u in metrics.get("unlike_release", []))
     print(f"protocol {metrics['protocol']}: " + (f"differs from this project's own protocol in {differs}"
-                                                 if differs else "this project's own settings"))
+                                                 if differs else "this project's own settings") + unlike)
+    if metrics["protocol"] == "release":
+        print(f"{metrics['split']} split: {', '.join(metrics['sequences'])} ({metrics['split_source']})")
     scored = "".join([f", ground truth {metrics['ground_truth']}" if metrics.get("ground_truth") else "",
                       f", {metrics['pairing']} pairing" if metrics["pairing"] != "exact" else ""])
     print(format_table(metrics, f"{metrics['model']} ({args.run}, {Path(metrics['checkpoint']).name} of epoch "
@@ -48,13 +51,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_retired_flag(p, "--ins-rows", INS_ROWS_HINT)
     p.add_argument("--protocol", choices=("own", "release"), default=None,
                    help="own: the run's ground truth, each pose with its own image; release: as the AtLoc release "
-                        "scored its models (its RobotCar ground truth and pairing, the scene's split files); "
+                        "scored its models (its RobotCar ground truth and pairing, its own split files); "
                         "default: release for a run atloc import wrote, else own. --ground-truth and --pairing "
                         "override it")
     p.add_argument("--pairing", choices=PAIRINGS, default=None,
                    help="exact (own protocol): each frame's pose with its own image; release: with the image the AtLoc "
                         "release paired it with (RobotCar: one frame more behind per sequence of the list; "
-                        "7-Scenes: the exact pairing)")
+                        "7-Scenes: the exact pairing); release-processed: as release, on the images as the "
+                        "release's process_robotcar.py stored them (a frame more behind again)")
     p.add_argument("--batch-size", type=positive_int, default=32)
     p.add_argument("--workers", type=non_negative_int, default=1)
     add_progress_argument(p)

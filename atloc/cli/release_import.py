@@ -15,10 +15,12 @@ def run(args: argparse.Namespace) -> int:
     done = import_release(args.checkpoint, args.dataset, args.root, args.scene, args.out, stats=args.stats,
                           model=args.model, camera_models=args.camera_models)
     weights = ", ".join(f"{k} {v:.4f}" for k, v in done.loss_weights.items()) or "none in the checkpoint"
+    split = f"{', '.join(done.test_split)} ({done.splits_source})" if done.test_split else done.splits_source
     print(f"imported {done.model} (epoch {done.epoch}) into {done.run}\n"
           f"  learned loss weights: {weights}\n"
           f"  image statistics: {done.image_stats_source}\n"
           f"  translation statistics: {done.pose_stats_source}\n"
+          f"  test split: {split}\n"
           f"evaluate it as the release did: atloc eval {done.run}")
     return 0
 
@@ -40,8 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", required=True, help="scene folder (loop, full, chess, ...)")
     p.add_argument("--out", required=True, type=Path, help="the run folder to write (must not hold a run)")
     p.add_argument("--stats", type=Path, default=None, metavar="DIR",
-                   help="the release's data/<Dataset>/<scene>/ folder (stats.txt, RobotCar pose_stats.txt); "
-                        "default: the values recorded for loop, full and the seven 7-Scenes scenes")
+                   help="the release's data/<Dataset>/<scene>/ folder (stats.txt, RobotCar pose_stats.txt, "
+                        "train_split.txt and test_split.txt); default: the release's files recorded for loop, full "
+                        "and the seven 7-Scenes scenes")
     p.add_argument("--model", choices=models, default=None,
                    help="the variant the checkpoint must hold (default: inferred from its keys)")
     p.add_argument("--camera-models", type=Path, default=None, metavar="DIR",

@@ -10,12 +10,26 @@ over the split in split-file order, while the poses stay ``p0 .. p_{n-1}``; item
 (0-based) pose ``j`` is scored with image ``t_{j-k-1}`` for ``j >= k + 1``,
 ``t0`` for ``j == k``, and one of the previous sequences' last images for
 ``j < k``: each sequence lags by one frame more than the one before it
-(docs/data.md has the shift measured). 7-Scenes has no such shift (the
-release reads a pose and its image by the same frame number), so
-``release`` is the exact pairing there.
+(docs/data.md has the shift measured). That is ``release``.
+
+``release-processed``: the images as the release's ``process_robotcar.py``
+wrote them. It builds the same dataset (the same split, so the same mutated
+lists) and saves dataset item ``i``'s image under the ``i``-th timestamp of the
+split read afresh, unmutated; so ``centre_processed/<t_j>.png`` of the ``k``-th
+sequence holds the raw image ``release`` pairs with pose ``(k, j)``, and the
+evaluation, reading those files through the mutated lists once more, scores
+pose ``(k, j)`` on the raw image of ``release`` applied twice: for a split of
+one sequence (the release's LOOP test split, LOOP2 alone) pose ``j`` on raw
+image ``j - 2`` (``t0`` for ``j < 2``). This assumes the files were written from
+the split evaluated (the script as shipped cannot run at all: its dataset reads
+``centre_processed`` even with undistortion on, so how the published images were
+made is not known exactly).
+
+7-Scenes has no such shift (the release reads a pose and its image by the same
+frame number), so both are the exact pairing there.
 
 Training keeps the exact pairing; ``atloc eval --pairing release`` scores a run
-as the release scored its models.
+as the release's evaluation paired its poses and images.
 """
 
 from __future__ import annotations
@@ -28,7 +42,7 @@ import numpy as np
 from atloc.data.index import DatasetIndex
 from atloc.errors import AtLocError
 
-PAIRINGS: tuple[str, ...] = ("exact", "release")
+PAIRINGS: tuple[str, ...] = ("exact", "release", "release-processed")
 
 
 def release_pairing(lengths: Seq[int]) -> np.ndarray:
@@ -47,11 +61,24 @@ def release_pairing(lengths: Seq[int]) -> np.ndarray:
     return np.stack([seq, np.maximum(place - 1, 0)], axis=1)
 
 
+def processed_release_pairing(lengths: Seq[int]) -> np.ndarray:
+    """For each pose of sequences of ``lengths`` frames, the raw image it was scored on when the images were the
+    files ``process_robotcar.py`` wrote (module docstring): ``release_pairing`` applied twice.
+
+    Returns:
+        (sum(lengths), 2) int64: (sequence index, frame index) of the raw image of each pose, in pose order.
+    """
+    once = release_pairing(lengths)
+    starts = np.concatenate([[0], np.cumsum(np.asarray(lengths, dtype=np.int64).reshape(-1))[:-1]])
+    return once[starts[once[:, 0]] + once[:, 1]]  # the file pose i is read from holds what release pairs with it
+
+
 def paired_index(index: DatasetIndex, pairing: str) -> DatasetIndex:
     """``index`` with each frame's image path replaced by the image ``pairing`` scores its pose with.
 
-    Frame ids and poses are the frames' own; only ``image_paths`` change. ``release`` on RobotCar needs every
-    image of each sequence (the release drops none), so a sequence with dropped frames is refused.
+    Frame ids and poses are the frames' own; only ``image_paths`` change. ``release`` and ``release-processed``
+    on RobotCar need every image of each sequence (the release drops none), so a sequence with dropped frames is
+    refused.
     """
     if pairing not in PAIRINGS:
         raise AtLocError(f"--pairing {pairing}: must be one of {', '.join(PAIRINGS)}")
@@ -59,9 +86,10 @@ def paired_index(index: DatasetIndex, pairing: str) -> DatasetIndex:
         return index
     dropped = [f"{s.name} ({s.dropped})" for s in index.sequences if s.dropped]
     if dropped:
-        raise AtLocError(f"--pairing release pairs over every image of a sequence, and the ground truth dropped "
+        raise AtLocError(f"--pairing {pairing} pairs over every image of a sequence, and the ground truth dropped "
                          f"frames of {', '.join(dropped)}; evaluate with --ground-truth release, which drops none")
-    pairs = release_pairing([len(s) for s in index.sequences])
+    pair = release_pairing if pairing == "release" else processed_release_pairing
+    pairs = pair([len(s) for s in index.sequences])
     paths = [index.sequences[k].image_paths[i] for k, i in pairs.tolist()]
     sequences, start = [], 0
     for s in index.sequences:

@@ -16,15 +16,22 @@ own pipeline (``atloc.data.image_store.resize_short_side`` and
 
 RobotCar images: the release's ``process_robotcar.py`` read each centre image
 with the SDK's ``image.load_image`` (``colour_demosaicing``'s bilinear
-demosaicing, GBRG, in floating point; then ``CameraModel.undistort``) and cast
-the result with ``np.uint8`` (truncation; the few border values the bilinear
-kernels push past 255 wrap around), before the resize. ``ReleaseRobotCarLoader``
-does the same.
+demosaicing, GBRG, in float64; then ``CameraModel.undistort``, in float64 too)
+and cast the result with ``np.uint8`` (truncation; the few border values the
+bilinear kernels push past 255 wrap around), before the resize.
+``ReleaseRobotCarLoader`` does the same. (The script as shipped cannot run:
+its dataset's image paths point into ``centre_processed``, the folder it is
+to write, even with undistortion on; and it saves item i under the i-th
+timestamp of the split, not of the list the dataset's images were taken
+from, which adds a frame of lag: ``atloc.data.pairing``, pairing
+``release-processed``.)
 
 ``stats.txt`` holds the per-channel mean (row 1) and *variance* (row 2) of the
 pixels in [0, 1]; ``pose_stats.txt`` the translation mean (row 1) and standard
-deviation (row 2). ``RECORDED`` holds values of the scenes whose files the
-release's README says it ships, with where they were read.
+deviation (row 2); ``train_split.txt`` and ``test_split.txt`` the sequences of
+each split, in order, a line starting with ``#`` left out (``release_split``).
+``RECORDED`` holds the release's own files of the scenes it ships, parsed from
+their verbatim copies in ``atloc.data.release_files``.
 """
 
 from __future__ import annotations
@@ -35,17 +42,21 @@ from pathlib import Path
 
 import numpy as np
 
+from atloc.data.release_files import FILES, SOURCE_COMMIT, SOURCE_REPOSITORY
 from atloc.errors import AtLocError
 
-#: Where the recorded values were read: MapNet's release, whose data folder AtLoc's README says it builds on
-#: ("We provide pre-computed values for RobotCar and 7Scenes"); AtLoc's own copies are not in the reference
-#: store this project could read, so these are MapNet's.
-RECORDED_SOURCE = "NVlabs/geomapnet@e9a7a8810b47304f913b05219b250680829f2946 data/<Dataset>/<scene>/"
+#: Where the recorded values were read: the release's own ``data/`` folder (``atloc.data.release_files``).
+RECORDED_SOURCE = f"{SOURCE_REPOSITORY}@{SOURCE_COMMIT} data/<Dataset>/<scene>/"
+#: The release's folder of each dataset under its ``data/``.
+DATASET_FOLDERS = {"robotcar": "RobotCar", "7scenes": "7Scenes"}
+#: The release's split files (the same names for both datasets; this project's 7-Scenes reader reads the
+#: dataset's own TrainSplit.txt / TestSplit.txt instead).
+SPLIT_FILES = {"train": "train_split.txt", "test": "test_split.txt"}
 
 
 @dataclass(frozen=True)
 class ReleaseStats:
-    """A scene's normalisation as the release's files hold it."""
+    """A scene's normalisation and splits as the release's files hold them."""
 
     image_mean: tuple[float, float, float]
     image_variance: tuple[float, float, float]
@@ -53,6 +64,8 @@ class ReleaseStats:
     pose_mean: tuple[float, float, float] | None = None
     pose_std: tuple[float, float, float] | None = None
     source: str = ""
+    #: split -> the sequence folders its split file lists, in order; None where the folder has no split files
+    splits: dict[str, tuple[str, ...]] | None = None
 
     @property
     def image_std(self) -> tuple[float, float, float]:
@@ -60,41 +73,20 @@ class ReleaseStats:
         return tuple(math.sqrt(v) for v in self.image_variance)
 
 
-def _recorded(dataset: str, scene: str, mean, var, pose_mean=None, pose_std=None) -> ReleaseStats:
-    folder = {"robotcar": "RobotCar", "7scenes": "7Scenes"}[dataset]
-    return ReleaseStats(tuple(mean), tuple(var), None if pose_mean is None else tuple(pose_mean),
-                        None if pose_std is None else tuple(pose_std),
-                        RECORDED_SOURCE.replace("<Dataset>", folder).replace("<scene>", scene))
-
-
-#: (dataset, scene) -> the recorded files (stats.txt; pose_stats.txt for RobotCar).
-RECORDED: dict[tuple[str, str], ReleaseStats] = {
-    ("robotcar", "loop"): _recorded("robotcar", "loop", (0.4924442, 0.4984831, 0.5621617),
-                                    (0.0934229, 0.0932571, 0.1091389),
-                                    (5736292.7439845, 620252.9973381, 110.5609640),
-                                    (110.9041306, 98.5296895, 1.3837798)),
-    ("robotcar", "full"): _recorded("robotcar", "full", (0.5545220, 0.5545220, 0.5545220),
-                                    (0.0902526, 0.0902526, 0.0902526),
-                                    (5735463.5530597, 620011.0471804, 104.4224044),
-                                    (369.8005511, 265.4193959, 3.1115201)),
-    ("7scenes", "chess"): _recorded("7scenes", "chess", (0.5009650708326967, 0.44131254119115326, 0.4458285283490355),
-                                    (0.04329720281018845, 0.05278270383679337, 0.04760929057962018)),
-    ("7scenes", "fire"): _recorded("7scenes", "fire", (0.5222627479256025, 0.4620521564670138, 0.4212473626365915),
-                                   (0.05550322239689903, 0.05943252514694064, 0.05525370066993807)),
-    ("7scenes", "heads"): _recorded("7scenes", "heads", (0.4570619554738563, 0.4504317877348855, 0.45860575164675245),
-                                    (0.0787417062494827, 0.07747845434384654, 0.07183367877515742)),
-    ("7scenes", "office"): _recorded("7scenes", "office", (0.4703657901067227, 0.4414751487847252, 0.4351020758221029),
-                                     (0.071051398043776, 0.07191485421006868, 0.06783299267371162)),
-    ("7scenes", "pumpkin"): _recorded("7scenes", "pumpkin",
-                                      (0.5503370888799516, 0.4492568432042766, 0.4579284152018214),
-                                      (0.040531586125575447, 0.04899782680513673, 0.03385843494567825)),
-    ("7scenes", "redkitchen"): _recorded("7scenes", "redkitchen",
-                                         (0.5262172203420504, 0.44004530645278234, 0.43208461913515117),
-                                         (0.048724596330763648, 0.06484063059696283, 0.057242557972325747)),
-    ("7scenes", "stairs"): _recorded("7scenes", "stairs",
-                                     (0.4472714732115507, 0.4312183359438831, 0.4291487246732027),
-                                     (0.03258580609153208, 0.026187369714893854, 0.012088559224843476)),
-}
+def parse_stats_text(text: str, where: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The two rows of three numbers of a release statistics file's text; AtLocError naming ``where`` otherwise."""
+    try:
+        rows = [line.split() for line in text.splitlines() if line.strip()]
+        values = np.array(rows, dtype=np.float64)
+    except ValueError:
+        raise AtLocError(f"{where}: not a release statistics file (two rows of three numbers)") from None
+    if values.shape != (2, 3):
+        shape = "x".join(map(str, values.shape)) if values.ndim == 2 else f"{len(rows)} rows of unequal length"
+        raise AtLocError(f"{where}: holds {shape} numbers, a release statistics file holds 2x3 "
+                         f"(mean; variance or std)")
+    if not np.isfinite(values).all():
+        raise AtLocError(f"{where}: holds a value that is not finite")
+    return tuple(map(float, values[0])), tuple(map(float, values[1]))
 
 
 def read_stats_file(path: Path) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -105,22 +97,60 @@ def read_stats_file(path: Path) -> tuple[tuple[float, float, float], tuple[float
     path = Path(path)
     if not path.is_file():
         raise AtLocError(f"{path}: no such statistics file")
-    try:
-        rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
-        values = np.array(rows, dtype=np.float64)
-    except ValueError:
-        raise AtLocError(f"{path}: not a release statistics file (two rows of three numbers)") from None
-    if values.shape != (2, 3):
-        shape = "x".join(map(str, values.shape)) if values.ndim == 2 else f"{len(rows)} rows of unequal length"
-        raise AtLocError(f"{path}: holds {shape} numbers, a release statistics file holds 2x3 "
-                         f"(mean; variance or std)")
-    if not np.isfinite(values).all():
-        raise AtLocError(f"{path}: holds a value that is not finite")
-    return tuple(map(float, values[0])), tuple(map(float, values[1]))
+    return parse_stats_text(path.read_text(), str(path))
+
+
+def release_split(text: str, dataset: str, where: str) -> tuple[str, ...]:
+    """The sequence folders a release split file lists, read as the release's loaders read it.
+
+    ``data/dataloaders.py`` keeps every line that does not *start* with ``#`` (``not l.startswith('#')``: a
+    ``#`` after a space is no comment), right-stripped, in file order. RobotCar's lines are folder names;
+    7-Scenes' are ``sequenceN``, read as ``int(l.split('sequence')[-1])``, the folder ``seq-NN``. A blank line
+    (which would name the scene folder itself there) is skipped. AtLocError naming ``where`` (and the line)
+    for a 7-Scenes line without a number, or a file that lists nothing.
+    """
+    names = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("#") or not line.strip():
+            continue
+        if dataset == "7scenes":
+            try:
+                names.append(f"seq-{int(line.rstrip().split('sequence')[-1]):02d}")
+            except ValueError:
+                raise AtLocError(f"{where}:{lineno}: {line.strip()!r} is not a 7-Scenes split line "
+                                 f"(sequenceN)") from None
+        else:
+            names.append(line.rstrip())
+    if not names:
+        raise AtLocError(f"{where}: lists no sequence (every line is blank or starts with #)")
+    return tuple(names)
+
+
+def _recorded(dataset: str, scene: str) -> ReleaseStats:
+    folder = f"{DATASET_FOLDERS[dataset]}/{scene}"
+    where = f"{SOURCE_REPOSITORY}@{SOURCE_COMMIT[:7]} data/{folder}"
+    mean, var = parse_stats_text(FILES[f"{folder}/stats.txt"], f"{where}/stats.txt")
+    pose_mean = pose_std = None
+    if dataset == "robotcar":  # 7-Scenes' pose_stats.txt is mean 0, std 1: not normalised
+        pose_mean, pose_std = parse_stats_text(FILES[f"{folder}/pose_stats.txt"], f"{where}/pose_stats.txt")
+    splits = {split: release_split(FILES[f"{folder}/{name}"], dataset, f"{where}/{name}")
+              for split, name in SPLIT_FILES.items()}
+    return ReleaseStats(mean, var, pose_mean, pose_std,
+                        RECORDED_SOURCE.replace("<Dataset>", DATASET_FOLDERS[dataset]).replace("<scene>", scene),
+                        splits)
+
+
+#: (dataset, scene) -> the release's files of the scene (stats.txt; pose_stats.txt for RobotCar; both splits).
+RECORDED: dict[tuple[str, str], ReleaseStats] = {
+    (dataset, key.split("/")[1]): _recorded(dataset, key.split("/")[1])
+    for dataset, folder in DATASET_FOLDERS.items() for key in FILES
+    if key.startswith(folder + "/") and key.endswith("/stats.txt")
+}
 
 
 def read_release_stats(folder: Path, dataset: str) -> ReleaseStats:
-    """``stats.txt`` (and for RobotCar ``pose_stats.txt``) of a release scene folder (``data/<Dataset>/<scene>/``)."""
+    """``stats.txt`` (and for RobotCar ``pose_stats.txt``) of a release scene folder (``data/<Dataset>/<scene>/``),
+    with its split files when it holds them (both or neither: the release's folders hold both)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise AtLocError(f"--stats {folder}: not a directory")
@@ -132,7 +162,14 @@ def read_release_stats(folder: Path, dataset: str) -> ReleaseStats:
         pose_mean, pose_std = read_stats_file(folder / "pose_stats.txt")
         if any(s <= 0 for s in pose_std):
             raise AtLocError(f"{folder / 'pose_stats.txt'}: row 2 (the std) must be positive, got {pose_std}")
-    return ReleaseStats(mean, var, pose_mean, pose_std, str(folder))
+    present = {split: folder / name for split, name in SPLIT_FILES.items() if (folder / name).is_file()}
+    if len(present) == 1:
+        (have, path), = present.items()
+        missing = next(name for split, name in SPLIT_FILES.items() if split != have)
+        raise AtLocError(f"--stats {folder}: holds {path.name} but not {missing}; the release's data folder holds "
+                         f"both")
+    splits = {split: release_split(path.read_text(), dataset, str(path)) for split, path in present.items()} or None
+    return ReleaseStats(mean, var, pose_mean, pose_std, str(folder), splits)
 
 
 # ---------------------------------------------------------------- the test-time geometry
@@ -174,8 +211,9 @@ def release_centre_origin(height: int, width: int, size: int) -> tuple[int, int]
 
 class ReleaseRobotCarLoader:
     """A RobotCar centre image as the release's ``process_robotcar.py`` stored it, before its resize: the SDK's
-    demosaicing (``colour_demosaicing.demosaicing_CFA_Bayer_bilinear``, pattern GBRG) in floating point, the
-    SDK camera model's undistortion when given, then ``np.uint8`` (module docstring). (H, W, 3) uint8 RGB."""
+    demosaicing (``colour_demosaicing.demosaicing_CFA_Bayer_bilinear``, pattern GBRG) in float64, the SDK
+    camera model's undistortion in float64 when given (``CameraModel.undistort_as_sdk``), then ``np.uint8``
+    (module docstring). (H, W, 3) uint8 RGB."""
 
     def __init__(self, camera=None):
         self.camera = camera  # atloc.data.undistort.CameraModel or None
@@ -183,7 +221,8 @@ class ReleaseRobotCarLoader:
     @property
     def cache_name(self) -> str:
         base = f"{__name__}.ReleaseRobotCarLoader"
-        return base if self.camera is None else f"{base}+undistort:{self.camera.name}:{self.camera.digest}"
+        # "as-sdk": images stored before the undistortion followed the SDK's float64 arithmetic are not served
+        return base if self.camera is None else f"{base}+undistort-as-sdk:{self.camera.name}:{self.camera.digest}"
 
     def __call__(self, path: Path) -> np.ndarray:
         import warnings
@@ -200,7 +239,8 @@ class ReleaseRobotCarLoader:
             raw = raw / 257.0
         rgb = demosaicing_CFA_Bayer_bilinear(raw, "GBRG")
         if self.camera is not None:
-            rgb = self.camera.undistort(rgb.astype(np.float32))
+            # in float64 as the SDK: a value a rounding error below a whole number truncates a level lower
+            rgb = self.camera.undistort_as_sdk(rgb)
         return release_uint8(rgb)
 
 

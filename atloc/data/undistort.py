@@ -8,9 +8,14 @@ the ``(x, y)`` position in the distorted image to sample. The SDK's
 ``scipy.ndimage.map_coordinates(order=1)``, outside the image 0; here
 ``cv2.remap`` with ``INTER_LINEAR`` and a constant 0 border does the same
 (``tests/atloc/data/test_undistort.py`` compares the two). The original AtLoc
-release undistorts every centre image this way before resizing
-(``data/process_robotcar.py``); so does the image store when a run is given
-``--camera-models``.
+release undistorts every centre image the SDK's way before resizing
+(``data/process_robotcar.py``): on the float64 demosaiced image, then
+truncated to uint8, where a value a rounding error below a whole number (a
+weighted sum of equal neighbours can land there) truncates a level lower
+than the same value rounded to float32 would; ``CameraModel.undistort_as_sdk`` repeats the
+SDK's own arithmetic for the release's images
+(``atloc.data.release.ReleaseRobotCarLoader``). The image
+store undistorts with ``undistort`` when a run is given ``--camera-models``.
 
 The RobotCar centre camera is ``stereo_narrow_left`` (docs/design.md §4).
 """
@@ -84,13 +89,36 @@ class CameraModel:
         return cv2.remap(image, map_x, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=0)
 
+    def undistort_as_sdk(self, image: np.ndarray) -> np.ndarray:
+        """(H, W, C) image -> undistorted as the SDK's ``CameraModel.undistort`` computes it: each channel
+        sampled by ``scipy.ndimage.map_coordinates(order=1)`` (0 outside the image) at the table's float64
+        positions, in the image's own dtype (the release passes the float64 demosaiced image, unrounded)."""
+        from scipy.ndimage import map_coordinates
 
-@functools.lru_cache(maxsize=4)
-def _read_maps(path: Path, digest: str, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+        if image.ndim != 3:
+            raise ValueError(f"undistortion needs a demosaiced (H, W, C) image, got shape {image.shape}")
+        rows_cols = _read_coordinates(self.lut_path, self.digest, *image.shape[:2])
+        return np.stack([map_coordinates(image[:, :, c], rows_cols, order=1) for c in range(image.shape[2])],
+                        axis=-1).astype(image.dtype, copy=False)
+
+
+def _read_table(path: Path, height: int, width: int) -> np.ndarray:
+    """(2, H, W) float64: row 0 x (column), row 1 y (row) in the distorted image of each undistorted pixel."""
     lut = np.fromfile(path, dtype=np.float64)
     if lut.size != 2 * height * width:
         raise DatasetError(f"look-up table has {lut.size // 2} entries, the images have {height}x{width} pixels",
                            path)
-    lut = lut.reshape(2, height * width)  # row 0: x (column), row 1: y (row) in the distorted image
-    return (lut[0].reshape(height, width).astype(np.float32), lut[1].reshape(height, width).astype(np.float32))
+    return lut.reshape(2, height, width)
+
+
+@functools.lru_cache(maxsize=4)
+def _read_maps(path: Path, digest: str, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    lut = _read_table(path, height, width)
+    return (lut[0].astype(np.float32), lut[1].astype(np.float32))
+
+
+@functools.lru_cache(maxsize=2)
+def _read_coordinates(path: Path, digest: str, height: int, width: int) -> np.ndarray:
+    """(2, H, W) float64 (row, column) positions, the order ``map_coordinates`` takes them in."""
+    return np.ascontiguousarray(_read_table(path, height, width)[::-1])
 

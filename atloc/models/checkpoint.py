@@ -29,6 +29,16 @@ class OriginalCheckpoint:
     epoch: int | None
     #: the loss weights (``sax``, ``saq`` and for AtLoc+ ``srx``, ``srq``) as floats
     criterion: dict[str, float] = field(default_factory=dict)
+    #: the wrapper the release trained ``model`` in when it is not ``name`` itself: ``atloc-plus`` for an AtLoc+
+    #: around the LSTM variant (``PLUS_LSTM``), else None
+    trained_as: str | None = None
+
+
+#: The prefix of an AtLoc+ checkpoint around the LSTM variant (``--model AtLocPlus --lstm True``, which the
+#: release allows). This project's AtLoc+ wraps the attention model only; at test time AtLoc+ predicts each
+#: frame with the network it wraps (the release's eval.py keeps the middle frame of each tuple), so such a
+#: checkpoint loads as that network, ``atloc-lstm``.
+PLUS_LSTM = "atlocplus.lstm4dir."
 
 
 def infer_model_name(state_dict: dict) -> str:
@@ -87,7 +97,8 @@ def load_original_checkpoint(path: str | Path, name: str | None = None,
                              attention_init: str = "paper") -> OriginalCheckpoint:
     """Build the model a checkpoint of the original release holds and load its weights.
 
-    name: the expected model (``MODEL_NAMES``); by default inferred from the keys.
+    name: the expected model (``MODEL_NAMES``); by default inferred from the keys. An AtLoc+ around the LSTM
+    variant loads as ``atloc-lstm`` (``PLUS_LSTM``), and answers to ``atloc-plus`` too.
     attention_init: how the run that wrote the weights started its attention
     (``ATTENTION_INITS``); the weights replace the init, so this only records
     it on the model (``model.attention_init``) and is checked against the model.
@@ -107,8 +118,12 @@ def load_original_checkpoint(path: str | Path, name: str | None = None,
         found = infer_model_name(state)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: {exc}") from None
-    if name is not None and name != found:
-        raise CheckpointError(f"{path}: holds a {found!r} model, not {name!r}")
+    trained_as = None
+    if found == "atloc-plus" and any(k.startswith(PLUS_LSTM) for k in state):
+        state, found, trained_as = _strip_prefix(state, "atlocplus."), "atloc-lstm", "atloc-plus"
+    if name is not None and name not in (found, trained_as):
+        held = f"{found!r} model" + (f" (trained inside {trained_as})" if trained_as else "")
+        raise CheckpointError(f"{path}: holds a {held}, not {name!r}")
     try:
         model = build_model(found, pretrained=False, attention_init=attention_init)
     except ValueError as exc:
@@ -121,4 +136,4 @@ def load_original_checkpoint(path: str | Path, name: str | None = None,
     criterion = {k: float(v.reshape(-1)[0]) for k, v in _strip_prefix(raw.get("criterion_state_dict") or {}).items()
                  if isinstance(v, torch.Tensor) and v.numel() == 1}
     epoch = raw.get("epoch")
-    return OriginalCheckpoint(model, found, int(epoch) if epoch is not None else None, criterion)
+    return OriginalCheckpoint(model, found, int(epoch) if epoch is not None else None, criterion, trained_as)

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from atloc.data.pairing import paired_index, release_pairing
+from atloc.data.pairing import paired_index, processed_release_pairing, release_pairing
 from atloc.data.robotcar import read_robotcar
 from atloc.errors import AtLocError
 
@@ -40,6 +40,35 @@ def test_release_pairing_is_the_release_lists(lengths):
     assert [tuple(p) for p in got.tolist()] == expected
 
 
+def simulate_processed_images(lengths: list[int]) -> list[tuple[int, int]]:
+    """(sequence, frame) of the raw image in the file the release's evaluation reads with each pose, when the
+    files are those ``process_robotcar.py`` wrote from the same split.
+
+    The script builds the same ``RobotCar`` dataset (so the same mutated timestamp lists), reads the split's
+    timestamps afresh into ``im_filenames`` (unmutated, one per pose), and saves dataset item ``i``'s image
+    under ``im_filenames[i]``. The evaluation's dataset then reads the file at its mutated list's entry ``i``.
+    """
+    raw_of_item = simulate_release_lists(lengths)  # what the processing pass's item i holds
+    names = [(k, j) for k, n in enumerate(lengths) for j in range(n)]  # im_filenames, unmutated
+    written = {name: raw_of_item[i] for i, name in enumerate(names)}
+    return [written[name] for name in simulate_release_lists(lengths)]  # the files evaluation opens
+
+
+@pytest.mark.parametrize("lengths", [[1], [2], [6], [3, 4], [4, 3, 6], [2, 1, 1, 5], [3438], [3356, 3438]])
+def test_processed_release_pairing_is_what_process_robotcar_wrote(lengths):
+    expected = simulate_processed_images(lengths)
+    got = processed_release_pairing(lengths)
+    assert got.shape == (sum(lengths), 2) and got.dtype == np.int64
+    assert [tuple(p) for p in got.tolist()] == expected
+
+
+def test_processed_pairing_of_one_sequence_is_two_frames_behind():
+    """The release's LOOP test split, LOOP2 alone: pose j on raw image j - 2, the first two poses on image 0."""
+    frames = processed_release_pairing([7])[:, 1]
+    np.testing.assert_array_equal(frames, [0, 0, 0, 1, 2, 3, 4])
+    np.testing.assert_array_equal(release_pairing([7])[:, 1], [0, 0, 1, 2, 3, 4, 5])  # one behind
+
+
 def test_release_pairing_shifts_each_sequence_one_frame_more():
     pairs = release_pairing([6, 6, 6])
     seq, frame = pairs[:, 0], pairs[:, 1]
@@ -66,6 +95,12 @@ def test_paired_index_keeps_poses_and_ids_and_moves_images(robotcar):
         np.testing.assert_array_equal(got.poses, own.poses)
     assert paired.sequences[0].image_paths == [a.image_paths[0]] + a.image_paths[:-1]
     assert paired.sequences[1].image_paths == [a.image_paths[-1], b.image_paths[0]] + b.image_paths[:-2]
+    twice = paired_index(index, "release-processed")
+    assert twice.sequences[0].image_paths == [a.image_paths[0]] * 2 + a.image_paths[:-2]
+    # b's pose 0 reads a's last file, which holds a's image n-2; poses 1 and 2 read b's first file, which holds
+    # a's last image; pose 3 reads b's second file (b's first image); pose j >= 4 b's image j - 4
+    assert twice.sequences[1].image_paths == [a.image_paths[-2], a.image_paths[-1], a.image_paths[-1],
+                                              b.image_paths[0]] + b.image_paths[:-4]
 
 
 def test_paired_index_refuses_dropped_frames_and_leaves_7scenes_alone(robotcar, sevenscenes):

@@ -43,8 +43,10 @@ def scene(tmp_path_factory) -> Path:
 
 
 def release_checkpoint(path: Path, model: torch.nn.Module, legacy: bool = True, prefix: str = "module.",
-                       plus: bool = False, epoch: int = 299) -> Path:
-    """The dict the release's train.py saves, in torch 0.4's format: a pickle (protocol 2), not a zip."""
+                       plus: bool = False, epoch: int = 300) -> Path:
+    """The dict the release's train.py saves, in torch 0.4's format: a pickle (protocol 2), not a zip.
+    ``epoch_300.pth.tar`` holds ``epoch`` 300: train.py saves it at the top of epoch 300's loop, before training
+    it, so after 300 epochs (0 to 299)."""
     state = {prefix + k: v for k, v in model.state_dict().items()}
     criterion = {"sax": torch.tensor([-0.25]), "saq": torch.tensor([-3.5])}
     if plus:
@@ -56,11 +58,19 @@ def release_checkpoint(path: Path, model: torch.nn.Module, legacy: bool = True, 
     return path
 
 
-def stats_dir(path: Path, mean=MEAN, variance=VARIANCE, pose: tuple | None = None) -> Path:
+#: The split files of the 7-Scenes stats folders here, as the release writes them (``sequenceN`` lines).
+SEVEN_SPLITS = {"train": "sequence1\n", "test": "sequence2\nsequence3\n"}
+
+
+def stats_dir(path: Path, mean=MEAN, variance=VARIANCE, pose: tuple | None = None,
+              splits: dict[str, str] | None = SEVEN_SPLITS) -> Path:
+    """A release ``data/<Dataset>/<scene>/`` folder: stats.txt, pose_stats.txt when given, the split files' text."""
     path.mkdir(parents=True, exist_ok=True)
     np.savetxt(path / "stats.txt", np.vstack((mean, variance)), fmt="%8.7f")  # as the release writes them
     if pose is not None:
         np.savetxt(path / "pose_stats.txt", np.vstack(pose), fmt="%8.7f")
+    for split, text in (splits or {}).items():
+        (path / f"{split}_split.txt").write_text(text)
     return path
 
 
@@ -154,7 +164,12 @@ def test_eval_of_an_imported_checkpoint_equals_the_release_eval_loop(scene, mode
 
     run, printed = imported
     assert "sax -0.2500" in printed and "saq -3.5000" in printed  # the learned loss weights are shown
+    assert "(epoch 300)" in printed and "test split: seq-02, seq-03" in printed
     assert atloc_main(["eval", str(run), "--no-progress", "--workers", "0"]) == 0
+    metrics = json.loads((run / "metrics.json").read_text())
+    # epoch_300 is the model after 300 epochs: epoch 300, as a run trained here for 300 epochs calls its last
+    assert metrics["checkpoint_epoch"] == 300
+    assert list(metrics["sequences"]) == ["seq-02", "seq-03"]  # the --stats folder's test_split.txt
 
     for seq in ("seq-02", "seq-03"):
         folder = scene / "chess" / seq
@@ -207,7 +222,7 @@ def test_import_writes_a_run_the_workbench_opens(model, imported):
     from atloc.runs import open_run
 
     run = open_run(imported[0])
-    assert run.model_name == "atloc" and run.epoch == 299
+    assert run.model_name == "atloc" and run.epoch == 299  # 0-based, the last epoch trained (of 300)
     assert run.config.data.preprocess == "release" and (run.config.data.resize, run.config.data.crop_size) == (256, 256)
     assert run.config.dropout == 0.0  # F.dropout without training= in the release: a no-op under torch 0.4.1
     np.testing.assert_allclose(run.stats.image.std, np.sqrt(VARIANCE))
@@ -215,6 +230,8 @@ def test_import_writes_a_run_the_workbench_opens(model, imported):
         torch.testing.assert_close(run.model.state_dict()[k], v)
     provenance = json.loads((run.dir.path / "import.json").read_text())
     assert provenance["protocol"] == "release" and provenance["loss_weights"] == {"sax": -0.25, "saq": -3.5}
+    assert provenance["epoch"] == 300 and run.config.optim.epochs == 300
+    assert provenance["splits"]["train"] == ["seq-01"] and provenance["splits"]["test"] == ["seq-02", "seq-03"]
     assert sorted(p.name for p in run.dir.path.parent.iterdir()) == ["run"]  # no temporary left beside it
 
 
@@ -230,6 +247,33 @@ def test_the_variant_is_inferred_from_the_keys(scene, tmp_path, name, plus, lega
     assert set(done.loss_weights) == ({"sax", "saq", "srx", "srq"} if plus else {"sax", "saq"})
     saved = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)["model_state_dict"]
     assert saved.keys() == built.state_dict().keys()  # the prefix is gone, every weight is there
+    notes = " ".join(json.loads((tmp_path / "run" / "import.json").read_text())["notes"])
+    assert ("torch.randn" in notes) == (name == "atloc-lstm")  # the LSTM's random initial states are not ours
+
+
+@pytest.mark.parametrize("expected", [None, "atloc-plus", "atloc-lstm"])
+def test_an_atloc_plus_around_the_lstm_loads_as_the_network_it_wraps(scene, tmp_path, expected):
+    """``--model AtLocPlus --lstm True``: the release's AtLocPlus holds an LSTM AtLoc under ``atlocplus.``. At
+    test time AtLoc+ predicts each frame with that network, so the import loads it as ``atloc-lstm``."""
+    from atloc.runs import open_run
+
+    torch.manual_seed(2)
+    lstm = build_model("atloc-lstm", pretrained=False).eval()
+    ck = release_checkpoint(tmp_path / "ck.pth.tar", lstm, prefix="module.atlocplus.", plus=True)
+    done = import_release(ck, "7scenes", scene, "chess", tmp_path / "run", stats=stats_dir(tmp_path / "stats"),
+                          model=expected)
+    assert done.model == "atloc-lstm" and set(done.loss_weights) == {"sax", "saq", "srx", "srq"}
+    run = open_run(done.run)
+    assert run.model_name == "atloc-lstm"
+    for k, v in lstm.state_dict().items():
+        torch.testing.assert_close(run.model.state_dict()[k], v)
+    x = torch.rand(2, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(run.model(x), lstm(x))
+    provenance = json.loads((done.run / "import.json").read_text())
+    assert provenance["trained_as"] == "atloc-plus" and provenance["model"] == "atloc-lstm"
+    with pytest.raises(CheckpointError, match="holds a 'atloc-lstm' model \\(trained inside atloc-plus\\), not 'atloc'"):
+        import_release(ck, "7scenes", scene, "chess", tmp_path / "run2", stats=tmp_path / "stats", model="atloc")
 
 
 def test_robotcar_takes_the_translation_statistics_of_pose_stats(tmp_path, release_files):
@@ -239,8 +283,9 @@ def test_robotcar_takes_the_translation_statistics_of_pose_stats(tmp_path, relea
     root = tmp_path / "rc"
     write_robotcar_scene(root, "loop", images=False)
     pose = ((5736292.5, 620253.0, 110.5), (110.9, 98.5, 1.38))
+    splits = {"train": "2014-06-26-08-53-56\n", "test": "2014-06-26-09-24-58\n"}
     done = import_release(release_files[0], "robotcar", root, "loop", tmp_path / "run",
-                          stats=stats_dir(tmp_path / "stats", pose=pose))
+                          stats=stats_dir(tmp_path / "stats", pose=pose, splits=splits))
     run = open_run(done.run, load_model=False)
     np.testing.assert_allclose(run.stats.pose.t_mean, pose[0])
     np.testing.assert_allclose(run.stats.pose.t_std, pose[1])
@@ -248,13 +293,26 @@ def test_robotcar_takes_the_translation_statistics_of_pose_stats(tmp_path, relea
     assert run.config.data.ground_truth == "release"
 
 
-def test_recorded_statistics_are_used_for_the_scenes_the_release_ships(scene, release_files, tmp_path):
+def test_recorded_statistics_and_splits_are_the_release_files(release_files, tmp_path):
+    """Without --stats the release's own files of the scene: chess's stats.txt (its numbers as the file writes
+    them) and split files (train sequences 1, 2, 4, 6; test 3, 5), whose training poses give the baseline."""
     from atloc.data.release import RECORDED
+    from atloc.runs import open_run
 
-    done = import_release(release_files[0], "7scenes", scene, "chess", tmp_path / "run")
+    poses = write_sevenscenes_scene(tmp_path / "seven", "chess", frames={n: 2 for n in range(1, 7)}, train=[1],
+                                    test=[2], images=False)  # the scene's own split files say otherwise
+    done = import_release(release_files[0], "7scenes", tmp_path / "seven", "chess", tmp_path / "run")
     stats = json.loads((done.run / "stats.json").read_text())
-    np.testing.assert_allclose(stats["image"]["std"], np.sqrt(RECORDED[("7scenes", "chess")].image_variance))
-    assert "geomapnet" in done.image_stats_source
+    variance = (4.329720281018845096e-02, 5.278270383679337097e-02, 4.760929057962018374e-02)  # the release's file
+    assert RECORDED[("7scenes", "chess")].image_variance == variance
+    np.testing.assert_allclose(stats["image"]["std"], np.sqrt(variance), rtol=1e-15)
+    assert stats["image"]["mean"] == [5.009650708326967017e-01, 4.413125411911532625e-01, 4.458285283490354689e-01]
+    assert done.image_stats_source.startswith("BingCS/AtLoc@1f540b6ac3a0c36b1afa6f5cc17536aa68c56178 data/7Scenes")
+    provenance = json.loads((done.run / "import.json").read_text())
+    assert provenance["splits"]["train"] == ["seq-01", "seq-02", "seq-04", "seq-06"]
+    assert provenance["splits"]["test"] == ["seq-03", "seq-05"] and done.test_split == ["seq-03", "seq-05"]
+    train = np.concatenate([poses[f"seq-0{n}"][:, :3, 3] for n in (1, 2, 4, 6)])
+    np.testing.assert_allclose(open_run(done.run, load_model=False).stats.train_mean_m, train.mean(0))
 
 
 @pytest.mark.parametrize("case, expected", [
@@ -264,6 +322,8 @@ def test_recorded_statistics_are_used_for_the_scenes_the_release_ships(scene, re
     ("wrong-model", "holds a 'atloc' model, not 'atloc-lstm'"),
     ("no-stats", "no recorded release statistics"),
     ("out-exists", "exists and is not empty"),
+    ("no-sequence", "cannot read the release's test split (seq-02, seq-03) there"),
+    ("one-split-file", "holds train_split.txt but not test_split.txt"),
 ])
 def test_bad_inputs_are_one_line_and_write_nothing(scene, release_files, tmp_path, capsys, case, expected):
     ck = release_files[0]
@@ -286,6 +346,11 @@ def test_bad_inputs_are_one_line_and_write_nothing(scene, release_files, tmp_pat
     elif case == "out-exists":
         out.mkdir()
         (out / "config.json").write_text("{}")
+    elif case == "no-sequence":  # a scene folder of the dataset's name that holds none of its sequences
+        (tmp_path / "empty" / "chess").mkdir(parents=True)
+        args[args.index("--root") + 1] = str(tmp_path / "empty")
+    elif case == "one-split-file":
+        (stats / "test_split.txt").unlink()
     before = sorted(p.name for p in tmp_path.iterdir())
     assert atloc_main(args) == 2
     err = capsys.readouterr().err.strip()
@@ -296,10 +361,13 @@ def test_bad_inputs_are_one_line_and_write_nothing(scene, release_files, tmp_pat
 
 
 def test_an_imported_robotcar_run_is_scored_with_the_release_protocol(tmp_path, release_files, capsys):
-    """By default an imported run is scored as the release scored it: its ground truth and its pairing, where
-    the k-th test sequence's pose j is scored on the image of frame j - k - 1; ``--protocol own`` pairs each
-    pose with its own image. Each frame has its own image here, so the two evaluations' predictions show the
-    shift."""
+    """By default an imported run is scored as the release scored it: its ground truth, its pairing and its own
+    test split. The release's loop test_split.txt lists LOOP2 alone (LOOP1 and two 2014-05-14 lines start with
+    #), so LOOP2 is the split's first sequence: pose j is scored on the image of frame j - 1 (pose 0 on its own
+    first image), whatever the scene's own split file says (LOOP1 then LOOP2 here, which would put LOOP2 two
+    frames behind and its first pose on LOOP1's last image). ``--pairing release-processed`` scores it on the
+    images as process_robotcar.py stored them, frame j - 2; ``--protocol own`` pairs each pose with its own
+    image over the scene's split. Each frame has its own image here, so the predictions show the shifts."""
     import cv2
 
     from atloc.data.bayer import mosaic_gbrg
@@ -307,41 +375,51 @@ def test_an_imported_robotcar_run_is_scored_with_the_release_protocol(tmp_path, 
     from tests.helpers import write_robotcar_scene
 
     root = tmp_path / "rc"
-    seqs = ("2014-06-26-08-53-56", "2014-06-26-09-24-58")
-    stamps = write_robotcar_scene(root, "loop", sequences=seqs, images=False, duration_s=0.5,
-                                  split_files={"train": [seqs[0]], "test": list(seqs)})
+    loop1, loop2 = "2014-06-23-15-41-25", "2014-06-23-15-36-04"
+    stamps = write_robotcar_scene(root, "loop", sequences=(loop1, loop2), images=False, duration_s=0.5,
+                                  split_files={"train": [loop1], "test": [loop1, loop2]})
     rng = np.random.default_rng(5)
     for name, ts in stamps.items():
         folder = root / "loop" / name / "stereo" / "centre"
         folder.mkdir(parents=True)
         for t in ts:
             cv2.imwrite(str(folder / f"{t}.png"), mosaic_gbrg(textured(rng, (48, 64))))
-    pose = ((5736300.0, 620250.0, 100.0), (20.0, 20.0, 0.5))
-    done = import_release(release_files[0], "robotcar", root, "loop", tmp_path / "run",
-                          stats=stats_dir(tmp_path / "stats", pose=pose))
+    done = import_release(release_files[0], "robotcar", root, "loop", tmp_path / "run")  # the recorded files
+    provenance = json.loads((done.run / "import.json").read_text())
+    assert provenance["splits"]["test"] == [loop2]
+    assert provenance["splits"]["train"] == ["2014-06-26-09-24-58", "2014-06-26-08-53-56"]
+    assert any("not undistorted" in n for n in provenance["notes"])  # imported without --camera-models
 
     preds = {}
-    for protocol in ("release", "own"):
-        args = ["eval", str(done.run), "--no-progress", "--workers", "0"] + (["--protocol", "own"]
-                                                                               if protocol == "own" else [])
-        assert atloc_main(args) == 0
+    for label, extra in (("release", []), ("processed", ["--pairing", "release-processed"]),
+                         ("own", ["--protocol", "own"])):
+        assert atloc_main(["eval", str(done.run), "--no-progress", "--workers", "0", *extra]) == 0
         printed = capsys.readouterr().out
         metrics = json.loads((done.run / "metrics.json").read_text())
-        assert metrics["protocol"] == protocol and metrics["ground_truth"] == "release"
-        if protocol == "release":
-            assert metrics["pairing"] == "release"
-            assert "differs from this project's own protocol in ground truth release (own: sdk), pairing " \
-                   "release (own: exact), test-time preprocessing release (own: atloc)" in printed
+        assert metrics["ground_truth"] == "release"
+        if label == "own":
+            assert metrics["protocol"] == "own" and metrics["pairing"] == "exact"
+            assert list(metrics["sequences"]) == [loop1, loop2] and metrics["unlike_release"] == []
         else:
-            assert metrics["pairing"] == "exact" and "pairing" not in metrics["differs_from_own"]
-        preds[protocol] = {s: read_predictions_csv(done.run / "predictions" / f"{s}.csv") for s in seqs}
-    for k, seq in enumerate(seqs):
-        shifted = np.stack([preds["release"][seq][f"t{a}_pred"] for a in "xyz"], 1)
-        own = np.stack([preds["own"][seq][f"t{a}_pred"] for a in "xyz"], 1)
-        np.testing.assert_allclose(shifted[k + 1:], own[:len(own) - k - 1], atol=1e-5)  # frame j on image j-k-1
-        np.testing.assert_allclose(shifted[k], own[0], atol=1e-5)  # pose k on the list's inserted first image
-        assert np.abs(shifted[k + 1:] - own[k + 1:]).max() > 1e-4
-        np.testing.assert_array_equal(preds["release"][seq]["tx"], preds["own"][seq]["tx"])  # same poses scored
+            assert metrics["protocol"] == "release" and list(metrics["sequences"]) == [loop2]
+            assert metrics["pairing"] == ("release" if label == "release" else "release-processed")
+            line = printed.splitlines()[0]
+            assert line.startswith("protocol release: differs from this project's own protocol in ground truth "
+                                   "release (own: sdk), pairing " + metrics["pairing"] + " (own: exact), "
+                                   "test-time preprocessing release (own: atloc); unlike the release: images "
+                                   "not undistorted (no --camera-models)"), line
+            assert f"test split: {loop2} (BingCS/AtLoc@1f540b6" in printed
+        preds[label] = read_predictions_csv(done.run / "predictions" / f"LOOP2_{loop2}.csv")
+    own = np.stack([preds["own"][f"t{a}_pred"] for a in "xyz"], 1)
+    shifted = np.stack([preds["release"][f"t{a}_pred"] for a in "xyz"], 1)
+    twice = np.stack([preds["processed"][f"t{a}_pred"] for a in "xyz"], 1)
+    np.testing.assert_allclose(shifted[1:], own[:-1], atol=1e-5)  # pose j on image j - 1
+    np.testing.assert_allclose(shifted[0], own[0], atol=1e-5)  # pose 0 on the list's inserted first image
+    np.testing.assert_allclose(twice[2:], own[:-2], atol=1e-5)  # pose j on the file holding image j - 2
+    np.testing.assert_allclose(twice[:2], own[[0, 0]], atol=1e-5)
+    assert np.abs(shifted[1:] - own[1:]).max() > 1e-4 and np.abs(twice[2:] - shifted[2:]).max() > 1e-4
+    for label in ("release", "processed"):  # the same poses scored
+        np.testing.assert_array_equal(preds[label]["tx"], preds["own"]["tx"])
 
 
 def test_an_imported_run_opens_in_the_analyses_the_views_and_the_app(imported, tmp_path, monkeypatch):
