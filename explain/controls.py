@@ -65,7 +65,7 @@ def compute_maps(ref: SequenceRef, model: nn.Module, method: str, target: str, r
     truth = ref.dataset.targets
     absolute, signed = [], []
     for chunk, _, x in frame_batches(ref, batch_size, rows):
-        a, s = saliency_maps_with_sign(model, x, method, target, truth[chunk], options)
+        a, s = saliency_maps_with_sign(model, x, method, target, truth[chunk], options, rows=chunk)
         absolute.append(a.half().numpy())
         if s is not None:
             signed.append(s.half().numpy())

@@ -26,7 +26,8 @@ L (``block_length``) is the longest lag at which the area or a run's
 observed share is still autocorrelated.
 
 Per run and sequence: each ratio of means over the counted frames (those
-whose distractors cover at least ``min_area`` of the crop), sum(o) / sum(null),
+whose distractors cover at least ``min_area`` of the run's own crop: runs of
+another resize or crop count by their own masks), sum(o) / sum(null),
 with a 95% interval from ``explain.intervals``: a block jackknife over groups
 of consecutive frames, as many groups as the independent frames allow (from
 the autocorrelation of each ratio's influence per frame, ``null_influences``),
@@ -342,7 +343,9 @@ def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray
 
     One gap for the sequence, for every run (the same far frames):
     ``block_length`` of the first run's area and every run's observed share.
-    ``distractor_area`` is the first run's. The cross shares, areas and gap
+    ``distractor_area`` is the first run's; ``distractor_area_<label>`` each
+    run's own (runs of another resize or crop see other masks), which
+    ``summarise`` counts frames by (``run_area``). The cross shares, areas and gap
     stay in ``table.attrs["null_inputs"]`` (``NullInputs``), so that
     ``summarise`` can recompute the nulls on subsets of frames.
     """
@@ -356,6 +359,7 @@ def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray
         c, area = cross[label], areas[label]
         share = np.diag(c).copy()
         permutation, mean_map = location_nulls(c, area, block)
+        table[f"distractor_area_{label}"] = area
         table[f"share_{label}"] = share
         table[f"null_permutation_{label}"] = permutation
         table[f"null_mean_map_{label}"] = mean_map
@@ -364,6 +368,13 @@ def share_table(sequence: str, frame_ids: np.ndarray, maps: dict[str, np.ndarray
         table[f"ratio_mean_map_{label}"] = frame_ratio(share, mean_map, area, min_area)
     table.attrs["null_inputs"] = NullInputs(cross, areas, block)
     return table
+
+
+def run_area(table: pd.DataFrame, label: str) -> np.ndarray:
+    """(N,) the distractor area of each frame in run ``label``'s crop: its ``distractor_area_<label>`` column,
+    else (a table written before runs had their own) ``distractor_area``."""
+    column = f"distractor_area_{label}"
+    return table[column if column in table.columns else "distractor_area"].to_numpy(np.float64)
 
 
 def _given_null_intervals(observed: np.ndarray, nulls: dict[str, np.ndarray], counted: np.ndarray,
@@ -395,10 +406,10 @@ def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA
     ``interval_reason``, why an interval is missing ('' when none is).
     """
     rows = []
-    area = table["distractor_area"].to_numpy(np.float64)
     block = int(table["block_length"].iloc[0])
     inputs = table.attrs.get("null_inputs")
     for label in labels:
+        area = run_area(table, label)  # each run's own masks: another resize or crop covers other pixels
         share = table[f"share_{label}"].to_numpy(np.float64)
         counted = (area >= min_area) & np.isfinite(share)
         nulls = {"uniform": area, "permutation": table[f"null_permutation_{label}"].to_numpy(np.float64),
@@ -438,16 +449,17 @@ def summarise(table: pd.DataFrame, labels: list[str], min_area: float = MIN_AREA
     return with_control_claims(pd.DataFrame(rows), table, labels, min_area, level)
 
 
-def _ratio_function(table: pd.DataFrame, label: str, name: str):
-    """(rows -> the label's ratio sum(o) / sum(null ``name``) over those frames, (N,) influences of the frames):
-    the nulls recomputed from the frames kept when the table holds its ``NullInputs``, else as given per frame."""
+def _ratio_function(table: pd.DataFrame, label: str, name: str, counted: np.ndarray):
+    """(rows -> the label's ratio sum(o) / sum(null ``name``) over the counted frames among those, (N,) influences
+    of the frames): the nulls recomputed from the frames kept (counted or not: every frame's mask and map is a
+    null's) when the table holds its ``NullInputs``, else as given per frame. counted: (N,) bool."""
     inputs = table.attrs.get("null_inputs")
-    observed = table[f"share_{label}"].to_numpy(np.float64)
+    observed = np.where(counted, table[f"share_{label}"].to_numpy(np.float64), np.nan)  # as the run's own ratios
     if isinstance(inputs, NullInputs) and label in inputs.cross:
         nulls = _subset_nulls(inputs.cross[label], inputs.area[label], inputs.gap)
-        influence = null_influences(inputs.cross[label], inputs.area[label], np.isfinite(observed), inputs.gap)[name]
+        influence = null_influences(inputs.cross[label], inputs.area[label], counted, inputs.gap)[name]
         return (lambda rows: ratio_of_means(observed[rows], nulls(rows)[name])), influence
-    given = table["distractor_area" if name == "uniform" else f"null_{name}_{label}"].to_numpy(np.float64)
+    given = run_area(table, label) if name == "uniform" else table[f"null_{name}_{label}"].to_numpy(np.float64)
     r = ratio_of_means(observed, given)
     return (lambda rows: ratio_of_means(observed[rows], given[rows])), observed - (r if math.isfinite(r) else 0) * given
 
@@ -470,8 +482,8 @@ def with_control_claims(summary: pd.DataFrame, table: pd.DataFrame, labels: list
     summary = summary.copy()
     summary["verdict_nulls"] = summary["verdict"]
     summary["verdict_reason"] = ""
-    area = table["distractor_area"].to_numpy(np.float64)
     for label in labels:
+        area = run_area(table, label)  # its controls share its masks
         present = [c for c in CONTROLS if f"share_{control_label(label, c)}" in table.columns]
         at = summary.index[summary["run"] == label]
         if not present or not len(at):
@@ -482,8 +494,8 @@ def with_control_claims(summary: pd.DataFrame, table: pd.DataFrame, labels: list
             counted = (area >= min_area) & np.isfinite(table[f"share_{label}"].to_numpy(np.float64)) \
                 & np.isfinite(table[f"share_{other}"].to_numpy(np.float64))
             for name in ("permutation", "mean_map"):
-                mine, mine_influence = _ratio_function(table, label, name)
-                theirs, their_influence = _ratio_function(table, other, name)
+                mine, mine_influence = _ratio_function(table, label, name, counted)
+                theirs, their_influence = _ratio_function(table, other, name, counted)
                 iv = jackknife_interval(lambda rows, a=mine, b=theirs: a(rows) - b(rows), counted,
                                         [mine_influence, their_influence], level)
                 key = f"diff_{control}_{name}"
@@ -539,7 +551,7 @@ def frame_caption(table: pd.DataFrame, summary: pd.DataFrame, label: str, frame:
     seq = summary[summary["run"] == label].iloc[0]
     pct = lambda v: "n/a" if not np.isfinite(v) else f"{v:.1%}"  # noqa: E731
     return (f"saliency on distractors {pct(row[f'share_{label}'])} of the mass; nulls: uniform (their area) "
-            f"{pct(row['distractor_area'])}, permutation {pct(row[f'null_permutation_{label}'])}, mean map "
+            f"{pct(run_area(table, label)[int(frame)])}, permutation {pct(row[f'null_permutation_{label}'])}, mean map "
             f"{pct(row[f'null_mean_map_{label}'])}. Sequence, observed / null: permutation "
             f"{_with_interval(seq, 'permutation')}, mean map {_with_interval(seq, 'mean_map')} "
             f"(95%, {_frames_words(seq)}): {seq['verdict']}"

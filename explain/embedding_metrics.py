@@ -7,10 +7,21 @@ sets of points (N frames):
   (N, d) as a picture of ``original`` (N, D): 1 when the k nearest of each
   point in ``embedded`` are among its k nearest in ``original`` (the features
   as a picture of the true positions; a 2-D map as a picture of the features);
+- the same with each point's candidate neighbours, in both spaces, only the
+  points of other groups (sequences, laps): ``trust(..., groups=...)``, our
+  ``trustworthiness`` (sklearn has no way to leave neighbours out). Frames
+  next to each other in time are near in place and look alike, so the plain
+  score counts neighbours in time as neighbours in place; a "feature" that is
+  only a frame's place along its own sequence (``sequence_fraction``, no image
+  in it) scores high on it. Leaving out the frame's own sequence asks whether
+  the features find the same place in another traversal;
+- ``own_group_share``: the share of each point's k nearest (in ``embedded``)
+  that are of its own group;
 - Spearman correlation of pairwise feature distance with pairwise position
   distance, over every pair or a fixed sample of pairs for large N.
 
-    trust(positions, features)                 # float in [0, 1]
+    trust(positions, features)                        # float in [0, 1]
+    trust(positions, features, groups=sequence)       # neighbours from other sequences only
     rho, pairs = distance_correlation(features, positions)
 """
 
@@ -19,9 +30,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import pdist
 from scipy.stats import spearmanr
-from sklearn.manifold import trustworthiness
+from sklearn.manifold import trustworthiness as sklearn_trustworthiness
+from sklearn.metrics import pairwise_distances
+from sklearn.neighbors import NearestNeighbors
 
 from atloc.errors import AtLocError
+from explain.nearest import nearest_reference
 
 #: Neighbourhood size of both trustworthiness scores (lowered for tiny splits: it must stay below N / 2).
 TRUST_NEIGHBORS = 10
@@ -39,10 +53,115 @@ def trust_neighbors(n: int, wanted: int = TRUST_NEIGHBORS) -> int:
     return k
 
 
-def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS) -> float:
-    """Trustworthiness of ``embedded`` (N, d) as a picture of ``original`` (N, D): 1 when its k nearest are true."""
-    return float(trustworthiness(np.asarray(original, np.float64), np.asarray(embedded, np.float64),
-                                 n_neighbors=trust_neighbors(len(original), n_neighbors)))
+def candidate_counts(groups: np.ndarray | None, n: int) -> np.ndarray:
+    """(N,) how many points each point may have as a neighbour: the N - 1 others, or those of other groups."""
+    if groups is None:
+        return np.full(n, n - 1, np.int64)
+    groups = np.asarray(groups)
+    _, inverse, counts = np.unique(groups, return_inverse=True, return_counts=True)
+    return n - counts[inverse.reshape(-1)]
+
+
+def group_trust_neighbors(groups: np.ndarray, wanted: int = TRUST_NEIGHBORS) -> int:
+    """The neighbourhood size with neighbours from other groups only: ``wanted``, lowered to half the fewest
+    candidates any point has (the bound that keeps the score in [0, 1], as ``trust_neighbors``); 0 when some point
+    has fewer than 2 (one group only, say)."""
+    return max(0, min(wanted, int(candidate_counts(groups, len(groups)).min()) // 2))
+
+
+def trustworthiness(original: np.ndarray, embedded: np.ndarray, n_neighbors: int,
+                    groups: np.ndarray | None = None) -> float:
+    """Trustworthiness (Venna and Kaski) of ``embedded`` (N, d) as a picture of ``original`` (N, D), the
+    candidates of each point i, in both spaces, being the points of other groups when ``groups`` (N,) is given.
+
+    T = 1 - sum_i sum_{j in N_i} max(0, r(i, j) - k) / sum_i W_i, with N_i the k nearest candidates of i in
+    ``embedded``, r(i, j) the rank of j among i's candidates by distance in ``original`` (1 = nearest) and
+    W_i = k (2 m_i - 3 k + 1) / 2 the largest that sum can be for i's m_i candidates (its k nearest in
+    ``embedded`` its k farthest in ``original``). Without groups m_i = N - 1 and this is sklearn's
+    ``trustworthiness`` to the last bit (the same distances, ranks and neighbour search; a test holds it).
+    k must leave every point 2k candidates (``trust_neighbors``, ``group_trust_neighbors``).
+    """
+    x = np.asarray(original, np.float64)
+    e = np.asarray(embedded, np.float64)
+    n, k = len(x), int(n_neighbors)
+    if len(e) != n or (groups is not None and len(groups) != n):
+        raise AtLocError(f"trustworthiness: {n} original points, {len(e)} embedded"
+                         + ("" if groups is None else f", {len(groups)} groups"))
+    candidates = candidate_counts(groups, n)
+    if k < 1 or 2 * k > candidates.min():
+        raise AtLocError(f"trustworthiness with k = {k}: some point has {int(candidates.min())} candidate "
+                         f"neighbours, fewer than 2k")
+    distance = pairwise_distances(x)
+    np.fill_diagonal(distance, np.inf)  # a point is not its own neighbour
+    if groups is None:
+        found = NearestNeighbors(n_neighbors=k).fit(e).kneighbors(return_distance=False)
+    else:
+        groups = np.asarray(groups)
+        distance[groups[:, None] == groups[None, :]] = np.inf  # its own group's points rank last, never counted
+        found = nearest_reference(e, e, k, groups, groups)
+    order = np.argsort(distance, axis=1)
+    rank = np.zeros((n, n), dtype=int)  # rank[i, j]: j's place among i's candidates by distance in ``original``
+    rank[np.arange(n)[:, None], order] = np.arange(1, n + 1)
+    excess = rank[np.arange(n)[:, None], found] - k
+    penalty = np.sum(excess[excess > 0])
+    worst = int(np.sum(k * (2 * candidates - 3 * k + 1)))  # 2 sum_i W_i; n k (2n - 3k - 1) without groups
+    return float(1.0 - penalty * (2.0 / worst))
+
+
+def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS,
+          groups: np.ndarray | None = None) -> float:
+    """Trustworthiness of ``embedded`` (N, d) as a picture of ``original`` (N, D): 1 when its k nearest are true.
+
+    Without ``groups``: sklearn's, k from ``trust_neighbors``. With ``groups`` (N,): neighbours from other groups
+    only (``trustworthiness``), k from ``group_trust_neighbors``; NaN when a point has fewer than 2 candidates.
+    """
+    if groups is None:
+        return float(sklearn_trustworthiness(np.asarray(original, np.float64), np.asarray(embedded, np.float64),
+                                             n_neighbors=trust_neighbors(len(original), n_neighbors)))
+    k = group_trust_neighbors(groups, n_neighbors)
+    return trustworthiness(original, embedded, k, groups) if k >= 1 else float("nan")
+
+
+def own_group_share(embedded: np.ndarray, groups: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS) -> float:
+    """The share of each point's k nearest others in ``embedded`` (N, d) (k from ``trust_neighbors``) that are
+    of its own group (N,), averaged over the points."""
+    e = np.asarray(embedded, np.float64)
+    groups = np.asarray(groups)
+    found = NearestNeighbors(n_neighbors=trust_neighbors(len(e), n_neighbors)).fit(e).kneighbors(
+        return_distance=False)
+    return float(np.mean(groups[found] == groups[:, None]))
+
+
+#: Groups of a split with one sequence: this many blocks of consecutive frames stand for its laps.
+SINGLE_SEQUENCE_BLOCKS = 4
+
+
+def neighbour_groups(sequence: np.ndarray, frame: np.ndarray) -> tuple[np.ndarray, str]:
+    """The groups whose points ``trust(..., groups=)`` leaves out of each other's neighbours, and what they are.
+
+    sequence, frame: (N,) each frame's sequence id and its row in that sequence. Several sequences: the
+    sequences. One: ``SINGLE_SEQUENCE_BLOCKS`` blocks of consecutive frames (by row), which stand for its laps.
+    """
+    sequence, frame = np.asarray(sequence), np.asarray(frame)
+    if len(np.unique(sequence)) > 1:
+        return sequence, "sequences"
+    order = np.argsort(frame, kind="stable")
+    blocks = np.empty(len(frame), np.int64)
+    blocks[order] = np.arange(len(frame)) * SINGLE_SEQUENCE_BLOCKS // max(1, len(frame))
+    return blocks, (f"{SINGLE_SEQUENCE_BLOCKS} blocks of consecutive frames (the split has one sequence; "
+                    f"each block stands for a lap)")
+
+
+def sequence_fraction(groups: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """(N, 1) each frame's place along its own group, 0 at its first frame and 1 at its last (by ``frame``): the
+    control "feature" that holds no image, only time within the lap."""
+    groups, frame = np.asarray(groups), np.asarray(frame, np.float64)
+    out = np.zeros(len(frame))
+    for g in np.unique(groups):
+        pick = groups == g
+        first, last = frame[pick].min(), frame[pick].max()
+        out[pick] = (frame[pick] - first) / (last - first) if last > first else 0.0
+    return out[:, None]
 
 
 def pair_sample(n: int, max_pairs: int = MAX_PAIRS, seed: int = PAIR_SEED) -> tuple[np.ndarray, np.ndarray] | None:

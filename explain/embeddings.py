@@ -13,7 +13,13 @@ the numbers a reviewer asked for, per run, side by side:
 - trustworthiness (``sklearn.manifold.trustworthiness``) of the features as
   an embedding of the true positions (are feature-space neighbours spatial
   neighbours) and of each 2-D map as an embedding of the features (is the
-  picture faithful);
+  picture faithful). The first counts a frame's neighbours in time, which are
+  near in place and look alike: so beside it the same with neighbours from
+  other sequences only (``explain.embedding_metrics.trust`` with groups; a
+  split of one sequence is cut into blocks of consecutive frames), the share
+  of a frame's k feature neighbours that are of its own sequence, and both
+  scores of a control "feature" holding only each frame's place along its
+  own sequence (no image in it);
 - Spearman correlation of pairwise feature distance with pairwise position
   distance (every pair, or a fixed sample of pairs for large splits).
 
@@ -50,8 +56,9 @@ from atloc.plots import top_view_axes
 from atloc.runs import Run
 from explain.cache import cached, open_runs, run_labels
 from explain.cache_key import result_key
-from explain.embedding_metrics import (MAX_PAIRS, PAIR_SEED, TRUST_NEIGHBORS, distance_correlation, trust,
-                                      trust_neighbors)
+from explain.embedding_metrics import (MAX_PAIRS, PAIR_SEED, TRUST_NEIGHBORS, distance_correlation,
+                                      group_trust_neighbors, neighbour_groups, own_group_share, sequence_fraction,
+                                      trust, trust_neighbors)
 from explain.features import SplitFeatures, check_feature, check_split, split_features
 from explain.nearest import retrieval_errors
 from explain.route import is_loop, route_length, route_position
@@ -154,7 +161,10 @@ def split_metrics(data: SplitFeatures, reference: SplitFeatures, overwrite: bool
     """The cached numbers of a split against the training split ``reference``.
 
     ``nn_index`` (N,) into the reference, ``nn_t_error_m`` / ``nn_r_error_deg`` (N,),
-    ``trust_features`` () of the features as a picture of the positions,
+    ``trust_features`` () of the features as a picture of the positions, ``trust_features_other`` () the same
+    with neighbours from other groups only (``neighbour_groups``), ``trust_control`` / ``trust_control_other`` ()
+    both for the control of each frame's place along its group (``sequence_fraction``), ``trust_other_k`` () the
+    k of the two "other" scores, ``own_group_share`` () of the features' k nearest,
     ``spearman_rho`` (), ``spearman_pairs`` ().
     """
     def compute() -> dict[str, np.ndarray]:
@@ -165,9 +175,16 @@ def split_metrics(data: SplitFeatures, reference: SplitFeatures, overwrite: bool
             data.features, reference.features, data.t_true, data.q_true, reference.t_true, reference.q_true,
             data.sequence if same else None, reference.sequence if same else None)
         rho, pairs = distance_correlation(data.features, data.t_true)
+        groups, _ = neighbour_groups(data.sequence, data.frame)
+        control = sequence_fraction(groups, data.frame)  # time within the lap, no image: what time alone scores
         return {"nn_index": index, "nn_t_error_m": t_err, "nn_r_error_deg": r_err,
-                "trust_features": np.array(trust(data.t_true, data.features)), "spearman_rho": np.array(rho),
-                "spearman_pairs": np.array(pairs)}
+                "trust_features": np.array(trust(data.t_true, data.features)),
+                "trust_features_other": np.array(trust(data.t_true, data.features, groups=groups)),
+                "trust_control": np.array(trust(data.t_true, control)),
+                "trust_control_other": np.array(trust(data.t_true, control, groups=groups)),
+                "trust_other_k": np.array(group_trust_neighbors(groups)),
+                "own_group_share": np.array(own_group_share(data.features, groups)),
+                "spearman_rho": np.array(rho), "spearman_pairs": np.array(pairs)}
 
     return cached(metrics_path(data), metrics_key(data, reference), compute, overwrite)
 
@@ -220,6 +237,14 @@ def analyse_run(run: Run, label: str, split: str = "test", methods: list[str] | 
         "retrieval_r_median_deg": float(np.median(numbers["nn_r_error_deg"])),
         "retrieval_r_mean_deg": float(np.mean(numbers["nn_r_error_deg"])),
         "trust_n_neighbors": k, "trust_features_positions": float(numbers["trust_features"]),
+        "trust_features_positions_other_sequences": float(numbers["trust_features_other"]),
+        "trust_control_positions": float(numbers["trust_control"]),
+        "trust_control_positions_other_sequences": float(numbers["trust_control_other"]),
+        "trust_other_n_neighbors": int(numbers["trust_other_k"]),
+        "own_sequence_neighbour_share": float(numbers["own_group_share"]),
+        "trust_groups": neighbour_groups(data.sequence, data.frame)[1],
+        "trust_control": "each frame's place along its own sequence (its block, for a split of one sequence): 0 at "
+                         "its first frame, 1 at its last, no image: what neighbours in time alone score",
         **{f"trust_map_{m}": float(found["trust"]) for m, found in maps.items()},
         "spearman_rho": float(numbers["spearman_rho"]), "spearman_pairs": int(numbers["spearman_pairs"]),
         "route_length_m": route_length(path, closed), "route_closed": closed,
@@ -241,6 +266,11 @@ METRIC_ROWS = {
     "retrieval_r_median_deg": "retrieval rotation error, median (deg)",
     "retrieval_r_mean_deg": "retrieval rotation error, mean (deg)",
     "trust_features_positions": "trustworthiness of features vs positions",
+    "trust_features_positions_other_sequences": "trustworthiness of features vs positions, neighbours from other "
+                                                "sequences only",
+    "trust_control_positions": "control: trustworthiness of place along the sequence (no image) vs positions",
+    "trust_control_positions_other_sequences": "control: the same, neighbours from other sequences only",
+    "own_sequence_neighbour_share": "share of a frame's feature neighbours from its own sequence",
     "trust_map_tsne": "trustworthiness of t-SNE map vs features",
     "trust_map_umap": "trustworthiness of UMAP map vs features",
     "spearman_rho": "Spearman rho, feature vs position distance",
@@ -253,8 +283,11 @@ def metrics_table(metrics: dict[str, dict]) -> pd.DataFrame:
     for key, text in METRIC_ROWS.items():
         if not any(key in m for m in metrics.values()):
             continue
-        if key.startswith("trust_"):
-            text += f" (k={next(iter(metrics.values()))['trust_n_neighbors']})"
+        first = next(iter(metrics.values()))
+        if key.endswith("_other_sequences") and "trust_other_n_neighbors" in first:
+            text += f" (k={first['trust_other_n_neighbors']})"
+        elif key.startswith("trust_") or key == "own_sequence_neighbour_share":
+            text += f" (k={first['trust_n_neighbors']})"
         if key == "spearman_rho":
             text += f" ({next(iter(metrics.values()))['spearman_pairs']:,} pairs)"
         rows[text] = {label: m.get(key, np.nan) for label, m in metrics.items()}
@@ -286,7 +319,9 @@ def summary(info: dict) -> str:
         return ""
     return (f"median error: retrieval {info['retrieval_t_median_m']:.2f} m, regression "
             f"{info['regression_t_median_m']:.2f} m\nSpearman {info['spearman_rho']:.2f}, trustworthiness vs place "
-            f"{info['trust_features_positions']:.2f}")
+            f"{info['trust_features_positions']:.2f}"
+            + (f" (other sequences {info['trust_features_positions_other_sequences']:.2f})"
+               if "trust_features_positions_other_sequences" in info else ""))
 
 
 def embedding_figure(table: pd.DataFrame, metrics: dict[str, dict] | None = None,
@@ -392,6 +427,10 @@ def main(runs: list[Path] | None = None, split: str = "test", method: list[str] 
     print(f"{split} split, {feature} features; retrieval = pose of the training frame with the nearest feature"
           + (" in another sequence" if split == "train" else ""))
     print(format_table(side))
+    groups = next(iter(metrics.values()))["trust_groups"]
+    print(f"trustworthiness: the k nearest of each frame; 'other sequences only': its candidate neighbours, in both "
+          f"spaces, are the frames of the other groups (groups: {groups}); control: each frame's place along its "
+          f"own sequence, no image in it")
 
     out = Path(out) if out is not None else opened[0].dir.path / "explain" / "embeddings"
     paths = output_paths(out, split, feature)

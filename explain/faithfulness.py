@@ -81,7 +81,8 @@ from atloc.runs import open_run
 from explain.cache import check_frames, frame_batches, open_sequence, split_sequences
 from explain.intervals import mean_interval
 from explain.saliency import (DEFAULT_TARGET, METHODS, TARGETS, MethodOptions, check_choice, method_caption,
-                              method_label, saliency_maps, seeded, sequence_saliency, target_values)
+                              method_label, saliency_maps, seeded, sequence_saliency, target_values,
+                              torch_seed)
 
 log = logging.getLogger(__name__)
 
@@ -471,11 +472,6 @@ def sensitivity_scores(model: nn.Module, x: torch.Tensor, method: str, target: s
             out.append(float(sensitivity_max(explain, x[i:i + 1], perturb_radius=radius, n_perturb_samples=samples,
                                              additional_forward_args=(None if truth is None else truth[i:i + 1],))))
     return np.array(out)
-
-
-def torch_seed(seed: int, row: int, stream: int) -> int:
-    """torch's seed for one frame and one use (``frame_rng``'s counterpart)."""
-    return int(np.random.SeedSequence([seed, int(row), stream]).generate_state(1)[0])
 
 
 # ---------------------------------------------------------------------------------------------------- tables

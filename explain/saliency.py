@@ -10,8 +10,9 @@ Methods (``METHODS``):
   image; its steps in passes of ``pass_images`` images, a frame's steps in
   one captum call: ``integrated_gradients``; each frame's completeness, the
   attributions' sum minus F(x) - F(0), kept beside its map: ``completeness``), NoiseTunnel over Saliency (SmoothGrad,
-  its noise seeded by ``MethodOptions.seed``: the same frame and seed give
-  the same map), and LayerGradCam upsampled to the input, on the deepest
+  its noise seeded per frame by ``MethodOptions.seed`` and the frame's row in
+  its sequence, ``torch_seed``: the same frame and seed give the same map in
+  any batch, two frames other noise), and LayerGradCam upsampled to the input, on the deepest
   ResNet stage whose map is at least 7x7 for the crop (``gradcam_layer``:
   layer1 at 32x32 crops, layer2 at 64x64, layer4 at 224 and 256; layer4
   at 64x64 is 2x2, a nearly constant map);
@@ -130,7 +131,7 @@ class MethodOptions:
     smoothgrad_samples: int = 16
     smoothgrad_stdev: float = 0.5  # in normalised input units (about 0.12 of a channel's range)
     internal_batch_size: int | None = None  # images per forward+backward pass; None: ``PASS_PIXELS`` (``pass_images``)
-    seed: int = 0  # SmoothGrad's noise: each frame's draws start from it, so a call gives the same maps again
+    seed: int = 0  # SmoothGrad's noise: each frame's draws start from (seed, its row), so a call gives the same maps
 
 
 def pass_images(options: MethodOptions, height: int, width: int) -> int:
@@ -279,6 +280,18 @@ def seeded(seed: int, device: torch.device) -> Iterator[None]:
         yield
 
 
+def torch_seed(seed: int, row: int, stream: int) -> int:
+    """torch's seed for one frame (its row in its sequence) and one use of it: the same seed, row and stream give
+    the same draws whatever else is computed, two rows or streams other draws (``explain.faithfulness.frame_rng``'s
+    counterpart)."""
+    return int(np.random.SeedSequence([seed, int(row), stream]).generate_state(1)[0])
+
+
+#: ``torch_seed``'s stream of SmoothGrad's noise; explain.faithfulness draws streams 0 and 1 of its own seed, which
+#: may equal ``MethodOptions.seed``: another stream keeps its perturbations from repeating SmoothGrad's noise.
+SMOOTHGRAD_STREAM = 2
+
+
 @contextlib.contextmanager
 def frozen_weights(model: nn.Module) -> Iterator[None]:
     """Weights that need no gradient while saliency runs: backward then skips every weight gradient."""
@@ -317,13 +330,15 @@ SIGNED_METHODS = ("gradxinput", "saliency", "integrated_gradients")
 
 
 def saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
-                  truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
+                  truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions(),
+                  rows: np.ndarray | list[int] | None = None) -> torch.Tensor:
     """Saliency of ``target`` for a batch of normalised images (B, 3, H, W) -> (B, H, W) in [0, 1].
 
     ``truth`` (B, 6): normalised ground truth, needed by ``pose_error``. ``target`` None: the method's default
     (``release``'s own, t_norm for the others). Each frame divided by its maximum; ``release`` min-max.
+    ``rows`` (B,): each image's row in its sequence, which seeds its SmoothGrad noise (``attributions``).
     """
-    return absolute_maps(attributions(model, images, method, target, truth, options), method)
+    return absolute_maps(attributions(model, images, method, target, truth, options, rows), method)
 
 
 def absolute_maps(attr: torch.Tensor, method: str) -> torch.Tensor:
@@ -340,25 +355,32 @@ def signed_maps(attr: torch.Tensor) -> torch.Tensor:
 
 
 def saliency_maps_with_sign(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
-                            truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()
-                            ) -> tuple[torch.Tensor, torch.Tensor | None]:
+                            truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions(),
+                            rows: np.ndarray | list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """(absolute maps (B, H, W) in [0, 1] as ``saliency_maps``, signed maps (B, H, W) in [-1, 1] or None for a
-    method without a sign), from one computation of the attributions."""
-    attr = attributions(model, images, method, target, truth, options)
+    method without a sign), from one computation of the attributions; ``rows`` as ``attributions``."""
+    attr = attributions(model, images, method, target, truth, options, rows)
     return absolute_maps(attr, method), signed_maps(attr) if method in SIGNED_METHODS else None
 
 
 def raw_saliency_maps(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
-                      truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
+                      truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions(),
+                      rows: np.ndarray | list[int] | None = None) -> torch.Tensor:
     """``saliency_maps`` before the per-frame normalisation: (B, H, W), non-negative, in the method's own units
-    (so a test can see the scale, which the normalisation removes)."""
-    return attributions(model, images, method, target, truth, options).abs().amax(dim=1)
+    (so a test can see the scale, which the normalisation removes); ``rows`` as ``attributions``."""
+    return attributions(model, images, method, target, truth, options, rows).abs().amax(dim=1)
 
 
 def attributions(model: nn.Module, images: torch.Tensor, method: str, target: str | None,
-                 truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions()) -> torch.Tensor:
+                 truth: torch.Tensor | None = None, options: MethodOptions = MethodOptions(),
+                 rows: np.ndarray | list[int] | None = None) -> torch.Tensor:
     """The method's attributions before any |.| over channels: (B, 3, H, W), signed for ``SIGNED_METHODS``
-    (the gradient itself for ``saliency``), non-negative otherwise; Grad-CAM's is (B, 1, H, W)."""
+    (the gradient itself for ``saliency``), non-negative otherwise; Grad-CAM's is (B, 1, H, W).
+
+    ``rows`` (B,): each image's row in its sequence. SmoothGrad seeds image b's noise with
+    ``torch_seed(options.seed, rows[b], SMOOTHGRAD_STREAM)``, so a frame's map is the same in any batch or frame
+    list, and two frames draw other noise. None: the images are copies of one frame (the perturbed inputs of
+    ``explain.faithfulness``'s sensitivity), which all draw row 0's noise. The other methods draw nothing."""
     target = check_choice(method, target)  # before any work
     model.eval()
     x = images.detach().float().clone().requires_grad_(True)
@@ -385,26 +407,30 @@ def attributions(model: nn.Module, images: torch.Tensor, method: str, target: st
             # from b's outputs alone (the model mixes no frames in eval mode): the per-frame map, batched.
             attr = InputXGradient(forward).attribute(x, additional_forward_args=(truth,))
         else:
-            attr = captum_attributions(forward, x, method, truth, options)
+            attr = captum_attributions(forward, x, method, truth, options, rows)
     return attr.detach()
 
 
 def captum_attributions(forward: Callable, x: torch.Tensor, method: str, truth: torch.Tensor | None,
-                        options: MethodOptions) -> torch.Tensor:
+                        options: MethodOptions, rows: np.ndarray | list[int] | None = None) -> torch.Tensor:
     """Input attributions (B, 3, H, W) of captum's Saliency (the signed gradient), IntegratedGradients or
-    SmoothGrad (the mean of |gradient| over noisy copies)."""
+    SmoothGrad (the mean of |gradient| over noisy copies, seeded per frame by ``rows``: ``attributions``)."""
     from captum.attr import NoiseTunnel, Saliency
 
     if method == "saliency":
         return Saliency(forward).attribute(x, abs=False, additional_forward_args=(truth,))
     if method == "integrated_gradients":
         return integrated_gradients(forward, x, truth, options)
-    # SmoothGrad, one frame at a time with its noise seeded: a frame's map depends on the frame and the seed
-    # alone (not on the batch it came in, nor on torch's global random state, which is left as it was)
+    # SmoothGrad, one frame at a time with its noise seeded by (seed, its row): a frame's map depends on the frame,
+    # its row and the seed alone (not on the batch it came in, nor on torch's global random state, which is left as
+    # it was), and each frame has noise of its own, so the noise left in the maps differs from frame to frame
+    rows = np.zeros(len(x), np.int64) if rows is None else np.asarray(rows, np.int64).reshape(-1)
+    if len(rows) != len(x):
+        raise AtLocError(f"SmoothGrad: {len(rows)} rows for {len(x)} images")
     tunnel = NoiseTunnel(Saliency(forward))
     maps = []
     for i in range(len(x)):
-        with seeded(options.seed, x.device):
+        with seeded(torch_seed(options.seed, int(rows[i]), SMOOTHGRAD_STREAM), x.device):
             maps.append(tunnel.attribute(
                 x[i:i + 1].detach(), nt_type="smoothgrad", nt_samples=options.smoothgrad_samples,
                 nt_samples_batch_size=min(options.smoothgrad_samples, pass_images(options, *x.shape[-2:])),
@@ -467,7 +493,7 @@ def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: 
     parts: dict[str, list[np.ndarray]] = {"maps": [], "ig_gap": [], "ig_delta": []}
     for chunk, _, x in frame_batches(ref, batch_size, rows, progress, desc=f"{method} {target} {ref.label}"):
         truth = truth_all[chunk]
-        attr = attributions(model, x, method, target, truth, options)
+        attr = attributions(model, x, method, target, truth, options, rows=chunk)
         parts["maps"].append(absolute_maps(attr, method).half().numpy())
         if method == "integrated_gradients":
             gap, delta = completeness(model, x, attr, target, truth)

@@ -231,6 +231,18 @@ MUTATIONS = {
     "eval-line-without-caveats": ("atloc/cli/eval.py", '    unlike = "".join(f"; unlike the release: {u}" for u in metrics.get("unlike_release", []))', '    unlike = ""', "tests/atloc/runs/test_release_import.py -k scored_with_the_release_protocol"),
     "lstm-randn-unsaid": ("atloc/runs/release_import.py", '    if cfg.model == "atloc-lstm":', "    if False:", "tests/atloc/runs/test_release_import.py -k variant_is_inferred"),
     "import-without-scene-check": ("atloc/runs/release_import.py", "    _check_test_split(data, splits)\n", "", "tests/atloc/runs/test_release_import.py -k bad_inputs"),
+    # issue 31, items 2-4: the distractor summary by each run's own masks, SmoothGrad's noise per (seed, row),
+    # trustworthiness with neighbours from other sequences only
+    "distractor-summary-first-run-area": ("explain/distractors.py", "        area = run_area(table, label)  # each run's own masks: another resize or crop covers other pixels", "        area = table[\"distractor_area\"].to_numpy(np.float64)", "tests/explain/test_distractors_and_attention.py -k other_crops"),
+    "distractor-control-diff-uncounted": ("explain/distractors.py", "    observed = np.where(counted, table[f\"share_{label}\"].to_numpy(np.float64), np.nan)  # as the run's own ratios", "    observed = table[f\"share_{label}\"].to_numpy(np.float64)", "tests/explain/test_distractors_and_attention.py -k other_crops"),
+    "distractor-jackknife-normal-quantile": ("explain/intervals.py", "    half = float(stats.t.ppf((1 + level) / 2, groups - 1)) * math.sqrt(variance)", "    half = float(stats.norm.ppf((1 + level) / 2)) * math.sqrt(variance)", "tests/explain/test_distractors_and_attention.py -k by_hand"),
+    "distractor-mean-map-near-frames": ("explain/distractors.py", "        weights = far & has_map[None, :]  # the far frames that have a map", "        weights = (far | True) & has_map[None, :]  # the far frames that have a map", "tests/explain/test_distractors_and_attention.py -k by_hand"),
+    "smoothgrad-one-noise-for-all": ("explain/saliency.py", "        with seeded(torch_seed(options.seed, int(rows[i]), SMOOTHGRAD_STREAM), x.device):", "        with seeded(options.seed, x.device):", "tests/explain/test_saliency.py -k smoothgrad"),
+    "smoothgrad-seeded-by-batch-place": ("explain/saliency.py", "        with seeded(torch_seed(options.seed, int(rows[i]), SMOOTHGRAD_STREAM), x.device):", "        with seeded(torch_seed(options.seed, i, SMOOTHGRAD_STREAM), x.device):", "tests/explain/test_saliency.py -k smoothgrad"),
+    "smoothgrad-sequence-rows-dropped": ("explain/saliency.py", "        attr = attributions(model, x, method, target, truth, options, rows=chunk)", "        attr = attributions(model, x, method, target, truth, options)", "tests/explain/test_saliency.py -k seeded_by_their_rows"),
+    "trust-other-sequences-not-left-out": ("explain/embeddings.py", "\"trust_features_other\": np.array(trust(data.t_true, data.features, groups=groups)),", "\"trust_features_other\": np.array(trust(data.t_true, data.features)),", "tests/explain/test_embeddings.py -k cli_with_only_runs"),
+    "trust-own-group-in-input-ranks": ("explain/embedding_metrics.py", "        distance[groups[:, None] == groups[None, :]] = np.inf  # its own group's points rank last, never counted\n", "", "tests/explain/test_embedding_metrics.py -k definition"),
+    "trust-normaliser-of-all-points": ("explain/embedding_metrics.py", "    worst = int(np.sum(k * (2 * candidates - 3 * k + 1)))", "    worst = n * k * (2 * n - 3 * k - 1)", "tests/explain/test_embedding_metrics.py -k definition"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

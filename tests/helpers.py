@@ -13,7 +13,9 @@ imports a conftest or another test module. What is here:
   and ``raises_dataset_error``;
 - the faults tests' ``World`` and ``snapshot`` / ``changes``;
 - ``free_port``, ``ins_heading_enu``, the Rerun readers ``rrd_entities`` /
-  ``logged``, ``RESUME_ATOL``, ``TIMING_KEYS``.
+  ``logged``, ``RESUME_ATOL``, ``TIMING_KEYS``;
+- ``direct_trustworthiness`` / ``direct_own_group_share``: the embedding
+  numbers written out point by point, to check explain.embedding_metrics.
 
 Heavy modules (torch, cv2, pandas, scipy) are imported where they are used:
 every pytest session imports this module through tests/conftest.py.
@@ -472,3 +474,31 @@ def record_saliency_computations(monkeypatch) -> list[tuple]:
 
     monkeypatch.setattr(sal, "compute_sequence_saliency", recorded)
     return calls
+
+
+def direct_trustworthiness(original: np.ndarray, embedded: np.ndarray, k: int, groups: np.ndarray | None = None
+                           ) -> float:
+    """Trustworthiness point by point from its definition (Venna and Kaski 2001), each point's candidates those
+    of other groups when ``groups`` is given: 1 - sum of (input-space rank - k) over the false neighbours / the
+    largest that sum can be. For points without ties in distance (ranks by a stable sort)."""
+    x, e = np.asarray(original, np.float64), np.asarray(embedded, np.float64)
+    n = len(x)
+    penalty = worst = 0.0
+    for i in range(n):
+        others = [j for j in range(n) if j != i and (groups is None or groups[j] != groups[i])]
+        by_input = sorted(others, key=lambda j: float(np.linalg.norm(x[i] - x[j])))
+        rank = {j: r + 1 for r, j in enumerate(by_input)}
+        near = sorted(others, key=lambda j: float(np.linalg.norm(e[i] - e[j])))[:k]
+        penalty += sum(max(0, rank[j] - k) for j in near)
+        worst += sum(max(0, r - k) for r in range(len(others) - k + 1, len(others) + 1))
+    return 1.0 - penalty / worst
+
+
+def direct_own_group_share(embedded: np.ndarray, groups: np.ndarray, k: int) -> float:
+    """The mean over points of the share of their k nearest others (L2 in ``embedded``) that are of their group."""
+    e = np.asarray(embedded, np.float64)
+    shares = []
+    for i in range(len(e)):
+        near = sorted((j for j in range(len(e)) if j != i), key=lambda j: float(np.linalg.norm(e[i] - e[j])))[:k]
+        shares.append(np.mean([groups[j] == groups[i] for j in near]))
+    return float(np.mean(shares))

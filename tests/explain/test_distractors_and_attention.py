@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from scipy import stats
 
 import explain.attention as att
 import explain.distractors as dis
@@ -52,31 +53,76 @@ def test_crop_masks_follow_the_test_time_geometry(atloc_run):
     np.testing.assert_allclose(half, down[:, 4:20, 8:24], atol=1e-6)
 
 
-def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, capsys):
-    code = dis.cli(["--run", str(atloc_run), "--run", str(basic_run), "--no-progress"])
+def _edit_data_config(run_dir, **changes) -> None:
+    """Set fields of a run copy's ``config.json`` ``data`` section (its test-time resize and crop)."""
+    path = run_dir / "config.json"
+    config = json.loads(path.read_text())
+    config["data"].update(changes)
+    path.write_text(json.dumps(config, indent=2))
+
+
+def _gradxinput_maps(run, seq: str) -> np.ndarray:
+    """|d|t|/dx * x| maximised over channels, written out here with torch autograd, frame by frame: the maps the
+    summary's shares are of, made without explain.saliency (their scale does not matter to a share)."""
+    ref = open_sequence(run, seq)
+    stats = run.stats.image
+    mean = torch.as_tensor(np.asarray(stats.mean, np.float32)).view(3, 1, 1)
+    std = torch.as_tensor(np.asarray(stats.std, np.float32)).view(3, 1, 1)
+    run.model.eval()
+    maps = []
+    for i in range(len(ref)):
+        x = ((ref.dataset[i]["image"].permute(2, 0, 1).float() / 255 - mean) / std)[None].requires_grad_(True)
+        out = run.model(x)
+        (grad,) = torch.autograd.grad(out[:, :3].norm(dim=1).sum(), x)
+        maps.append((grad * x).abs().amax(dim=1)[0].detach().numpy())
+    return np.stack(maps)
+
+
+def test_cli_compares_two_runs_of_other_crops_with_each_runs_own_masks(atloc_run, basic_run, capsys):
+    # the second run sees more of the image (a 40x40 crop, where the first sees the centre 32x32 of the 48x64
+    # store): its masks cover other pixels, so its share, area and counted frames must come from its own masks,
+    # not the first run's
+    _edit_data_config(basic_run, crop_size=40)
+    min_area = 0.05  # where the two crops count other frames of LOOP1 (11 and 9 of 12)
+    code = dis.cli(["--run", str(atloc_run), "--run", str(basic_run), "--min-area", str(min_area), "--no-progress"])
     assert code == 0, capsys.readouterr().err
     folder = atloc_run / "explain" / "distractors"
     summary = pd.read_csv(folder / "summary_gradxinput_t_norm.csv")
     controls = [dis.control_label(r, c) for r in ("atloc", "atloc-basic") for c in dis.CONTROLS]
     assert set(summary["run"]) == {"atloc", "atloc-basic", *controls} and len(summary) == 12  # 2 seqs x 2 runs x 3
+    # the answer, computed another way: the masks cut from the raw annotations by hand (48x64 store: the 32x32
+    # centre crop at row 8, column 16; the 40x40 one at row 4, column 12), the maps from torch autograd
+    # (_gradxinput_maps)
+    crops = {"atloc": lambda m: m[:, 8:40, 16:48], "atloc-basic": lambda m: m[:, 4:44, 12:52]}
+    checked, first_crop_differs = 0, []
+    for seq in ("LOOP1", "LOOP2"):
+        ref = open_sequence(open_run(atloc_run), seq)
+        raw = load_annotations(ref.index.scene_dir / ref.name)["distractor_mask"].astype(np.float64)
+        for label, run_dir in (("atloc", atloc_run), ("atloc-basic", basic_run)):
+            run = open_run(run_dir)
+            masks = crops[label](raw)
+            maps = _gradxinput_maps(run, seq).astype(np.float64)
+            assert maps.shape == masks.shape
+            area = masks.mean(axis=(1, 2))
+            share = (maps * masks).sum(axis=(1, 2)) / maps.sum(axis=(1, 2))
+            counted = area >= min_area
+            row = summary[(summary["run"] == label) & summary["sequence"].str.startswith(seq)].iloc[0]
+            assert row["frames"] == counted.sum()
+            assert row["mean_area"] == pytest.approx(area[counted].mean(), rel=1e-6)
+            assert row["ratio_uniform"] == pytest.approx(share[counted].sum() / area[counted].sum(), rel=2e-3)
+            assert row["mean_share"] == pytest.approx(share[counted].mean(), rel=2e-3)
+            assert row["mean_ratio_uniform"] == pytest.approx((share[counted] / area[counted]).mean(), rel=2e-3)
+            checked += 1
+        # the first run's crop of the masks counts other frames than the second run's: the check above tells them apart
+        first, second = (crops[label](raw).mean(axis=(1, 2)) for label in ("atloc", "atloc-basic"))
+        first_crop_differs.append(((first >= min_area) != (second >= min_area)).any())
+    assert checked == 4 and any(first_crop_differs)
     frames = pd.read_csv(folder / "frames_gradxinput_t_norm.csv")
-    for label in ("atloc", "atloc-basic"):
-        assert {f"{c}_{label}" for c in ("share", "null_permutation", "null_mean_map", "ratio_uniform",
-                                         "ratio_permutation", "ratio_mean_map")} <= set(frames.columns)
-    # the old number, the mean of the per-frame share / area, is kept as the uniform null's
-    loop1 = frames[frames["sequence"].str.startswith("LOOP1")]
-    counted = loop1["distractor_area"] >= dis.MIN_AREA
-    want = (loop1.loc[counted, "share_atloc"] / loop1.loc[counted, "distractor_area"]).mean()
+    assert {f"{c}_{label}" for label in ("atloc", "atloc-basic")
+            for c in ("distractor_area", "share", "null_permutation", "null_mean_map", "ratio_uniform",
+                      "ratio_permutation", "ratio_mean_map")} <= set(frames.columns)
+    # beside each run, its controls: the difference of its ratio and each control's, as their own rows give them
     row = summary[(summary["run"] == "atloc") & summary["sequence"].str.startswith("LOOP1")].iloc[0]
-    assert row["mean_ratio_uniform"] == pytest.approx(want)
-    # the ratios are of means over the counted frames, recomputed from the frame CSV, inside their intervals
-    for name, null in (("uniform", "distractor_area"), ("permutation", "null_permutation_atloc"),
-                       ("mean_map", "null_mean_map_atloc")):
-        keep = counted & loop1[null].notna()
-        assert row[f"ratio_{name}"] == pytest.approx(loop1.loc[keep, "share_atloc"].sum() / loop1.loc[keep, null].sum())
-        assert row[f"ratio_{name}_lo"] <= row[f"ratio_{name}"] <= row[f"ratio_{name}_hi"]
-    assert row["verdict"] in (dis.LOOKS_AWAY, dis.LOOKS_AT, dis.NO_EVIDENCE, dis.NOT_SPECIFIC, dis.TOO_SHORT)
-    # beside it, its controls: the difference of its ratio and each control's, as their own rows give them
     for control in dis.CONTROLS:
         theirs = summary[(summary["run"] == dis.control_label("atloc", control))
                          & summary["sequence"].str.startswith("LOOP1")].iloc[0]
@@ -84,7 +130,6 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
             key = f"diff_{control}_{name}"
             assert row[key] == pytest.approx(row[f"ratio_{name}"] - theirs[f"ratio_{name}"])
             assert row[f"{key}_lo"] <= row[key] <= row[f"{key}_hi"]
-    assert row["block_length"] == loop1["block_length"].iloc[0] >= 1
     found = json.loads((folder / "summary_gradxinput_t_norm.json").read_text())
     assert len(found["summary"]) == 12 and found["level"] == dis.LEVEL
     assert "recomputed" in row["interval_method"] and row["interval_groups"] >= 2  # explain.intervals, nulls rebuilt
@@ -94,12 +139,51 @@ def test_cli_compares_two_runs_and_writes_csv_and_plot(atloc_run, basic_run, cap
     assert (folder / "share_gradxinput_t_norm.png").stat().st_size > 10_000
 
 
-def test_summary_is_deterministic_and_recomputes_the_nulls(atloc_run):
+def _ratios_by_hand(maps: np.ndarray, masks: np.ndarray, frames: np.ndarray, gap: int) -> dict[str, float]:
+    """sum(o) / sum(null) of the frames ``frames`` (all counted), each null from those frames alone, written out
+    frame by frame from the module docstring's formulas (no explain.distractors code)."""
+    unit = [maps[i] / maps[i].sum() for i in frames]
+    area = {i: masks[i].mean() for i in frames}
+    observed, permutation, mean_map = [], [], []
+    for k, i in enumerate(frames):
+        far = [(m, j) for m, j in enumerate(frames) if abs(i - j) >= gap]
+        observed.append((unit[k] * masks[i]).sum())
+        permutation.append(area[i] * sum((unit[k] * masks[j]).sum() for _, j in far) / sum(area[j] for _, j in far))
+        mean_map.append(np.mean([(unit[m] * masks[i]).sum() for m, _ in far]))
+    uniform = [area[i] for i in frames]
+    return {name: float(np.sum(observed) / np.sum(null)) for name, null in
+            (("uniform", uniform), ("permutation", permutation), ("mean_map", mean_map))}
+
+
+def test_summary_values_equal_a_computation_by_hand_and_do_not_move(atloc_run):
     run = open_run(atloc_run)
-    table = dis.sequence_table([run], "LOOP1")
+    table = dis.sequence_table([run], "LOOP1", with_controls=False)
     a, b = dis.summarise(table, ["atloc"]), dis.summarise(table, ["atloc"])
     pd.testing.assert_frame_equal(a, b)  # the block jackknife draws nothing at random
-    assert "recomputed" in a.iloc[0]["interval_method"]  # sequence_table keeps the cross shares for it
+    row = a.iloc[0]
+    assert "recomputed" in row["interval_method"]  # sequence_table keeps the cross shares for it
+    # the answer from maps and masks made here (autograd; the raw masks cut to the 32x32 centre crop)
+    ref = open_sequence(run, "LOOP1")
+    masks = load_annotations(ref.index.scene_dir / ref.name)["distractor_mask"][:, 8:40, 16:48].astype(np.float64)
+    maps = _gradxinput_maps(run, "LOOP1").astype(np.float64)
+    counted = np.flatnonzero(masks.mean(axis=(1, 2)) >= dis.MIN_AREA)
+    assert row["frames"] == len(counted) == len(ref)  # every frame of this tiny LOOP1 has distractors
+    gap = int(row["block_length"])
+    assert gap == dis.block_length(masks.mean(axis=(1, 2)), (maps * masks).sum(axis=(1, 2)) / maps.sum(axis=(1, 2)))
+    whole = _ratios_by_hand(maps, masks, counted, gap)
+    # the block jackknife by hand: the counted frames in interval_groups consecutive groups of (nearly) equal size,
+    # each left out in turn with the nulls recomputed from the rest, Student's t with groups - 1 degrees of freedom
+    groups = int(row["interval_groups"])
+    assert groups >= 2
+    left_out = [_ratios_by_hand(maps, masks, np.setdiff1d(counted, part), gap)
+                for part in np.array_split(counted, groups)]
+    t = float(stats.t.ppf((1 + dis.LEVEL) / 2, groups - 1))
+    for name in dis.NULLS:
+        values = np.array([r[name] for r in left_out])
+        half = t * np.sqrt((groups - 1) / groups * ((values - values.mean()) ** 2).sum())
+        assert row[f"ratio_{name}"] == pytest.approx(whole[name], rel=2e-3), name
+        assert row[f"ratio_{name}_lo"] == pytest.approx(whole[name] - half, rel=2e-3, abs=2e-3), name
+        assert row[f"ratio_{name}_hi"] == pytest.approx(whole[name] + half, rel=2e-3, abs=2e-3), name
 
 
 def test_real_data_without_masks_is_reported_not_an_error(atloc_run, basic_run, tmp_path, capsys):

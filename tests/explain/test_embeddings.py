@@ -13,10 +13,15 @@ from matplotlib.figure import Figure
 
 from atloc.errors import AtLocError
 from atloc.runs import open_run
+from scipy.spatial.distance import pdist
+from scipy.stats import spearmanr
+from sklearn.manifold import trustworthiness as sklearn_trustworthiness
+
+from explain import embedding_metrics as em
 from explain import embeddings as emb
 from explain.features import split_features
 
-from tests.helpers import count_calls, link_copy, loop_poses
+from tests.helpers import count_calls, direct_own_group_share, direct_trustworthiness, link_copy, loop_poses
 
 # ---------------------------------------------------------------- pure functions, known answers
 
@@ -171,12 +176,42 @@ def test_cli_with_only_runs_writes_figure_table_and_metrics(runs, capsys):
 
     saved = json.loads(files["metrics"].read_text())
     assert set(saved["runs"]) == {"atloc", "atloc-basic"}
-    for m in saved["runs"].values():
-        assert m["frames"] == n_frames and m["split"] == "test"
-        assert 0 <= m["trust_features_positions"] <= 1 and 0 <= m["trust_map_tsne"] <= 1
-        assert -1 <= m["spearman_rho"] <= 1 and m["retrieval_t_median_m"] >= 0
     side = pd.read_csv(files["metrics_table"], index_col=0)
     assert list(side.columns) == ["atloc", "atloc-basic"]
+    for label, run_dir in zip(("atloc", "atloc-basic"), runs):
+        m = saved["runs"][label]
+        assert m["frames"] == n_frames and m["split"] == "test"
+        # the numbers against sklearn and scipy, and the ones sklearn cannot give against their definition
+        # written out point by point (tests/helpers.py), on the features read here
+        data = split_features(open_run(run_dir), "test")
+        k = min(10, (n_frames - 1) // 2)
+        sizes = np.bincount(data.sequence)
+        k_other = min(10, (n_frames - sizes.max()) // 2)  # half the fewest frames of other sequences
+        assert len(sizes) == 2 and m["trust_groups"] == "sequences"
+        assert m["trust_n_neighbors"] == k and m["trust_other_n_neighbors"] == k_other
+        assert m["trust_features_positions"] == pytest.approx(
+            sklearn_trustworthiness(data.t_true, data.features.astype(np.float64), n_neighbors=k), abs=1e-12)
+        assert m["trust_features_positions_other_sequences"] == pytest.approx(
+            direct_trustworthiness(data.t_true, data.features, k_other, data.sequence), abs=1e-12)
+        assert m["own_sequence_neighbour_share"] == pytest.approx(
+            direct_own_group_share(data.features, data.sequence, k), abs=1e-12)
+        fraction = (data.frame / (sizes[data.sequence] - 1))[:, None]  # place along its own sequence, no image
+        assert m["trust_control_positions"] == pytest.approx(
+            sklearn_trustworthiness(data.t_true, fraction, n_neighbors=k), abs=1e-12)
+        # the fraction has ties (the same row in both sequences), which a definition leaves open: the score
+        # with other sequences only is checked against ours on the control made here
+        assert m["trust_control_positions_other_sequences"] == pytest.approx(
+            em.trustworthiness(data.t_true, fraction, k_other, data.sequence), abs=1e-12)
+        assert m["spearman_rho"] == pytest.approx(
+            spearmanr(pdist(data.features.astype(np.float64)), pdist(data.t_true)).statistic, abs=1e-12)
+        coords = table.loc[table["run"] == label, ["tsne_x", "tsne_y"]].to_numpy()
+        assert m["trust_map_tsne"] == pytest.approx(
+            sklearn_trustworthiness(data.features.astype(np.float64), coords, n_neighbors=k), abs=1e-6)
+        column = side[label]
+        assert column.filter(like="neighbours from other sequences only").iloc[0] == pytest.approx(
+            m["trust_features_positions_other_sequences"])
+        assert f"(k={k_other})" in " ".join(side.index)
+    assert "groups: sequences" in printed
 
 
 @pytest.mark.parametrize("args, says", [

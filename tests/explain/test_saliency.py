@@ -154,19 +154,64 @@ def test_gradcam_layer_rule_against_the_real_encoder_at_several_crops(caplog):
     assert sal.method_caption("gradcam", "x", 64) == "gradcam of x on layer2 (8x8)"
 
 
+class HalfSquare(nn.Module):
+    """outputs[:, 0] = |x|^2 / 2, the other five 0: the gradient of target ``x`` is the image itself, so SmoothGrad's
+    map of an all-zero image is the mean |noise| of its samples (max over channels), its leftover noise alone."""
+
+    def forward(self, x):
+        return torch.nn.functional.pad(0.5 * x.square().flatten(1).sum(dim=1, keepdim=True), (0, 5))
+
+
 def test_smoothgrad_is_seeded_frame_by_frame(toy):
     model, x = toy  # t_norm is not linear in x: the noise changes the gradient
     options = sal.MethodOptions(smoothgrad_samples=4, smoothgrad_stdev=1.0)
+    rows = np.array([4, 9, 2, 7, 3])
     state = torch.random.get_rng_state()
-    first = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options)
-    again = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options)
-    torch.testing.assert_close(first, again, rtol=0, atol=0)  # the same call, the same maps
-    assert torch.equal(torch.random.get_rng_state(), state)  # and torch's own random state left alone
+    first = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options, rows=rows)
+    assert torch.equal(torch.random.get_rng_state(), state)  # torch's own random state left alone
     other = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=sal.MethodOptions(
-        smoothgrad_samples=4, smoothgrad_stdev=1.0, seed=1))
+        smoothgrad_samples=4, smoothgrad_stdev=1.0, seed=1), rows=rows)
     assert (other - first).abs().amax(dim=(1, 2)).min() > 1e-3  # another seed, other maps (every frame)
-    alone = sal.saliency_maps(model, x[2:3], "smoothgrad", "t_norm", options=options)
+    alone = sal.saliency_maps(model, x[2:3], "smoothgrad", "t_norm", options=options, rows=rows[2:3])
     torch.testing.assert_close(alone, first[2:3], rtol=0, atol=1e-6)  # a frame's map does not depend on its batch
+
+
+def test_smoothgrad_noise_is_each_frames_own_from_seed_and_row():
+    # two identical all-zero images at rows 3 and 7: the maps are each frame's mean |noise|, so they differ only
+    # if each frame draws noise of its own; row 3's map alone equals its map beside row 7
+    options = sal.MethodOptions(smoothgrad_samples=8, smoothgrad_stdev=0.5, seed=5)
+    zeros = torch.zeros(2, 3, 8, 8)
+    pair = sal.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[3, 7])
+    alone = sal.raw_saliency_maps(HalfSquare(), zeros[:1], "smoothgrad", "x", options=options, rows=[3])
+    torch.testing.assert_close(alone[0], pair[0], rtol=0, atol=1e-6)
+    assert (pair[0] - pair[1]).abs().mean() > 0.05  # one noise for both would give 0; their own, about 0.1
+    # the value: row r's noise is torch's normal draws (captum's NoiseTunnel: one draw of samples x image) after
+    # torch_seed(seed, r, SMOOTHGRAD_STREAM), written out here
+    for k, row in enumerate((3, 7)):
+        with sal.seeded(sal.torch_seed(5, row, sal.SMOOTHGRAD_STREAM), torch.device("cpu")):
+            noise = torch.normal(0.0, torch.full((8, 3, 8, 8), 0.5))
+        torch.testing.assert_close(pair[k], noise.abs().mean(dim=0).amax(dim=0), rtol=1e-5, atol=1e-6)
+    # the same frames in another order: the same maps
+    swapped = sal.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[7, 3])
+    torch.testing.assert_close(swapped.flip(0), pair, rtol=0, atol=1e-6)
+    assert sal.torch_seed(5, 3, sal.SMOOTHGRAD_STREAM) != sal.torch_seed(5, 7, sal.SMOOTHGRAD_STREAM)
+
+
+def test_sequence_smoothgrad_maps_are_seeded_by_their_rows(atloc_run, monkeypatch):
+    # the maps of a sequence's frames are computed with their rows, whatever batch they come in
+    run = open_run(atloc_run)
+    ref = open_sequence(run, "LOOP1")
+    seen = []
+    real = sal.attributions
+
+    def spy(*args, **kwargs):
+        seen.append(np.asarray(kwargs.get("rows")).tolist())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sal, "attributions", spy)
+    options = sal.MethodOptions(smoothgrad_samples=2)
+    sal.compute_sequence_saliency(ref, "smoothgrad", "x", np.array([5, 1, 8]), 2, options, False)
+    assert seen == [[5, 1], [8]]
 
 
 def test_weights_keep_requiring_gradients_and_stay_unchanged(toy):
