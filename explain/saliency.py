@@ -90,7 +90,7 @@ from explain.cache import (
     write_cached,
 )
 from explain.cache_key import cache_key
-from explain.render import Display, saliency_panels, write_video
+from explain.render import SCALES, Display, saliency_panels, sequence_scale, write_video
 
 log = logging.getLogger(__name__)
 
@@ -485,16 +485,21 @@ def check_choice(method: str, target: str | None) -> str:
 
 def compute_sequence_saliency(ref: SequenceRef, method: str, target: str, rows: np.ndarray, batch_size: int,
                               options: MethodOptions, progress: bool) -> dict[str, np.ndarray]:
-    """The maps of ``rows`` (float16) and, for integrated gradients, each frame's completeness: ``ig_gap``, the
+    """The maps of ``rows`` (float16); ``raw_min``, ``raw_max``: each frame's least and largest |attribution| (max
+    over channels), what its map was normalised by (so maps can be put back in the method's units and drawn on one
+    scale: ``sequence_raw_maps``); and, for integrated gradients, each frame's completeness: ``ig_gap``, the
     target's change from the baseline to the frame, F(x) - F(0), and ``ig_delta``, the attributions' sum minus
     that change (captum's convergence delta: 0 for an exact integral)."""
     model = ref.run.model
     truth_all = ref.dataset.targets
-    parts: dict[str, list[np.ndarray]] = {"maps": [], "ig_gap": [], "ig_delta": []}
+    parts: dict[str, list[np.ndarray]] = {"maps": [], "raw_min": [], "raw_max": [], "ig_gap": [], "ig_delta": []}
     for chunk, _, x in frame_batches(ref, batch_size, rows, progress, desc=f"{method} {target} {ref.label}"):
         truth = truth_all[chunk]
         attr = attributions(model, x, method, target, truth, options, rows=chunk)
         parts["maps"].append(absolute_maps(attr, method).half().numpy())
+        raw = attr.abs().amax(dim=1).flatten(1)
+        parts["raw_min"].append(raw.amin(dim=1).double().numpy())
+        parts["raw_max"].append(raw.amax(dim=1).double().numpy())
         if method == "integrated_gradients":
             gap, delta = completeness(model, x, attr, target, truth)
             parts["ig_gap"].append(gap.numpy())
@@ -542,20 +547,43 @@ def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str 
     return new["maps"][[where[int(r)] for r in rows]].astype(np.float32)
 
 
+def cached_per_frame(ref: SequenceRef, method: str, target: str, rows: np.ndarray, names: tuple[str, ...],
+                     options: MethodOptions = MethodOptions(), batch_size: int = 32) -> dict[str, np.ndarray]:
+    """Per-frame arrays the maps' cache holds beside them (``compute_sequence_saliency``), for ``rows`` (the maps
+    computed first where missing): name -> (N, ...)."""
+    sequence_saliency(ref, method, target, rows, batch_size, options)
+    held = read_cached(sequence_dir(ref) / f"saliency_{method}_{target}.npz",
+                       saliency_key(ref, method, target, options))
+    if held is None or any(n not in held for n in names):  # written by another process meanwhile: compute here
+        held = compute_sequence_saliency(ref, method, target, rows, batch_size, options, False)
+    where = {int(r): i for i, r in enumerate(held["rows"])}
+    k = [where[int(r)] for r in rows]
+    return {n: held[n][k] for n in ("maps", *names)}
+
+
 def sequence_completeness(ref: SequenceRef, target: str, frames: list[int] | np.ndarray | None = None,
                           options: MethodOptions = MethodOptions(), batch_size: int = 32) -> pd.DataFrame:
     """Integrated gradients' completeness per frame (``completeness``), from the maps' cache (computed there if
     missing): frame, F(x) - F(0), the attributions' sum minus it, and that delta relative to |F(x) - F(0)|."""
     rows = check_frames(ref, frames)
-    sequence_saliency(ref, "integrated_gradients", target, rows, batch_size, options)
-    held = read_cached(sequence_dir(ref) / f"saliency_integrated_gradients_{target}.npz",
-                       saliency_key(ref, "integrated_gradients", target, options))
-    where = {int(r): i for i, r in enumerate(held["rows"])}
-    k = [where[int(r)] for r in rows]
-    gap, delta = held["ig_gap"][k], held["ig_delta"][k]
+    held = cached_per_frame(ref, "integrated_gradients", target, rows, ("ig_gap", "ig_delta"), options, batch_size)
+    gap, delta = held["ig_gap"], held["ig_delta"]
     with np.errstate(divide="ignore", invalid="ignore"):
         relative = np.abs(delta) / np.abs(gap)
     return pd.DataFrame({"frame": rows, "target_gap": gap, "delta": delta, "relative_delta": relative})
+
+
+def sequence_raw_maps(ref: SequenceRef, method: str, target: str, frames: list[int] | np.ndarray | None = None,
+                      options: MethodOptions = MethodOptions(), batch_size: int = 32) -> np.ndarray:
+    """The maps of ``frames`` back in the method's own units, |attribution| max over channels (to float16
+    rounding): (N, S, S) float32, comparable across frames (each stored map is divided by its frame's maximum;
+    ``release``'s min-max is undone too)."""
+    rows = check_frames(ref, frames)
+    held = cached_per_frame(ref, method, target, rows, ("raw_min", "raw_max"), options, batch_size)
+    maps, lo, hi = held["maps"].astype(np.float32), held["raw_min"], held["raw_max"]
+    if method == "release":
+        return (maps * (hi - lo)[:, None, None] + lo[:, None, None]).astype(np.float32)
+    return (maps * hi[:, None, None]).astype(np.float32)
 
 
 def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
@@ -567,12 +595,14 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
          frames: list[int] | None = None,
          checkpoint: str = "auto", root: Path | None = None, out: Path | None = None, batch_size: int = 32,
          video: bool = True, pngs: int = 8, seed: int = 0, display_size: int = 256, blur: float = 0.0,
-         raw: bool = False, overwrite: bool = False, progress: bool = True) -> Path:
+         raw: bool = False, scale: str = "frame", overwrite: bool = False, progress: bool = True) -> Path:
     """Saliency of one sequence: cache the maps, write PNGs, a WebM video and ``saliency.json`` (what was drawn and
     how); returns the output folder (``RUN/explain/saliency/<seq>/<method>_<target>``, Grad-CAM as
-    ``gradcam@<layer>``); ``target`` None: the method's default."""
+    ``gradcam@<layer>``); ``target`` None: the method's default. ``scale``: ``frame`` draws each frame on its own
+    scale (1 = its 99th percentile), ``sequence`` every frame on one (1 = the 99th percentile of the frames'
+    maps in the method's units together), so the frames' colours compare."""
     target = check_choice(method, target)
-    display = Display(size=display_size, blur_sigma=blur, raw=raw)
+    display = Display(size=display_size, blur_sigma=blur, raw=raw, scale=scale)
     options = MethodOptions(seed=seed)
     opened = open_run(run, checkpoint, root)
     ref = open_sequence(opened, seq or split_sequences(opened, "test")[0])
@@ -581,6 +611,10 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     maps = sequence_saliency(ref, method, target, rows, batch_size, options=options, overwrite=overwrite,
                              progress=progress)
     images = sequence_images(ref, rows)
+    sequence_top = None
+    if display.scale == "sequence":  # the maps in the method's units, on one scale for every frame drawn
+        maps, sequence_top = sequence_scale(sequence_raw_maps(ref, method, target, rows, options, batch_size),
+                                            display.percentile)
     name, what = method_label(method, crop), method_caption(method, target, crop, options)
     out = Path(out) if out is not None else opened.dir.path / "explain" / "saliency" / ref.stem / f"{name}_{target}"
     out.mkdir(parents=True, exist_ok=True)
@@ -594,7 +628,7 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     meta = {"sequence": ref.label, "method": method, "target": target, "frames": len(rows),
             "pngs": [int(r) for r in shown],
             "crop": crop, "options": key_options(method, options, crop), "display": vars(display),
-            "caption": f"{what}; {display.caption()}"}
+            "caption": f"{what}; {display.caption()}", "sequence_scale_top": sequence_top}
     if method == "gradcam":
         layer = gradcam_layer(crop, crop)
         meta["gradcam_layer"] = {"name": layer.name, "size": list(layer.size), "fallback": layer.fallback}
@@ -650,6 +684,9 @@ def build_parser(prog: str = "python -m explain.saliency") -> argparse.ArgumentP
     parser.add_argument("--blur", type=float, default=0.0,
                         help="Gaussian blur of the drawn maps, sigma in crop pixels (default 0: none)")
     parser.add_argument("--raw", action="store_true", help="draw the raw map alone instead of over the crop")
+    parser.add_argument("--scale", choices=SCALES, default="frame",
+                        help="frame: each frame on its own scale (1 = its 99th percentile; frames do not compare); "
+                             "sequence: one scale for every frame (default frame)")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps")
     add_progress_argument(parser)
     return parser

@@ -236,6 +236,34 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
         maps = sal.saliency_maps(run.model, x, method, target, truth, options)
         assert maps.shape == (3, 32, 32), method
         assert float(maps.min()) >= 0 and torch.allclose(maps.flatten(1).amax(1), torch.ones(3)), method
+    # the methods worked out here with autograd alone, on the real network
+    def grad_of(fn, inp):
+        inp = inp.clone().requires_grad_(True)
+        (g,) = torch.autograd.grad(fn(inp).sum(), inp)
+        return g
+
+    def pose_error(inp):
+        out = run.model(inp)
+        return (out[:, :3] - truth[:, :3]).norm(dim=1) + (out[:, 3:] - truth[:, 3:]).norm(dim=1)
+
+    def unit(raw):
+        raw = raw.abs().amax(dim=1)
+        return raw / raw.flatten(1).amax(dim=1)[:, None, None]
+
+    g = grad_of(pose_error, x)
+    want = {"gradxinput": unit(g * x), "saliency": unit(g)}
+    # integrated gradients from 0: Gauss-Legendre nodes and weights on [0, 1] (captum's default rule), 4 steps
+    nodes, weights = np.polynomial.legendre.leggauss(4)
+    path = sum(float(w) / 2 * grad_of(pose_error, float(a + 1) / 2 * x) for a, w in zip(nodes, weights))
+    want["integrated_gradients"] = unit(path * x)
+    g_mean = grad_of(lambda inp: run.model(inp).mean(dim=1), x)  # the release: d mean(outputs) / dx * x, min-max
+    raw = (g_mean * x).abs().amax(dim=1)
+    low, high = raw.flatten(1).amin(1)[:, None, None], raw.flatten(1).amax(1)[:, None, None]
+    want["release"] = (raw - low) / (high - low)
+    for method, expected_map in want.items():
+        target = None if method == "release" else "pose_error"
+        got = sal.saliency_maps(run.model, x, method, target, truth, options)
+        torch.testing.assert_close(got, expected_map.float(), atol=2e-4, rtol=1e-3, msg=method)
     batched = sal.saliency_maps(run.model, x, "gradxinput", "x")
     single = torch.cat([sal.saliency_maps(run.model, x[i:i + 1], "gradxinput", "x") for i in range(3)])
     # the same maps, but for ReLU units within rounding of zero that flip with the batch size (a batched
@@ -466,3 +494,43 @@ def test_the_saliency_command_writes_integrated_gradients_completeness(atloc_run
     np.testing.assert_allclose(table["delta"], attr.double().flatten(1).sum(1) - (
         run.model(x)[:, 0] - run.model(torch.zeros_like(x))[:, 0]).detach().double(), rtol=1e-3, atol=1e-4)
     assert "completeness, 32 steps" in capsys.readouterr().out
+
+
+def test_maps_on_one_scale_for_the_sequence_are_the_methods_own_units(atloc_run):
+    run = open_run(atloc_run)
+    ref = open_sequence(run, "LOOP1")
+    rows = np.array([1, 4, 6])
+    (_, _, x), = frame_batches(ref, 3, rows)
+    for method in ("gradxinput", "release"):
+        target = None if method == "release" else "x"
+        raw = sal.sequence_raw_maps(ref, method, sal.check_choice(method, target), rows)
+        want = sal.raw_saliency_maps(run.model, x, method, target).numpy()  # the unnormalised maps, directly
+        np.testing.assert_allclose(raw, want, rtol=2e-3, atol=2e-3 * want.max())  # maps stored in float16
+
+
+def test_the_saliency_command_draws_every_frame_on_one_scale_when_asked(atloc_run):
+    from explain.render import sequence_scale
+
+    out = sal.main(atloc_run, "LOOP1", method="gradxinput", target="x", frames=[0, 2, 4], video=False, pngs=1,
+                   scale="sequence", progress=False)
+    meta = json.loads((out / "saliency.json").read_text())
+    ref = open_sequence(open_run(atloc_run), "LOOP1")
+    _, top = sequence_scale(sal.sequence_raw_maps(ref, "gradxinput", "x", [0, 2, 4]), 99.0)
+    assert meta["sequence_scale_top"] == pytest.approx(top)
+    assert meta["display"]["scale"] == "sequence" and "one scale for every frame" in meta["caption"]
+    frame = sal.main(atloc_run, "LOOP1", method="gradxinput", target="x", frames=[0, 2, 4], video=False, pngs=0,
+                     progress=False)
+    said = json.loads((frame / "saliency.json").read_text())
+    assert said["sequence_scale_top"] is None and "each frame its own scale" in said["caption"]
+
+
+def test_integrated_gradients_takes_its_steps(toy):
+    """Each frame's path is ``ig_steps`` images through the model (in passes of ``pass_images``)."""
+    model, x = toy
+    seen = []
+    hook = model.register_forward_pre_hook(lambda module, inputs: seen.append(len(inputs[0])))
+    for steps in (3, 7):
+        seen.clear()
+        sal.attributions(model, x, "integrated_gradients", "x", options=sal.MethodOptions(ig_steps=steps))
+        assert sum(seen) == steps * len(x)
+    hook.remove()
