@@ -189,6 +189,6 @@ def cache_key(ref: SequenceRef, kind: str | None = None, **more) -> dict:
     """The key of a result of ``kind`` over the sequence ``ref`` (module docstring); ``more``: its options."""
     data = ref.run.config.data
     return result_key(kind, digest=ref.run.digest, stats=ref.run.stats.to_dict(), sequence=ref.name,
-                      frames=len(ref), first_frame=int(ref.index.sequences[0].frame_ids[0]), images=frames_identity(ref),
-                      poses=poses_digest(ref), annotations=annotations_digest(ref), data=data_options(data),
+                      frames=len(ref), first_frame=int(ref.index.sequences[0].frame_ids[0]),
+                      images=frames_identity(ref), poses=poses_digest(ref), annotations=annotations_digest(ref), data=data_options(data),
                       reader=reader_settings(data, ref.run.kind), precision=PRECISION, **more)

@@ -461,10 +461,15 @@ def sensitivity_scores(model: nn.Module, x: torch.Tensor, method: str, target: s
     -> (B,) float64."""
     from captum.metrics import sensitivity_max
 
+    row = 0
+
     def explain(inp: torch.Tensor | tuple, additional_forward_args: tuple) -> tuple[torch.Tensor]:
-        # captum passes the inputs as a tuple and iterates over what this returns: a tuple of explanations
+        # captum passes the inputs as a tuple and iterates over what this returns: a tuple of explanations. Every
+        # perturbed copy is the frame's: its map draws the frame's own SmoothGrad noise, so only the perturbation
+        # differs between the map of x and of x + d
         inp = inp[0] if isinstance(inp, tuple) else inp
-        return (saliency_maps(model, inp, method, target, additional_forward_args[0], options),)
+        return (saliency_maps(model, inp, method, target, additional_forward_args[0], options,
+                              rows=np.full(len(inp), row)),)
 
     out = []
     for i, row in enumerate(rows):

@@ -221,6 +221,7 @@ MUTATIONS = {
     "gradxinput-without-input": ("explain/saliency.py", "            attr = grad * x\n", "            attr = grad * x.detach().abs().clamp_max(1)\n", "tests/explain/test_saliency.py -k real_model"),
     "computed-by-attention-empty": ("explain/cache_key.py", '    "attention": FORWARD_PASS + ("explain.attention",),', '    "attention": FORWARD_PASS,', "tests/explain/test_cache_key.py -k covers"),
     "block-length-off-by-one": ("explain/distractors.py", "    return int(below[0]) + 1 if len(below) else n", "    return int(below[0]) + 2 if len(below) else n", "tests/explain/test_distractor_nulls.py -k block_length"),
+    "sensitivity-noise-of-row-zero": ("explain/faithfulness.py", "                              rows=np.full(len(inp), row)),)", "                              rows=None),)", "tests/explain/test_faithfulness.py -k own_noise"),
     "ranks-signed-zeros-apart": ("explain/similarity.py", "    bits = (half + np.float16(0)).view(np.uint16)", "    bits = half.view(np.uint16)", "tests/explain/test_similarity.py -k counted"),
     "ranks-ties-not-averaged": ("explain/similarity.py", "        out[i] = (below + (counts + 1) / 2)[row]", "        out[i] = (below + 1)[row]", "tests/explain/test_similarity.py -k counted"),
     "sanity-independent-by-default": ("explain/sanity.py", "DEFAULT_MODES = (\"cascade\",)", "DEFAULT_MODES = MODES", "tests/explain/test_sanity.py -k main_writes"),

@@ -347,3 +347,24 @@ def test_bad_flags_are_one_line_errors(atloc_run, capsys, args, message):
     code = fa.cli(["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
+
+
+def test_smoothgrads_sensitivity_draws_each_frames_own_noise(monkeypatch):
+    """The maps of x and of its perturbed copies are the frame's (its row's SmoothGrad noise), so only the
+    perturbation differs between them: the rows given to the maps are the frame's, for every copy."""
+    import explain.saliency as sal
+
+    x = images(2)
+    seen = []
+    real = sal.saliency_maps
+
+    def recorded(model, inp, method, target, truth=None, options=sal.MethodOptions(), rows=None):
+        seen.append(None if rows is None else [int(r) for r in rows])
+        return real(model, inp, method, target, truth, options, rows=rows)
+
+    monkeypatch.setattr(fa, "saliency_maps", recorded)
+    options = sal.MethodOptions(smoothgrad_samples=2)
+    fa.sensitivity_scores(LinearPose(), x, "smoothgrad", "x", None, np.array([3, 7]), seed=0, options=options,
+                          samples=2)
+    half = len(seen) // 2  # the first frame's maps (x, then its copies), then the second's
+    assert seen and all(set(r or ()) == {3} for r in seen[:half]) and all(set(r or ()) == {7} for r in seen[half:])
