@@ -8,6 +8,7 @@ mutation the tests do not catch is a missing test.
 
     python scripts/mutation_check.py                 # all of them (about half an hour on 2 cores)
     python scripts/mutation_check.py eval-rotation-self resume-no-best
+    python scripts/mutation_check.py --stale         # entries whose code was rewritten (tests/test_mutation_entries.py)
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ MUTATIONS = {
     "demo-no-schedule": ("atloc/demo/recipe.py", 't.optim.schedule, t.optim.warmup_epochs = "cosine",', 't.optim.schedule, t.optim.warmup_epochs = "none",', "tests/atloc/demo/test_recipe.py"),
     "demo-weight-decay": ("atloc/demo/recipe.py", "    weight_decay: float = 0.0  #", "    weight_decay: float = 5e-4  #", "tests/atloc/demo/test_recipe.py"),
     "demo-seed-ignored": ("atloc/demo/recipe.py", 'pretrained="off", seed=cfg.seed,', 'pretrained="off", seed=0,', "tests/atloc/demo/test_recipe.py"),
-    "plan-ignores-at-once": ("atloc/demo/plan.py", "    serial = 2 / max(1, min(2, at_once))", "    serial = 2.0", "tests/atloc/demo/test_plan.py -k once"),
-    "concurrent-all-threads": ("atloc/train/concurrent.py", "    return max(1, (threads if threads is not None else torch.get_num_threads()) // max(1, runs))", "    return threads if threads is not None else torch.get_num_threads()", "tests/atloc/train/test_concurrent.py"),
+    "plan-ignores-at-once": ("atloc/demo/plan.py", "    serial = 2 / at_once  # models trained", "    serial = 2.0  # models trained", "tests/atloc/demo/test_plan.py -k once"),
+    "concurrent-all-threads": ("atloc/train/concurrent.py", "    return max(1, _threads(threads) // max(1, runs))", "    return _threads(threads)", "tests/atloc/train/test_concurrent.py"),
     "concurrent-child-threads-unset": ("atloc/train/concurrent.py", "    torch.set_num_threads(threads)\n    logging.basicConfig", "    logging.basicConfig", "tests/atloc/train/test_concurrent.py -k same_threads"),
     "concurrent-error-unnamed": ("atloc/train/concurrent.py", 'raise ConcurrentTrainingError(f"training {cfgs[i].out} failed: "', 'raise ConcurrentTrainingError(f"training failed: "', "tests/atloc/train/test_concurrent.py -k failing"),
     "adam-fused-weight-decay-lost": ("atloc/train/loop.py", "    return torch.optim.Adam(param_groups, lr=lr, fused=device.type in (\"cpu\", \"cuda\") or None)", "    return torch.optim.Adam([{**g, \"weight_decay\": 0.0} for g in param_groups], lr=lr, fused=device.type in (\"cpu\", \"cuda\") or None)", "tests/atloc/train/test_train.py -k fused"),
@@ -97,7 +98,7 @@ MUTATIONS = {
     # issue 13: the attention's init, the training diagnostics, robustness bins, retrieval, curves
     "identity-init-ignored": ("atloc/models/atloc.py", "            self.att.zero_output()\n", "            pass\n", "tests/atloc/test_attention_init.py"),
     "identity-keeps-weight": ("atloc/models/attention.py", "        nn.init.zeros_(self.W.weight)\n", "", "tests/atloc/test_attention_init.py -k exactly"),
-    "open-run-forgets-init": ("atloc/runs/open.py", ", attention_init=cfg.attention_init)", ")", "tests/atloc/train/test_attention_diagnostics.py -k resumed"),
+    "open-run-forgets-init": ("atloc/runs/open.py", "dropout=cfg.dropout, attention_init=cfg.attention_init,\n", "dropout=cfg.dropout,\n", "tests/atloc/train/test_attention_diagnostics.py -k resumed"),
     "diagnostics-wrong-branch": ("atloc/evaluate.py", "attention_statistics(f.attention, f.encoder, f.attended).items()", "attention_statistics(f.attention, f.attended, f.attended).items()", "tests/atloc/train/test_attention_diagnostics.py"),
     "diagnostics-start-every-epoch": ("atloc/train/loop.py", 'row["attention_start"], attention_start = attention_start, None', 'row["attention_start"] = attention_start', "tests/atloc/train/test_attention_diagnostics.py -k validation_rows"),
     "robustness-right-closed": ("explain/robustness.py", "which = np.digitize(values, edges) - 1", "which = np.digitize(values, edges, right=True) - 1", "tests/explain/test_robustness.py -k toy"),
@@ -120,8 +121,8 @@ MUTATIONS = {
     "jackknife-fixed-groups": ("explain/intervals.py", "        groups = int(np.clip(effective // FRAMES_PER_GROUP, MIN_GROUPS, MAX_GROUPS))", "        groups = 8", "tests/explain/test_intervals.py -k more_correlated"),
     "jackknife-nulls-held": ("explain/distractors.py", "                permutation, mean_map = location_nulls(cross[np.ix_(rows, rows)], area[rows], gap, frames=rows)", "                permutation, mean_map = (v[rows] for v in location_nulls(cross, area, gap))", "tests/explain/test_distractor_nulls.py -k recomputes"),
     "subset-gap-by-position": ("explain/distractors.py", "    far = far_frames(np.arange(len(area)) if frames is None else frames, gap)", "    far = far_frames(np.arange(len(area)), gap)", "tests/explain/test_distractor_nulls.py -k subset"),
-    "crop-masks-linear": ("atloc/data/image_store.py", "    interp = cv2.INTER_AREA if nh < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
-    "robustness-render-fraction": ("explain/robustness.py", 'out = {"distractor_fraction": notes.crop_masks(data.resize, data.crop_size).astype(np.float64).mean(axis=(1, 2))}', 'out = {"distractor_fraction": notes.values["distractor_fraction"].astype(np.float64)}', "tests/explain/test_robustness.py -k crops"),
+    "crop-masks-linear": ("atloc/data/image_store.py", "    interp = cv2.INTER_AREA if height < h else cv2.INTER_LINEAR", "    interp = cv2.INTER_LINEAR", "tests/explain/test_distractor_nulls.py -k demo_resize"),
+    "robustness-render-fraction": ("explain/robustness.py", '    out = {"distractor_fraction": masks.astype(np.float64).mean(axis=(1, 2))}', '    out = {"distractor_fraction": notes.values["distractor_fraction"].astype(np.float64)}', "tests/explain/test_robustness.py -k crops"),
     # the viewers
     "north-east-not-swapped": ("views/frames.py", "NEA_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])", "NEA_TO_ENU = np.eye(3)", "tests/views/test_frames.py tests/views/test_rerun_view.py -k paths_and_series"),
     "north-east-swap-in-trajectory": ("views/frames.py", "    return _check(nea, (3,), \"nea\") @ NEA_TO_ENU.T", "    return _check(nea, (3,), \"nea\")", "tests/views/test_trajectory.py -k direction_of_travel"),
@@ -168,7 +169,7 @@ MUTATIONS = {
     "saliency-writes-into-data": ("explain/saliency.py", 'opened.dir.path / "explain" / "saliency" / ref.stem / f"{name}_{target}"', 'opened.data_root / "saliency" / ref.stem / f"{name}_{target}"', "tests/faults/test_outputs_stay_in_the_run.py"),
     "streamlit-config-public": (".streamlit/config.toml", 'address = "127.0.0.1"', 'address = "0.0.0.0"', "tests/faults/test_servers.py -k readme"),
     "rerun-serve-public": ("views/rerun_view.py", 'cmd = [rerun_command(), "--serve-web", "--bind", host,', 'cmd = [rerun_command(), "--serve-web", "--bind", "0.0.0.0",', "tests/faults/test_servers.py -k rerun"),
-    "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True)', 'return torch.load(path, map_location="cpu", weights_only=False)', "tests/faults/test_checkpoint_safety.py"),
+    "checkpoint-unsafe-load": ("atloc/models/checkpoint.py", 'return torch.load(path, map_location="cpu", weights_only=True, mmap=', 'return torch.load(path, map_location="cpu", weights_only=False, mmap=', "tests/faults/test_checkpoint_safety.py"),
     "resume-remeasures-precision": ("atloc/train/loop.py", '    if cfg.precision == "auto" and recorded in ("bf16", "fp32"):', '    if False:', "tests/atloc/train/test_train.py -k keeps_the_precision"),
     "serve-stops-wrapper-only": ("atloc/subprocesses.py", "    proc = subprocess.Popen(cmd, start_new_session=True)\n", "    proc = subprocess.Popen(cmd)\n", "tests/faults/test_servers.py -k rerun"),
     "precision-per-rank": ("atloc/train/loop.py", "    return env.broadcast_object(env.on_main(resolve_precision, cfg.precision, device))", "    return resolve_precision(cfg.precision, device)", "tests/atloc/train/test_distributed.py -k precision"),
@@ -185,7 +186,7 @@ MUTATIONS = {
     "store-key-no-ctime-ino": ("atloc/data/image_store.py", "|{st.st_mtime_ns}|{st.st_ctime_ns}|{st.st_ino}\\n", "|{st.st_mtime_ns}\\n", "tests/atloc/data/test_image_store.py -k in_place"),
     "cache-key-no-frames": ("explain/cache_key.py", " images=frames_identity(ref),", "", "tests/explain/test_cache_key.py -k rewritten_in_place"),
     "cache-key-no-annotations": ("explain/cache_key.py", " annotations=annotations_digest(ref),", "", "tests/explain/test_cache_key.py -k annotations"),
-    "cache-code-constant": ("explain/cache_key.py", "    return source_digest(source_files(kind))\n", '    return "1"\n', "tests/explain/test_cache_key.py -k code_version_changes"),
+    "cache-code-constant": ("explain/cache_key.py", "    h = hashlib.sha256(source_digest(source_files(kind)).encode())\n", '    h = hashlib.sha256(b"1")\n', "tests/explain/test_cache_key.py -k code_version_changes"),
     "release-crop-floor": ("atloc/data/release.py", "    return python2_round((height - size) / 2.0), python2_round((width - size) / 2.0)", "    return (height - size) // 2, (width - size) // 2", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
     "release-resize-opencv": ("atloc/data/release.py", "    return np.asarray(Image.fromarray(np.ascontiguousarray(image)).resize((nw, nh), Image.BILINEAR))", "    import cv2\n    return cv2.resize(image, (nw, nh), interpolation=cv2.INTER_AREA)", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
     "release-std-is-variance": ("atloc/data/release.py", "        return tuple(math.sqrt(v) for v in self.image_variance)", "        return tuple(self.image_variance)", "tests/atloc/runs/test_release_import.py -k equals_the_release"),
@@ -290,6 +291,19 @@ def check(name: str, scratch: Path) -> bool:
         shutil.rmtree(dst, ignore_errors=True)
 
 
+def stale(names: list[str] | None = None) -> dict[str, int]:
+    """The entries whose code to mutate does not occur exactly once in its file now: name -> how often it does
+    (the code was rewritten and the entry not; its tests then guard nothing)."""
+    out = {}
+    for name in names or list(MUTATIONS):
+        file, old, _, _ = MUTATIONS[name]
+        path = SRC / file
+        count = path.read_text().count(old) if path.is_file() else 0
+        if count != 1:
+            out[name] = count
+    return out
+
+
 def main(names: list[str], scratch: Path) -> int:
     scratch.mkdir(parents=True, exist_ok=True)
     missed = [n for n in names if not check(n, scratch)]
@@ -302,5 +316,13 @@ if __name__ == "__main__":
     parser.add_argument("names", nargs="*", choices=[[], *MUTATIONS], metavar="NAME",
                         help=f"mutations to try (default: all): {', '.join(MUTATIONS)}")
     parser.add_argument("--scratch", type=Path, default=Path("/tmp/atloc-mutations"))
+    parser.add_argument("--stale", action="store_true",
+                        help="only list the entries whose code no longer occurs exactly once (seconds, no tests run)")
     args = parser.parse_args()
+    if args.stale:
+        found = stale(args.names or None)
+        for name, count in found.items():
+            print(f"{name}: the code to mutate occurs {count} times in {MUTATIONS[name][0]}")
+        print(f"{len(found)} stale entries")
+        sys.exit(1 if found else 0)
     sys.exit(main(args.names or list(MUTATIONS), args.scratch))
