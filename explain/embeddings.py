@@ -317,10 +317,11 @@ def summary(info: dict) -> str:
     """A run's numbers in one title line (empty without them)."""
     if "retrieval_t_median_m" not in info:
         return ""
+    # short lines: the title sits over the narrow route panel
     return (f"median error: retrieval {info['retrieval_t_median_m']:.2f} m, regression "
             f"{info['regression_t_median_m']:.2f} m\nSpearman {info['spearman_rho']:.2f}, trustworthiness vs place "
             f"{info['trust_features_positions']:.2f}"
-            + (f" (other sequences {info['trust_features_positions_other_sequences']:.2f})"
+            + (f",\nwith neighbours from other sequences only {info['trust_features_positions_other_sequences']:.2f}"
                if "trust_features_positions_other_sequences" in info else ""))
 
 
