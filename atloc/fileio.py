@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import glob
 import hashlib
 import json
@@ -115,27 +116,21 @@ def file_identity(path: str | Path) -> tuple[int, ...]:
     return st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev
 
 
-#: ``content_digest``'s memory: (absolute path, identity) -> digest, the last ``_DIGESTS_KEPT`` files read.
-_DIGESTS: dict[tuple[str, tuple[int, ...]], str] = {}
-_DIGESTS_KEPT = 256
-
-
 def content_digest(path: str | Path) -> str:
     """``file_digest`` of ``path``, hashed once per version of the file (``file_identity``) in this process.
 
     Raises ``FileChanged`` when the file's identity differs after the hash from before it (it was written while
     being read): the digest would belong to no version of it."""
     where = str(Path(path).absolute())
-    before = file_identity(where)
-    held = _DIGESTS.get((where, before))
-    if held is not None:
-        return held
-    digest = file_digest(where)
-    if file_identity(where) != before:
-        raise FileChanged(f"{where}: written while it was being read")
-    if len(_DIGESTS) >= _DIGESTS_KEPT:
-        _DIGESTS.pop(next(iter(_DIGESTS)))
-    _DIGESTS[(where, before)] = digest
+    return _version_digest(where, file_identity(where))
+
+
+@functools.lru_cache(maxsize=256)
+def _version_digest(path: str, identity: tuple[int, ...]) -> str:
+    """``file_digest`` of the version ``identity`` of ``path`` (an exception is not remembered)."""
+    digest = file_digest(path)
+    if file_identity(path) != identity:
+        raise FileChanged(f"{path}: written while it was being read")
     return digest
 
 

@@ -84,15 +84,6 @@ def reset_peak() -> bool:
         return False
 
 
-def median_time(fn, repeats: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
-
-
 def load() -> str:
     return "load average " + " ".join(f"{v:.2f}" for v in os.getloadavg())
 
@@ -229,7 +220,9 @@ def worker_ig(args) -> dict:
     call(images)  # oneDNN makes its kernels for the pass shapes once
     passes: list[int] = []
     hook = model.register_forward_pre_hook(lambda module, inputs: passes.append(len(inputs[0])))
-    s, attr = median_time(lambda: call(images), args.repeats)
+    from saliency_speed import timed  # this script's folder is first on sys.path
+
+    s, attr = timed(lambda: call(images), args.repeats)
     hook.remove()
     out = {"s_per_frame": s / len(images), "frames": len(images), "rss_before_mb": before,
            "peak_rss_mb": status_mb("VmHWM"), "peak_reset": reset, "passes": passes[:len(passes) // args.repeats],
@@ -288,23 +281,23 @@ def time_sanity(args, scratch: Path) -> float:
 
     seed_copy, permuted_copy = control_copies(args.run, scratch)
     frames = list(range(args.frames))
-    s, _ = median_time(lambda: sanity.main(args.run, args.seq, method=[METHOD], target=[TARGET], frames=frames,
-                                           seed_run=seed_copy, permuted_run=permuted_copy,
-                                           out=scratch / "sanity", overwrite=True, progress=False),
-                       args.command_repeats)
+    from saliency_speed import timed
+
+    s, _ = timed(lambda: sanity.main(args.run, args.seq, method=[METHOD], target=[TARGET], frames=frames,
+                                     seed_run=seed_copy, permuted_run=permuted_copy,
+                                     out=scratch / "sanity", overwrite=True, progress=False),
+                 args.command_repeats)
     return s
 
 
-def time_faithfulness(args, scratch: Path) -> float | None:
-    try:
-        from explain import faithfulness
-    except ImportError as e:  # written beside this benchmark; absent in an older tree
-        print(f"(b) faithfulness: not measured ({e})")
-        return None
+def time_faithfulness(args, scratch: Path) -> float:
+    from explain import faithfulness
+    from saliency_speed import timed
+
     frames = list(range(args.frames))
-    s, _ = median_time(lambda: faithfulness.main(args.run, args.seq, method=METHOD, target=TARGET, frames=frames,
-                                                 out=scratch / "faithfulness", overwrite=True, progress=False),
-                       args.command_repeats)
+    s, _ = timed(lambda: faithfulness.main(args.run, args.seq, method=METHOD, target=TARGET, frames=frames,
+                                           out=scratch / "faithfulness", overwrite=True, progress=False),
+                 args.command_repeats)
     return s
 
 
@@ -379,11 +372,10 @@ def main(args) -> dict:
                   f"{result['sanity_s'] / args.frames:.2f} s/frame (median of {args.command_repeats}; {load()})")
         if "faithfulness" in args.parts:
             result["faithfulness_s"] = time_faithfulness(args, scratch)
-            if result["faithfulness_s"] is not None:
-                print(f"(b) faithfulness curves of {METHOD} of {TARGET}, {args.frames} frames, the module's "
-                      f"defaults: {result['faithfulness_s']:.1f} s = {result['faithfulness_s'] / args.frames:.2f} "
-                      f"s/frame (median of {args.command_repeats}; {load()})")
-        if "sanity" in args.parts and result.get("faithfulness_s") is not None:
+            print(f"(b) faithfulness curves of {METHOD} of {TARGET}, {args.frames} frames, the module's "
+                  f"defaults: {result['faithfulness_s']:.1f} s = {result['faithfulness_s'] / args.frames:.2f} "
+                  f"s/frame (median of {args.command_repeats}; {load()})")
+        if "sanity" in args.parts and "faithfulness" in args.parts:
             total = result["sanity_s"] + result["faithfulness_s"]
             scaled = "" if args.frames == ISSUE_FRAMES else (
                 f"; at {ISSUE_FRAMES} frames, in proportion: {total * ISSUE_FRAMES / args.frames:.0f} s (fixed costs "

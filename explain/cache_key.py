@@ -123,6 +123,7 @@ def source_digest(files: list[tuple[str, Path]]) -> str:
 LIBRARIES = ("torch", "torchvision", "captum", "scikit-learn", "umap-learn", "scikit-image", "numpy", "scipy")
 
 
+@functools.cache
 def library_versions() -> dict[str, str | None]:
     """The installed version of each of ``LIBRARIES`` (None: not installed) and OpenCV's (``cv2.__version__``:
     its wheels go by several names, headless or not)."""

@@ -518,11 +518,12 @@ def completeness(model: nn.Module, x: torch.Tensor, attr: torch.Tensor, target: 
     return gap, attr.double().flatten(1).sum(dim=1) - gap
 
 
-def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str | None = None,
-                      frames: list[int] | np.ndarray | None = None, batch_size: int = 32,
-                      options: MethodOptions = MethodOptions(), overwrite: bool = False,
-                      progress: bool = False) -> np.ndarray:
-    """Cached saliency maps of a sequence's frames (default all): (N, S, S) float32 in [0, 1].
+def sequence_arrays(ref: SequenceRef, method: str = "gradxinput", target: str | None = None,
+                    frames: list[int] | np.ndarray | None = None, batch_size: int = 32,
+                    options: MethodOptions = MethodOptions(), overwrite: bool = False,
+                    progress: bool = False) -> dict[str, np.ndarray]:
+    """Every cached per-frame array of a sequence's frames (default all), in their order: ``maps`` (N, S, S)
+    float16 in [0, 1] and what ``compute_sequence_saliency`` keeps beside them, read from the cache once.
 
     ``target`` None: the method's default (``check_choice``). Frames asked for in a later call that the cache
     already holds are not recomputed.
@@ -532,58 +533,59 @@ def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str 
     key = saliency_key(ref, method, target, options)
     path = sequence_dir(ref) / f"saliency_{method}_{target}.npz"
     held = None if overwrite else read_cached(path, key)
-    if held is not None and np.isin(rows, held["rows"]).all():
-        where = {int(r): i for i, r in enumerate(held["rows"])}
-        return held["maps"][[where[int(r)] for r in rows]].astype(np.float32)
-    todo = rows if held is None else np.setdiff1d(rows, held["rows"])
-    new = compute_sequence_saliency(ref, method, target, todo, batch_size, options, progress)
-    if held is not None:  # merge with what was cached, kept in frame order (every per-frame array alike)
-        all_rows = np.concatenate([held["rows"], new["rows"]])
-        order = np.argsort(all_rows, kind="stable")
-        new = {"rows": all_rows[order], **{k: np.concatenate([held[k], new[k]])[order]
-                                            for k in new if k != "rows" and k in held}}
-    write_cached(path, key, new)
-    where = {int(r): i for i, r in enumerate(new["rows"])}
-    return new["maps"][[where[int(r)] for r in rows]].astype(np.float32)
-
-
-def cached_per_frame(ref: SequenceRef, method: str, target: str, rows: np.ndarray, names: tuple[str, ...],
-                     options: MethodOptions = MethodOptions(), batch_size: int = 32) -> dict[str, np.ndarray]:
-    """Per-frame arrays the maps' cache holds beside them (``compute_sequence_saliency``), for ``rows`` (the maps
-    computed first where missing): name -> (N, ...)."""
-    sequence_saliency(ref, method, target, rows, batch_size, options)
-    held = read_cached(sequence_dir(ref) / f"saliency_{method}_{target}.npz",
-                       saliency_key(ref, method, target, options))
-    if held is None or any(n not in held for n in names):  # written by another process meanwhile: compute here
-        held = compute_sequence_saliency(ref, method, target, rows, batch_size, options, False)
+    if held is None or not np.isin(rows, held["rows"]).all():
+        todo = rows if held is None else np.setdiff1d(rows, held["rows"])
+        new = compute_sequence_saliency(ref, method, target, todo, batch_size, options, progress)
+        if held is not None:  # merge with what was cached, kept in frame order (every per-frame array alike)
+            all_rows = np.concatenate([held["rows"], new["rows"]])
+            order = np.argsort(all_rows, kind="stable")
+            new = {"rows": all_rows[order], **{k: np.concatenate([held[k], new[k]])[order]
+                                                for k in new if k != "rows" and k in held}}
+        write_cached(path, key, new)
+        held = new
     where = {int(r): i for i, r in enumerate(held["rows"])}
     k = [where[int(r)] for r in rows]
-    return {n: held[n][k] for n in ("maps", *names)}
+    return {name: values[k] for name, values in held.items()}
+
+
+def sequence_saliency(ref: SequenceRef, method: str = "gradxinput", target: str | None = None,
+                      frames: list[int] | np.ndarray | None = None, batch_size: int = 32,
+                      options: MethodOptions = MethodOptions(), overwrite: bool = False,
+                      progress: bool = False) -> np.ndarray:
+    """Cached saliency maps of a sequence's frames (default all): (N, S, S) float32 in [0, 1] (``sequence_arrays``)."""
+    return sequence_arrays(ref, method, target, frames, batch_size, options, overwrite, progress)["maps"].astype(
+        np.float32)
+
+
+def completeness_table(arrays: dict[str, np.ndarray]) -> pd.DataFrame:
+    """Integrated gradients' completeness per frame from its ``sequence_arrays``: frame, F(x) - F(0), the
+    attributions' sum minus it (``completeness``), and that delta relative to |F(x) - F(0)|."""
+    gap, delta = arrays["ig_gap"], arrays["ig_delta"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        relative = np.abs(delta) / np.abs(gap)
+    return pd.DataFrame({"frame": arrays["rows"], "target_gap": gap, "delta": delta, "relative_delta": relative})
 
 
 def sequence_completeness(ref: SequenceRef, target: str, frames: list[int] | np.ndarray | None = None,
                           options: MethodOptions = MethodOptions(), batch_size: int = 32) -> pd.DataFrame:
-    """Integrated gradients' completeness per frame (``completeness``), from the maps' cache (computed there if
-    missing): frame, F(x) - F(0), the attributions' sum minus it, and that delta relative to |F(x) - F(0)|."""
-    rows = check_frames(ref, frames)
-    held = cached_per_frame(ref, "integrated_gradients", target, rows, ("ig_gap", "ig_delta"), options, batch_size)
-    gap, delta = held["ig_gap"], held["ig_delta"]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        relative = np.abs(delta) / np.abs(gap)
-    return pd.DataFrame({"frame": rows, "target_gap": gap, "delta": delta, "relative_delta": relative})
+    """``completeness_table`` of integrated gradients' maps of ``frames`` (computed where the cache lacks them)."""
+    return completeness_table(sequence_arrays(ref, "integrated_gradients", target, frames, batch_size, options))
+
+
+def raw_maps(arrays: dict[str, np.ndarray], method: str) -> np.ndarray:
+    """The maps of ``sequence_arrays`` back in the method's own units, |attribution| max over channels (to float16
+    rounding): (N, S, S) float32, comparable across frames (each stored map is divided by its frame's maximum;
+    ``release``'s min-max is undone too)."""
+    maps, lo, hi = arrays["maps"].astype(np.float32), arrays["raw_min"], arrays["raw_max"]
+    if method == "release":
+        return (maps * (hi - lo)[:, None, None] + lo[:, None, None]).astype(np.float32)
+    return (maps * hi[:, None, None]).astype(np.float32)
 
 
 def sequence_raw_maps(ref: SequenceRef, method: str, target: str, frames: list[int] | np.ndarray | None = None,
                       options: MethodOptions = MethodOptions(), batch_size: int = 32) -> np.ndarray:
-    """The maps of ``frames`` back in the method's own units, |attribution| max over channels (to float16
-    rounding): (N, S, S) float32, comparable across frames (each stored map is divided by its frame's maximum;
-    ``release``'s min-max is undone too)."""
-    rows = check_frames(ref, frames)
-    held = cached_per_frame(ref, method, target, rows, ("raw_min", "raw_max"), options, batch_size)
-    maps, lo, hi = held["maps"].astype(np.float32), held["raw_min"], held["raw_max"]
-    if method == "release":
-        return (maps * (hi - lo)[:, None, None] + lo[:, None, None]).astype(np.float32)
-    return (maps * hi[:, None, None]).astype(np.float32)
+    """``raw_maps`` of the cached maps of ``frames`` (computed where the cache lacks them)."""
+    return raw_maps(sequence_arrays(ref, method, target, frames, batch_size, options), method)
 
 
 def sequence_images(ref: SequenceRef, rows: np.ndarray) -> np.ndarray:
@@ -608,13 +610,12 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
     ref = open_sequence(opened, seq or split_sequences(opened, "test")[0])
     rows = check_frames(ref, frames)
     crop = opened.config.data.crop_size
-    maps = sequence_saliency(ref, method, target, rows, batch_size, options=options, overwrite=overwrite,
-                             progress=progress)
+    arrays = sequence_arrays(ref, method, target, rows, batch_size, options, overwrite, progress)
+    maps = arrays["maps"].astype(np.float32)
     images = sequence_images(ref, rows)
     sequence_top = None
     if display.scale == "sequence":  # the maps in the method's units, on one scale for every frame drawn
-        maps, sequence_top = sequence_scale(sequence_raw_maps(ref, method, target, rows, options, batch_size),
-                                            display.percentile)
+        maps, sequence_top = sequence_scale(raw_maps(arrays, method), display.percentile)
     name, what = method_label(method, crop), method_caption(method, target, crop, options)
     out = Path(out) if out is not None else opened.dir.path / "explain" / "saliency" / ref.stem / f"{name}_{target}"
     out.mkdir(parents=True, exist_ok=True)
@@ -633,7 +634,7 @@ def main(run: Path, seq: str | None = None, method: str = "gradxinput", target: 
         layer = gradcam_layer(crop, crop)
         meta["gradcam_layer"] = {"name": layer.name, "size": list(layer.size), "fallback": layer.fallback}
     if method == "integrated_gradients":
-        table = sequence_completeness(ref, target, rows, options, batch_size)
+        table = completeness_table(arrays)
         with atomic_path(out / "completeness.csv") as tmp:
             table.to_csv(tmp, index=False)
         meta["completeness"] = {

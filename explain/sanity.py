@@ -203,8 +203,8 @@ def sanity_table(ref: SequenceRef, method: str, target: str, rows: np.ndarray, s
                desc=f"sanity {method} {target} {ref.label}", unit="model", leave=False)
     maps: dict[str, Maps] = {"trained": model_maps(ref, method, target, rows, None, options, batch_size, overwrite)}
     bar.update()
+    heads_alone = Randomisation("cascade", 1, seed)
     for r in steps:
-        heads_alone = Randomisation("cascade", 1, seed)
         if r.mode == "independent" and r.depth == 1 and variant_name(heads_alone) in maps:
             maps[variant_name(r)] = maps[variant_name(heads_alone)]  # heads alone is the cascade's first step
         else:
