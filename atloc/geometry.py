@@ -62,7 +62,23 @@ def _check_last(x: torch.Tensor, shape: tuple[int, ...], name: str) -> None:
 
 @_array_api
 def quat_normalize(q: Array) -> Array:
-    """Unit quaternion. ``q``: (..., 4) -> (..., 4)."""
+    """Unit quaternion. ``q``: (..., 4) -> (..., 4).
+
+    Args:
+        q: quaternions ``(w, x, y, z)`` of any non-zero length, shape (..., 4).
+
+    Returns:
+        ``q / |q|``, shape (..., 4); NumPy in, NumPy (float64) out; torch in, torch out.
+
+    Examples:
+        >>> q = quat_normalize(np.array([[2.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]]))
+        >>> q.tolist()
+        [[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, 0.5]]
+        >>> np.linalg.norm(q, axis=-1).tolist()
+        [1.0, 1.0]
+        >>> quat_normalize(torch.tensor([0.0, 0.0, 3.0, 4.0], dtype=torch.float64)).tolist()
+        [0.0, 0.0, 0.6, 0.8]
+    """
     _check_last(q, (4,), "q")
     return q / torch.linalg.norm(q, dim=-1, keepdim=True).clamp_min(_EPS)
 
@@ -74,6 +90,19 @@ def quat_hemisphere(q: Array) -> Array:
     Where ``u == 0`` exactly (180 degree rotations) both signs qualify; the
     first non-zero imaginary component is then made positive, so ``q`` and
     ``-q`` always map to the same quaternion (and the same log).
+
+    Args:
+        q: quaternions ``(w, x, y, z)``, shape (..., 4).
+
+    Returns:
+        ``q`` or ``-q``, whichever has a positive first non-zero component, shape (..., 4).
+
+    Examples:
+        >>> quat_hemisphere(np.array([-0.5, 0.5, -0.5, 0.5])).tolist()
+        [0.5, -0.5, 0.5, -0.5]
+        >>> q = np.array([0.0, 0.0, -1.0, 0.0])  # 180 degrees about y: u == 0
+        >>> (quat_hemisphere(q) + 0.0).tolist(), bool((quat_hemisphere(q) == quat_hemisphere(-q)).all())
+        ([0.0, 0.0, 1.0, 0.0], True)
     """
     _check_last(q, (4,), "q")
     nonzero = q != 0
@@ -84,14 +113,44 @@ def quat_hemisphere(q: Array) -> Array:
 
 @_array_api
 def quat_conjugate(q: Array) -> Array:
-    """``(u, -v)``, the inverse of a unit quaternion. (..., 4) -> (..., 4)."""
+    """``(u, -v)``, the inverse of a unit quaternion. (..., 4) -> (..., 4).
+
+    Args:
+        q: quaternions ``(w, x, y, z)``, shape (..., 4).
+
+    Returns:
+        ``(w, -x, -y, -z)``, shape (..., 4).
+
+    Examples:
+        >>> quat_conjugate(np.array([1.0, 2.0, 3.0, 4.0])).tolist()
+        [1.0, -2.0, -3.0, -4.0]
+        >>> q = quat_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+        >>> (quat_multiply(q, quat_conjugate(q)).round(12) + 0.0).tolist()  # q q* = identity
+        [1.0, 0.0, 0.0, 0.0]
+    """
     _check_last(q, (4,), "q")
     return torch.cat([q[..., :1], -q[..., 1:]], dim=-1)
 
 
 @_array_api
 def quat_multiply(a: Array, b: Array) -> Array:
-    """Hamilton product ``a b`` (apply ``b`` then ``a``). (..., 4), (..., 4) -> (..., 4)."""
+    """Hamilton product ``a b`` (apply ``b`` then ``a``). (..., 4), (..., 4) -> (..., 4).
+
+    Args:
+        a: quaternions, shape (..., 4).
+        b: quaternions, shape (..., 4), broadcast against ``a``.
+
+    Returns:
+        the products ``a b``, shape (..., 4): the rotation ``b`` followed by ``a``.
+
+    Examples:
+        >>> i, j = np.array([0.0, 1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0, 0.0])
+        >>> quat_multiply(i, j).tolist(), quat_multiply(j, i).tolist()  # i j = k = -j i
+        ([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0])
+        >>> a, b = quat_normalize(np.array([0.9, 0.1, -0.3, 0.2])), quat_normalize(np.array([0.5, 0.5, 0.1, -0.7]))
+        >>> bool(np.allclose(quat_to_matrix(quat_multiply(a, b)), quat_to_matrix(a) @ quat_to_matrix(b)))
+        True
+    """
     _check_last(a, (4,), "a")
     _check_last(b, (4,), "b")
     aw, ax, ay, az = a.unbind(-1)
@@ -109,7 +168,25 @@ def quat_multiply(a: Array, b: Array) -> Array:
 
 @_array_api
 def quat_to_matrix(q: Array) -> Array:
-    """Rotation matrix of a quaternion (normalised first). (..., 4) -> (..., 3, 3)."""
+    """Rotation matrix of a quaternion (normalised first). (..., 4) -> (..., 3, 3).
+
+    Args:
+        q: quaternions ``(w, x, y, z)`` of any non-zero length, shape (..., 4).
+
+    Returns:
+        rotation matrices, shape (..., 3, 3); ``q`` and ``-q`` give the same one.
+
+    Examples:
+        >>> R = quat_to_matrix(np.array([1.0, 0.0, 0.0, 1.0]))  # 90 degrees about z
+        >>> (R.round(12) + 0.0).tolist()
+        [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+        >>> (np.round(R @ [1.0, 0.0, 0.0], 12) + 0.0).tolist()  # the x axis turns into the y axis
+        [0.0, 1.0, 0.0]
+        >>> bool(np.array_equal(quat_to_matrix(np.array([-1.0, 0.0, 0.0, -1.0])), R))
+        True
+        >>> quat_to_matrix(np.ones((5, 2, 4))).shape
+        (5, 2, 3, 3)
+    """
     _check_last(q, (4,), "q")
     w, x, y, z = quat_normalize(q).unbind(-1)
     return torch.stack(
@@ -129,6 +206,19 @@ def matrix_to_quat(R: Array) -> Array:
     Shepperd's method: of the four candidate formulas take, per matrix, the one
     whose divisor is largest, so the result is accurate for every angle
     including 180 degrees.
+
+    Args:
+        R: rotation matrices, shape (..., 3, 3).
+
+    Returns:
+        unit quaternions ``(w, x, y, z)`` on the ``u >= 0`` hemisphere (``quat_hemisphere``), shape (..., 4).
+
+    Examples:
+        >>> (matrix_to_quat(np.diag([1.0, -1.0, -1.0])) + 0.0).tolist()  # 180 degrees about x
+        [0.0, 1.0, 0.0, 0.0]
+        >>> q = quat_normalize(np.array([-0.2, 0.3, -0.5, 0.8]))  # u < 0: comes back as -q
+        >>> bool(np.allclose(matrix_to_quat(quat_to_matrix(q)), -q, atol=1e-12))
+        True
     """
     _check_last(R, (3, 3), "R")
     m = R
@@ -157,6 +247,21 @@ def qlog(q: Array) -> Array:
 
     ``atan2(|v|, u)`` equals ``arccos(u)`` for unit quaternions and stays
     accurate (and differentiable) as ``|v| -> 0``, where the result tends to 0.
+
+    Args:
+        q: quaternions ``(w, x, y, z)``, shape (..., 4); normalised and moved to ``u >= 0`` first.
+
+    Returns:
+        log-quaternions, shape (..., 3): the rotation axis times half the angle (norm at most pi / 2).
+
+    Examples:
+        >>> q = np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0])  # 0.6 rad about x
+        >>> np.round(qlog(q), 12).tolist()
+        [0.3, 0.0, 0.0]
+        >>> bool(np.allclose(qlog(-q), qlog(q)))  # q and -q: the same rotation, the same log
+        True
+        >>> qlog(np.array([1.0, 0.0, 0.0, 0.0])).tolist(), qlog(np.ones((2, 5, 4))).shape
+        ([0.0, 0.0, 0.0], (2, 5, 3))
     """
     _check_last(q, (4,), "q")
     q = quat_hemisphere(quat_normalize(q))
@@ -171,7 +276,24 @@ def qlog(q: Array) -> Array:
 
 @_array_api
 def qexp(w: Array) -> Array:
-    """Unit quaternion ``(cos|w|, sin|w| w / |w|)`` of a log-quaternion. (..., 3) -> (..., 4)."""
+    """Unit quaternion ``(cos|w|, sin|w| w / |w|)`` of a log-quaternion. (..., 3) -> (..., 4).
+
+    Args:
+        w: log-quaternions, shape (..., 3).
+
+    Returns:
+        unit quaternions ``(w, x, y, z)``, shape (..., 4); ``u >= 0`` while ``|w| <= pi / 2``.
+
+    Examples:
+        >>> w = np.array([[0.1, -0.2, 0.3], [0.0, 0.0, 0.0]])
+        >>> q = qexp(w)
+        >>> q.shape, q[1].tolist()
+        ((2, 4), [1.0, 0.0, 0.0, 0.0])
+        >>> np.linalg.norm(q, axis=-1).round(12).tolist()
+        [1.0, 1.0]
+        >>> bool(np.allclose(qlog(qexp(w)), w, rtol=0, atol=1e-12))  # exp then log: the input back
+        True
+    """
     _check_last(w, (3,), "w")
     n = torch.linalg.norm(w, dim=-1, keepdim=True)
     small = n < 1e-8
@@ -185,7 +307,19 @@ def qexp(w: Array) -> Array:
 
 @_array_api
 def rotation_deviation(R: Array) -> tuple[Array, Array]:
-    """How far matrices are from rotations. (..., 3, 3) -> (max |R^T R - I| (...), det (...))."""
+    """How far matrices are from rotations. (..., 3, 3) -> (max |R^T R - I| (...), det (...)).
+
+    Args:
+        R: matrices, shape (..., 3, 3).
+
+    Returns:
+        the largest entry of ``|R^T R - I|``, shape (...), and the determinant, shape (...).
+
+    Examples:
+        >>> dev, det = rotation_deviation(np.stack([np.eye(3), np.diag([1.0, 1.0, -1.0]), 2 * np.eye(3)]))
+        >>> dev.tolist(), np.round(det, 12).tolist()  # a rotation, a reflection, a scaling
+        ([0.0, 0.0, 3.0], [1.0, -1.0, 8.0])
+    """
     _check_last(R, (3, 3), "R")
     eye = torch.eye(3, dtype=R.dtype, device=R.device)
     dev = (R.transpose(-1, -2) @ R - eye).abs().amax(dim=(-1, -2))
@@ -193,7 +327,21 @@ def rotation_deviation(R: Array) -> tuple[Array, Array]:
 
 
 def is_rotation(R: Array, atol: float = 1e-3) -> Array:
-    """True where ``R`` is orthonormal within ``atol`` and has det +1. (..., 3, 3) -> (...) bool."""
+    """True where ``R`` is orthonormal within ``atol`` and has det +1. (..., 3, 3) -> (...) bool.
+
+    Args:
+        R: matrices, shape (..., 3, 3).
+        atol: the largest ``|R^T R - I|`` entry and ``|det - 1|`` still accepted.
+
+    Returns:
+        bool, shape (...).
+
+    Examples:
+        >>> is_rotation(np.stack([np.eye(3), np.diag([1.0, 1.0, -1.0]), 1.01 * np.eye(3)])).tolist()
+        [True, False, False]
+        >>> bool(is_rotation(1.0001 * np.eye(3))), bool(is_rotation(1.0001 * np.eye(3), atol=1e-6))
+        (True, False)
+    """
     dev, det = rotation_deviation(R)
     if isinstance(dev, np.ndarray):
         return (dev <= atol) & (np.abs(det - 1) <= atol)
@@ -201,7 +349,30 @@ def is_rotation(R: Array, atol: float = 1e-3) -> Array:
 
 
 def euler_zyx_to_matrix(roll: Array, pitch: Array, yaw: Array) -> Array:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` (the RobotCar INS convention). (...) x3 -> (..., 3, 3)."""
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (the RobotCar INS convention). (...) x3 -> (..., 3, 3).
+
+    Args:
+        roll: angles about x in radians, shape (...); an array or tensor (a Python float is not accepted).
+        pitch: angles about y, the shape of ``roll``.
+        yaw: angles about z, the shape of ``roll``.
+
+    Returns:
+        rotation matrices, shape (..., 3, 3).
+
+    Examples:
+        >>> R = euler_zyx_to_matrix(np.array(0.0), np.array(0.0), np.array(np.pi / 2))  # yaw 90 degrees
+        >>> (R.round(12) + 0.0).tolist()
+        [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+        >>> roll, pitch, yaw = np.array([0.1, 0.2]), np.array([-0.3, 0.4]), np.array([0.5, -0.6])
+        >>> R = euler_zyx_to_matrix(roll, pitch, yaw)
+        >>> R.shape, is_rotation(R).tolist()
+        ((2, 3, 3), [True, True])
+        >>> zero = np.zeros(2)
+        >>> Rz, Ry, Rx = (euler_zyx_to_matrix(zero, zero, yaw), euler_zyx_to_matrix(zero, pitch, zero),
+        ...               euler_zyx_to_matrix(roll, zero, zero))
+        >>> bool(np.allclose(R, Rz @ Ry @ Rx))  # roll first, yaw last
+        True
+    """
     return _euler_zyx(roll, pitch, yaw)
 
 
@@ -225,7 +396,21 @@ def _euler_zyx(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tensor) -> to
 
 @_array_api
 def make_pose(R: Array, t: Array) -> Array:
-    """4x4 rigid transform from rotation and translation. (..., 3, 3), (..., 3) -> (..., 4, 4)."""
+    """4x4 rigid transform from rotation and translation. (..., 3, 3), (..., 3) -> (..., 4, 4).
+
+    Args:
+        R: rotations, shape (..., 3, 3).
+        t: translations, shape (..., 3); the batch shapes of ``R`` and ``t`` broadcast.
+
+    Returns:
+        ``[[R, t], [0, 1]]``, shape (..., 4, 4).
+
+    Examples:
+        >>> make_pose(np.eye(3), np.array([1.0, 2.0, 3.0])).tolist()
+        [[1.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 2.0], [0.0, 0.0, 1.0, 3.0], [0.0, 0.0, 0.0, 1.0]]
+        >>> make_pose(np.eye(3), np.zeros((5, 3))).shape  # one rotation, five translations
+        (5, 4, 4)
+    """
     _check_last(R, (3, 3), "R")
     _check_last(t, (3,), "t")
     batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
@@ -238,7 +423,21 @@ def make_pose(R: Array, t: Array) -> Array:
 
 @_array_api
 def pose_inverse(T: Array) -> Array:
-    """Inverse of a rigid transform. (..., 4, 4) -> (..., 4, 4)."""
+    """Inverse of a rigid transform. (..., 4, 4) -> (..., 4, 4).
+
+    Args:
+        T: rigid transforms, shape (..., 4, 4).
+
+    Returns:
+        ``[[R^T, -R^T t], [0, 1]]``, shape (..., 4, 4) (exact for rigid transforms only; no general inverse).
+
+    Examples:
+        >>> T = make_pose(quat_to_matrix(np.array([1.0, 0.0, 0.0, 1.0])), np.array([1.0, 2.0, 3.0]))
+        >>> (pose_inverse(T)[:3, 3].round(12) + 0.0).tolist()
+        [-2.0, 1.0, -3.0]
+        >>> bool(np.allclose(pose_inverse(T) @ T, np.eye(4)))
+        True
+    """
     _check_last(T, (4, 4), "T")
     Rt = T[..., :3, :3].transpose(-1, -2)
     return make_pose(Rt, -(Rt @ T[..., :3, 3:]).squeeze(-1))
@@ -246,20 +445,67 @@ def pose_inverse(T: Array) -> Array:
 
 @_array_api
 def pose_to_tq(T: Array) -> tuple[Array, Array]:
-    """Translation and unit quaternion (``u >= 0``) of a pose. (..., 4, 4) -> ((..., 3), (..., 4))."""
+    """Translation and unit quaternion (``u >= 0``) of a pose. (..., 4, 4) -> ((..., 3), (..., 4)).
+
+    Args:
+        T: poses, shape (..., 4, 4).
+
+    Returns:
+        translations, shape (..., 3), and unit quaternions ``(w, x, y, z)`` with ``u >= 0``, shape (..., 4).
+
+    Examples:
+        >>> T = make_pose(quat_to_matrix(np.array([-1.0, 0.0, 0.0, 1.0])), np.array([1.0, 2.0, 3.0]))
+        >>> t, q = pose_to_tq(T)
+        >>> t.tolist(), (q.round(4) + 0.0).tolist()  # the quaternion comes back on u >= 0
+        ([1.0, 2.0, 3.0], [0.7071, 0.0, 0.0, -0.7071])
+    """
     _check_last(T, (4, 4), "T")
     return T[..., :3, 3].clone(), matrix_to_quat(T[..., :3, :3])
 
 
 @_array_api
 def tq_to_pose(t: Array, q: Array) -> Array:
-    """Pose from translation and quaternion. (..., 3), (..., 4) -> (..., 4, 4)."""
+    """Pose from translation and quaternion. (..., 3), (..., 4) -> (..., 4, 4).
+
+    Args:
+        t: translations, shape (..., 3).
+        q: quaternions ``(w, x, y, z)``, shape (..., 4) (normalised first).
+
+    Returns:
+        poses, shape (..., 4, 4).
+
+    Examples:
+        >>> t, q = np.array([[1.0, 2.0, 3.0]]), np.array([[0.9, 0.1, -0.3, 0.2]])
+        >>> T = tq_to_pose(t, q)
+        >>> T.shape
+        (1, 4, 4)
+        >>> t2, q2 = pose_to_tq(T)  # and back
+        >>> bool(np.allclose(t2, t)), bool(np.allclose(q2, quat_normalize(q)))
+        (True, True)
+    """
     return make_pose(quat_to_matrix(q), t)
 
 
 @_array_api
 def relative_pose(T_a: Array, T_b: Array) -> Array:
-    """``T_a^-1 T_b``: pose of b in the frame of a. (..., 4, 4) x2 -> (..., 4, 4)."""
+    """``T_a^-1 T_b``: pose of b in the frame of a. (..., 4, 4) x2 -> (..., 4, 4).
+
+    Args:
+        T_a: poses, shape (..., 4, 4).
+        T_b: poses, shape (..., 4, 4).
+
+    Returns:
+        the pose of b in a's frame, shape (..., 4, 4); ``T_a @ relative_pose(T_a, T_b)`` is ``T_b``.
+
+    Examples:
+        >>> T_a = make_pose(quat_to_matrix(np.array([1.0, 0.0, 0.0, 1.0])), np.array([1.0, 0.0, 0.0]))  # facing +y
+        >>> T_b = make_pose(np.eye(3), np.array([1.0, 2.0, 0.0]))  # 2 m further along +y
+        >>> T_ab = relative_pose(T_a, T_b)
+        >>> (T_ab[:3, 3].round(12) + 0.0).tolist()  # 2 m along a's own x axis
+        [2.0, 0.0, 0.0]
+        >>> bool(np.allclose(T_a @ T_ab, T_b))
+        True
+    """
     return pose_inverse(T_a) @ T_b
 
 
@@ -268,7 +514,20 @@ def relative_pose(T_a: Array, T_b: Array) -> Array:
 
 @_array_api
 def position_error(t_hat: Array, t: Array) -> Array:
-    """Euclidean distance ``|t_hat - t|_2`` (in the units of t, metres). (..., 3) x2 -> (...)."""
+    """Euclidean distance ``|t_hat - t|_2`` (in the units of t, metres). (..., 3) x2 -> (...).
+
+    Args:
+        t_hat: estimated positions, shape (..., 3).
+        t: true positions, shape (..., 3).
+
+    Returns:
+        distances, shape (...).
+
+    Examples:
+        >>> t_hat = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+        >>> position_error(t_hat, np.array([[3.0, 4.0, 0.0], [1.0, 1.0, 1.0]])).tolist()
+        [5.0, 0.0]
+    """
     _check_last(t_hat, (3,), "t_hat")
     _check_last(t, (3,), "t")
     return torch.linalg.norm(t_hat - t, dim=-1)
@@ -281,6 +540,23 @@ def rotation_error_deg(q_hat: Array, q: Array) -> Array:
     Computed as ``4 atan2(|a - b|, |a + b|)`` with ``b`` on ``a``'s hemisphere,
     the same angle without arccos' loss of precision near |<a, b>| = 1 (where
     arccos turns a rounding error of 1e-16 into 1e-6 degrees).
+
+    Args:
+        q_hat: estimated quaternions ``(w, x, y, z)``, shape (..., 4).
+        q: true quaternions, shape (..., 4).
+
+    Returns:
+        the angle of the rotation between them in degrees, in [0, 180], shape (...).
+
+    Examples:
+        >>> q = quat_normalize(np.array([0.9, 0.1, -0.3, 0.2]))
+        >>> float(rotation_error_deg(q, -q)), float(rotation_error_deg(q, q))  # q and -q: the same rotation
+        (0.0, 0.0)
+        >>> q90 = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # 90 degrees about z
+        >>> f"{float(rotation_error_deg(q90, np.array([1.0, 0.0, 0.0, 0.0]))):.6f}"
+        '90.000000'
+        >>> f"{float(rotation_error_deg(quat_multiply(q90, q), q)):.6f}"  # q, then 90 more degrees
+        '90.000000'
     """
     _check_last(q_hat, (4,), "q_hat")
     _check_last(q, (4,), "q")
@@ -290,14 +566,44 @@ def rotation_error_deg(q_hat: Array, q: Array) -> Array:
 
 
 def pose_errors(T_hat: Array, T: Array) -> tuple[Array, Array]:
-    """Position (metres) and rotation (degrees) error of poses. (..., 4, 4) x2 -> ((...), (...))."""
+    """Position (metres) and rotation (degrees) error of poses. (..., 4, 4) x2 -> ((...), (...)).
+
+    Args:
+        T_hat: estimated poses, shape (..., 4, 4).
+        T: true poses, shape (..., 4, 4).
+
+    Returns:
+        position errors (``position_error``), shape (...), and rotation errors (``rotation_error_deg``), shape (...).
+
+    Examples:
+        >>> T = make_pose(np.eye(3), np.zeros(3))
+        >>> T_hat = make_pose(euler_zyx_to_matrix(np.array(0.0), np.array(0.0), np.array(np.radians(10.0))),
+        ...                   np.array([0.3, 0.4, 0.0]))
+        >>> t_err, r_err = pose_errors(np.stack([T_hat, T]), np.stack([T, T]))
+        >>> np.round(t_err, 6).tolist(), np.round(r_err, 6).tolist()
+        ([0.5, 0.0], [10.0, 0.0])
+    """
     t_hat, q_hat = pose_to_tq(T_hat)
     t, q = pose_to_tq(T)
     return position_error(t_hat, t), rotation_error_deg(q_hat, q)
 
 
 def angle_of(q: Array) -> Array:
-    """Rotation angle in degrees of a quaternion, in [0, 180]. (..., 4) -> (...)."""
+    """Rotation angle in degrees of a quaternion, in [0, 180]. (..., 4) -> (...).
+
+    Args:
+        q: quaternions ``(w, x, y, z)``, shape (..., 4) (normalised first).
+
+    Returns:
+        the angle of each rotation in degrees, shape (...); ``2 |qlog(q)|`` in radians.
+
+    Examples:
+        >>> q = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 1.0, 0.0, 0.0]])
+        >>> np.round(angle_of(q), 6).tolist()
+        [0.0, 180.0, 90.0]
+        >>> bool(np.allclose(np.radians(angle_of(q)), 2 * np.linalg.norm(qlog(q), axis=-1)))
+        True
+    """
     if isinstance(q, np.ndarray):
         identity = np.zeros_like(q, dtype=np.float64)
         identity[..., 0] = 1
