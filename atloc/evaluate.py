@@ -28,14 +28,15 @@ from atloc.data.formats import dataset_format
 from atloc.data.index import DatasetIndex
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
-from atloc.device import autocast, reuse_freed_memory
+from atloc.memory import reuse_freed_memory
+from atloc.precision import autocast
 from atloc.errors import AtLocError
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
 from atloc.fileio import atomic_path, file_digest, write_json_atomic
 from atloc.models import describe_family
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
 from atloc.plots import plot_trajectory
-from atloc.side_process import InlineExecutor, result_of
+from atloc.side_executor import InlineExecutor, result_of
 from atloc.standard_tables import RECALL_RULE, Threshold, format_paper_table, paper_table, recall_at, recall_key, \
     recall_thresholds
 
@@ -264,7 +265,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     wrote, else ``own``), which sets the ground truth and pairing not given (and for ``geomapnet`` the whole
     image instead of the crop);
     ``side``: where the plots are drawn
-    (``atloc.side_process``; default: here, one after the other);
+    (``atloc.side_executor``; default: here, one after the other);
     ``recall``: the (metres, degrees) pairs to report the recall at (default: the dataset format's,
     ``atloc.standard_tables``).
     With ``protocol`` ``release`` or ``geomapnet`` and no ``sequences`` the split's sequences are the source's
@@ -276,7 +277,7 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     ``release_caveats``).
     """
     from atloc.data.pairing import paired_index, release_shifts
-    from atloc.device import default_device, resolve_precision
+    from atloc.precision import default_device, resolve_precision
     from atloc.ground_truths import open_ground_truths, score
     from atloc.runs import open_run
     from atloc.runs.data import eval_loader

@@ -4,7 +4,7 @@ The figures are ``matplotlib.figure.Figure`` objects drawn by the Agg canvas
 ``savefig`` gives them, not pyplot's: no global figure registry to close, no
 GUI backend chosen. matplotlib is imported where a figure is drawn, so this
 module is light to import (``atloc eval`` hands ``plot_trajectory`` to its side
-process by reference, ``atloc.side_process``).
+process by reference, ``atloc.side_executor``).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo.layout import MODELS, TARGET_RATIO, TEST_SEQUENCES
+from atloc.demo.defaults import MODELS, TARGET_RATIO, TEST_SEQUENCES
 from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
@@ -31,7 +31,7 @@ from atloc.runs import RunDir
 
 def main(out: Path, data: Path, epochs: list[int], seeds: list[int], models: list[str],
          precision: str = "auto") -> dict:
-    from atloc.device import cpu_model
+    from atloc.cpu import cpu_model
 
     ensure_scenes(DemoConfig(data=data, indoor=False))
     rows, cfgs = [], {}

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.demo.layout import TEST_SEQUENCES
+from atloc.demo.defaults import TEST_SEQUENCES
 from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.runs.config import TrainConfig
@@ -282,7 +282,7 @@ def plot(path: Path, rows: list[dict], arms: tuple[Arm, ...]) -> None:
 
 def main(out: Path, data: Path, seeds: list[int], epochs: int, precision: str = "auto", pretrained: str = "off",
          train_only: bool = False) -> dict:
-    from atloc.device import cpu_model
+    from atloc.cpu import cpu_model
     from atloc.fileio import write_json_atomic
 
     runs = train_all(out, data, seeds, epochs, precision=precision, pretrained=pretrained)

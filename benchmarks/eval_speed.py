@@ -43,7 +43,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from atloc.device import cpu_model, cpu_speed_flags
+from atloc.cpu import cpu_model, cpu_speed_flags
 
 
 def original_eval(run: Path, seqs: list[str]) -> dict:

@@ -264,7 +264,7 @@ def onednn_isa() -> str:
 def header(args) -> str:
     import torch
 
-    from atloc.device import cpu_model, cpu_speed_flags
+    from atloc.cpu import cpu_model, cpu_speed_flags
 
     mode = ("AVX2-only (" + ", ".join(f"{k}={os.environ.get(k)}" for k in AVX2_ENV) + ")"
             if args.avx2 else "native")

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atloc.device import cpu_model, cpu_speed_flags
+from atloc.cpu import cpu_model, cpu_speed_flags
 
 FAMILIES = ("posenet", "mapnet", "ms-transformer")
 

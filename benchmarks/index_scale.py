@@ -115,7 +115,7 @@ def run_worker(reader: str, root: Path, out: Path | None = None) -> dict:
 def main(frame_counts: list[int], repeats: int = 5, readers: tuple[str, ...] = ("sdk-style", "atloc")) -> dict:
     import numpy as np
 
-    from atloc.device import cpu_model, cpu_speed_flags  # (not in the workers: it imports torch)
+    from atloc.cpu import cpu_model, cpu_speed_flags  # (not in the workers: it imports torch)
     from view_scale import write_sequence
 
     print(f"CPU: {cpu_model()}; flags: {' '.join(cpu_speed_flags()) or 'none of avx2 avx512f avx512_bf16 amx'}")

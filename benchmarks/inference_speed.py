@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atloc.device import cpu_model, cpu_speed_flags
+from atloc.cpu import cpu_model, cpu_speed_flags
 from atloc.models import build_model
 from atloc.models.resnet import fold_batch_norm
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from atloc.device import cpu_model, cpu_speed_flags
+from atloc.cpu import cpu_model, cpu_speed_flags
 from atloc.runs import open_run
 from explain.cache import frame_batches, open_sequence
 from explain.saliency import MethodOptions, normalise_maps, saliency_maps, target_values

@@ -10,7 +10,7 @@ fresh process (the allocator setting is per process), interleaved over
   every core in one process (the step as it was);
 - ``fused``: Adam's fused CPU kernel (``fused=True``): one pass over each
   parameter, no temporaries;
-- ``reuse``: freed buffers kept for reuse (``atloc.device.reuse_freed_memory``)
+- ``reuse``: freed buffers kept for reuse (``atloc.memory.reuse_freed_memory``)
   rather than handed back to the kernel and faulted in again, zeroed, on the
   next step;
 - ``fused+reuse``: both (what ``atloc train`` does on the CPU);
@@ -48,7 +48,8 @@ def worker(fused: bool, reuse: bool, threads: int, crop: int, batch: int, steps:
     operators' share of those steps instead of timing them)."""
     import torch
 
-    from atloc.device import autocast, reuse_freed_memory
+    from atloc.memory import reuse_freed_memory
+    from atloc.precision import autocast
     from atloc.losses import build_criterion
     from atloc.models import build_model
 
@@ -115,7 +116,7 @@ def _images_per_s(procs: list[subprocess.Popen]) -> float:
 def main(repeats: int, crop: int, batch_size: int, steps: int, precision: str) -> dict:
     import torch
 
-    from atloc.device import cpu_model, cpu_speed_flags
+    from atloc.cpu import cpu_model, cpu_speed_flags
 
     args = argparse.Namespace(crop=crop, batch_size=batch_size, steps=steps, precision=precision)
     cores = torch.get_num_threads()

@@ -6,7 +6,7 @@
 - ``ours``: what ``atloc train`` does: crops of the decoded, resized uint8
   store (built once before training, its time printed apart), the OpenCV
   colour jitter, one batched normalisation, channels-last, fused Adam, and the
-  precision ``--precision auto`` picks on this machine (``atloc.device``; or
+  precision ``--precision auto`` picks on this machine (``atloc.precision``; or
   ``--precision``). The allocator setting and the two-runs-at-once split are
   per process and measured apart, by ``train_levers.py``.
 
@@ -34,7 +34,8 @@ from atloc.data.datasets import PoseDataset
 from atloc.data.image_store import ImageStore
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ColorJitter, ImageNormalizer, ImageStats
-from atloc.device import autocast, cpu_model, cpu_speed_flags, resolve_precision
+from atloc.cpu import cpu_model, cpu_speed_flags
+from atloc.precision import autocast, resolve_precision
 from atloc.losses import build_criterion
 from atloc.models import build_model
 from loader_throughput import BaselineDataset, load_rgb, make_frames

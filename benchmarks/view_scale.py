@@ -164,7 +164,7 @@ def viser_scene(view, result: dict) -> None:
 
 
 def main(frames: int = 35_000, image_size: int = 64, keep: Path | None = None) -> dict:
-    from atloc.device import cpu_model
+    from atloc.cpu import cpu_model
     from views import rerun_view
     from views.trajectory import open_dataset_view
 

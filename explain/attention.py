@@ -34,7 +34,7 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models import ATTENTION_MODELS

@@ -29,12 +29,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, positive_int, run_cli
+from atloc.command import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    exit_process,
+    positive_int,
+    run_cli,
+)
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.readers import unknown_sequence
 from atloc.data.transforms import ImageNormalizer
-from atloc.demo.layout import demo_runs
+from atloc.demo.defaults import demo_runs
 from atloc.errors import AtLocError, DatasetError
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path

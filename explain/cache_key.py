@@ -63,7 +63,7 @@ PRECISION = "fp32"
 #: The modules of the forward pass: the model, reading and preparing the frames, the poses and their errors
 #: (a package stands for its modules, not its subpackages: ``atloc.data`` without the scene generator).
 FORWARD_PASS = ("explain.cache", "explain.cache_key", "atloc.models", "atloc.data", "atloc.geometry",
-                "atloc.evaluate", "atloc.runs.checkpoint", "atloc.runs.data", "atloc.runs.layout", "atloc.runs.open")
+                "atloc.evaluate", "atloc.runs.checkpoint", "atloc.runs.data", "atloc.runs.run_dir", "atloc.runs.open")
 #: The modules each kind of result is computed by, whose source is its ``code`` version. None: the frames of a
 #: sequence as the forward pass sees them (``SplitFeatures.key``). A new kind of cached result is added here.
 COMPUTED_BY: dict[str | None, tuple[str, ...]] = {
@@ -72,9 +72,9 @@ COMPUTED_BY: dict[str | None, tuple[str, ...]] = {
     "saliency": FORWARD_PASS + ("explain.saliency",),
     "attention": FORWARD_PASS + ("explain.attention",),
     "sanity": FORWARD_PASS + ("explain.saliency", "explain.randomise", "explain.controls"),
-    "embedding": FORWARD_PASS + ("explain.features", "explain.embeddings", "explain.embedding_metrics"),
-    "embedding-metrics": FORWARD_PASS + ("explain.features", "explain.embeddings", "explain.embedding_metrics",
-                                         "explain.nearest"),
+    "embedding": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics"),
+    "embedding-metrics": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics",
+                                         "explain.knn"),
 }
 #: The DataConfig fields left out of ``data``, and why: none changes the test-time frames.
 DATA_NOT_IN_KEY = {

@@ -18,8 +18,8 @@ import logging
 import time
 from pathlib import Path
 
-from atloc.console import OneLineErrorParser, add_progress_argument, exit_process, run_cli
-from atloc.demo.layout import DEFAULT_OUT, EXPLAIN_SEQUENCES, SALIENCY_SEQUENCES, demo_runs
+from atloc.command import OneLineErrorParser, add_progress_argument, exit_process, run_cli
+from atloc.demo.defaults import DEFAULT_OUT, EXPLAIN_SEQUENCES, SALIENCY_SEQUENCES, demo_runs
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
 from explain.cache import open_runs, sequence_features, split_sequences

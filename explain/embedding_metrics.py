@@ -35,7 +35,7 @@ from sklearn.metrics import pairwise_distances
 from sklearn.neighbors import NearestNeighbors
 
 from atloc.errors import AtLocError
-from explain.nearest import nearest_reference
+from explain.knn import nearest_reference
 
 #: Neighbourhood size of both trustworthiness scores (lowered for tiny splits: it must stay below N / 2).
 TRUST_NEIGHBORS = 10

@@ -49,7 +49,7 @@ from matplotlib.figure import Figure
 from sklearn.manifold import TSNE
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.plots import top_view_axes
@@ -59,8 +59,8 @@ from explain.cache_key import result_key
 from explain.embedding_metrics import (MAX_PAIRS, PAIR_SEED, TRUST_NEIGHBORS, distance_correlation,
                                       group_trust_neighbors, neighbour_groups, own_group_share, sequence_fraction,
                                       trust, trust_neighbors)
-from explain.features import SplitFeatures, check_feature, check_split, split_features
-from explain.nearest import retrieval_errors
+from explain.split_features import SplitFeatures, check_feature, check_split, split_features
+from explain.knn import retrieval_errors
 from explain.route import is_loop, route_length, route_position
 
 log = logging.getLogger(__name__)

@@ -70,8 +70,15 @@ from scipy.sparse.linalg import spsolve
 from torch import nn
 from tqdm import tqdm
 
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process,
-                           non_negative_int, positive_int, run_cli)
+from atloc.command import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    exit_process,
+    non_negative_int,
+    positive_int,
+    run_cli,
+)
 from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses

@@ -34,7 +34,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # the Agg canvas, attached per figure: no pyplot
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from atloc.console import (
+from atloc.command import (
     OneLineErrorParser,
     add_progress_argument,
     add_run_arguments,
@@ -28,8 +28,8 @@ from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run, open_run
 from explain.cache import check_frames, open_sequence, sequence_features
-from explain.features import split_features
-from explain.nearest import nearest_reference
+from explain.split_features import split_features
+from explain.knn import nearest_reference
 
 
 def nearest_training_frames(run: Run, seq: str, frame: int, k: int = 5, feature: str = "attended",

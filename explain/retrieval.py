@@ -8,7 +8,7 @@ sequence this compares, on the same frames:
 - **regression**: the network's pose;
 - **1-NN retrieval**: the true pose of the training frame whose feature is
   nearest (L2, the run's own feature space; the shared search of
-  ``explain.nearest``);
+  ``explain.knn``);
 - **k-NN retrieval**: the mean position of the k nearest training frames and
   the mean of their rotations (``scipy.spatial.transform.Rotation.mean``);
 
@@ -34,14 +34,21 @@ import pandas as pd
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, positive_int, run_cli
+from atloc.command import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    exit_process,
+    positive_int,
+    run_cli,
+)
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run
 from explain.cache import open_runs, run_labels, sequence_features, split_sequences
-from explain.features import SplitFeatures, check_feature, split_features
-from explain.nearest import nearest_reference
+from explain.split_features import SplitFeatures, check_feature, split_features
+from explain.knn import nearest_reference
 from explain.route import route_position
 
 #: How many training frames the k-NN pose averages by default.

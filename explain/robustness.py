@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.console import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
 from atloc.data.formats import dataset_format
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic

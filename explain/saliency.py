@@ -67,7 +67,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from atloc.console import (
+from atloc.command import (
     OneLineErrorParser,
     add_progress_argument,
     add_run_arguments,

@@ -50,8 +50,15 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process,
-                           non_negative_int, positive_int, run_cli)
+from atloc.command import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    exit_process,
+    non_negative_int,
+    positive_int,
+    run_cli,
+)
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.runs import Run, open_run

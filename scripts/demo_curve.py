@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from atloc.demo.layout import TARGET_RATIO
+from atloc.demo.defaults import TARGET_RATIO
 from atloc.fileio import atomic_path
 
 

@@ -99,12 +99,12 @@ def test_no_import_runs_upward():
     assert not bad, "imports against the layers (docs/design.md §1):\n" + "\n".join(f"  {a} -> {b}" for a, b in bad)
 
 
-def test_the_console_layer_imports_only_the_bottom():
+def test_the_command_layer_imports_only_the_bottom():
     graph = import_graph()
-    assert all(any(_is(m, ok) for ok in ("atloc.errors", "atloc.demo.layout")) for m in graph["atloc.console"]), \
-        graph["atloc.console"]
+    assert all(any(_is(m, ok) for ok in ("atloc.errors", "atloc.demo.defaults")) for m in graph["atloc.command"]), \
+        graph["atloc.command"]
     for user in ("explain.cache", "explain.saliency", "views.rerun_view", "views.viser_view", "atloc.cli"):
-        assert any(_is(m, "atloc.console") for m in graph[user]), user
+        assert any(_is(m, "atloc.command") for m in graph[user]), user
 
 
 def test_the_checker_sees_lazy_imports_and_import_module(tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from atloc.demo.layout import DEFAULT_OUT, MODELS, demo_runs
+from atloc.demo.defaults import DEFAULT_OUT, MODELS, demo_runs
 from atloc.errors import AtLocError
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from atloc.console import add_progress_argument, positive_int, tcp_port
+from atloc.command import add_progress_argument, positive_int, tcp_port
 from atloc.data.formats import FORMAT_NAMES
 
 #: At most this many images are logged per sequence by default (``--image-every`` overrides).

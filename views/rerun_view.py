@@ -50,10 +50,11 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from atloc.console import OneLineErrorParser, check_port, exit_process, run_cli
+from atloc.command import OneLineErrorParser, exit_process, run_cli
+from atloc.ports import check_port
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
-from atloc.subprocesses import run_until_stopped
+from atloc.servers import run_until_stopped
 from views import frames as fr
 from views.flags import MAX_IMAGES, add_rerun_arguments
 from views.trajectory import SequenceView

@@ -393,12 +393,12 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
 def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = None,
                       images: bool = True) -> SequenceView:
     """Ground truth of one sequence of a dataset on disk (no run): the route, and thumbnails when images exist."""
-    from atloc.data.readers import find_scene, open_index, unknown_sequence
+    from atloc.data.readers import choose_scene, open_index, unknown_sequence
 
     if dataset not in FORMAT_NAMES:
         raise AtLocError(f"--dataset {dataset!r}: expected one of {', '.join(FORMAT_NAMES)}")
     root = Path(root)
-    base, scene_name = find_scene(dataset, root, scene)
+    base, scene_name = choose_scene(dataset, root, scene)
     try:
         index = open_index(dataset, base, scene_name, "test", [seq], require_images=False)
     except DatasetError as exc:

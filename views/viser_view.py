@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.console import OneLineErrorParser, check_port, exit_process, run_cli
+from atloc.command import OneLineErrorParser, exit_process, run_cli
+from atloc.ports import check_port
 from atloc.errors import AtLocError
 from views import frames as fr
 from views.flags import DEFAULT_CAMERAS, add_viser_arguments
@@ -66,9 +67,9 @@ class Source:
 
         if self.run is not None:
             return sequence_labels(self.run)
-        from atloc.data.readers import find_scene
+        from atloc.data.readers import choose_scene
 
-        base, scene = find_scene(self.dataset, self.root, self.scene)
+        base, scene = choose_scene(self.dataset, self.root, self.scene)
         return dataset_labels(self.dataset, base / scene)
 
     def view(self, seq: str) -> SequenceView:

@@ -9,7 +9,7 @@ CLI does is callable from Python too.
 Errors caused by bad input (``AtLocError``, flags argparse refuses, and an
 ``OSError`` such as a folder that cannot be written) are printed as one line
 and exit with status 2, without a traceback (``-v`` logs it): the runner and
-the parser are ``atloc.console``'s, shared with ``python -m explain.*`` and
+the parser are ``atloc.command``'s, shared with ``python -m explain.*`` and
 ``python -m views.*``. This package is the top of the layers, the one place
 under ``atloc`` that imports ``explain``, ``views`` and ``app`` (lazily, when a
 subcommand runs; docs/design.md §1).
@@ -23,7 +23,7 @@ import logging
 import sys
 
 from atloc import __version__
-from atloc.console import OneLineErrorParser, UsageError, exit_process, run_reporting_errors
+from atloc.command import OneLineErrorParser, UsageError, exit_process, run_reporting_errors
 
 #: Subcommand modules, in the order ``atloc --help`` lists them.
 SUBCOMMANDS = ("info", "synth", "data", "train", "eval", "release_import", "demo", "explain", "view", "app")

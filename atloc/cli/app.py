@@ -12,7 +12,7 @@ import logging
 import sys
 from pathlib import Path
 
-from atloc.console import tcp_port
+from atloc.command import tcp_port
 
 log = logging.getLogger(__name__)
 
@@ -29,8 +29,8 @@ def streamlit_command(runs: Path, host: str, port: int, browser: bool) -> list[s
 
 def run(args: argparse.Namespace) -> int:
     from app.runs import reachable_from_other_machines
-    from atloc.subprocesses import run_until_stopped
-    from atloc.console import check_port
+    from atloc.servers import run_until_stopped
+    from atloc.ports import check_port
 
     check_port(args.host, args.port, "--port")
     if reachable_from_other_machines(args.host):

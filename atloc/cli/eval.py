@@ -7,16 +7,16 @@ from pathlib import Path
 
 from atloc.cli.data import GROUND_TRUTH_CHOICES, INS_ROWS_HINT
 from atloc.cli.dataclass_args import add_retired_flag
-from atloc.console import add_progress_argument, non_negative_int, positive_int
+from atloc.command import add_progress_argument, non_negative_int, positive_int
 from atloc.data.pairing import PAIRINGS
 from atloc.data.formats import FORMAT_NAMES
 from atloc.standard_tables import parse_threshold, standard_tables
 
 
 def run(args: argparse.Namespace) -> int:
-    from atloc.side_process import side_process
+    from atloc.side_executor import side_executor
 
-    with side_process() as side:  # started first: its matplotlib import overlaps torch's, below
+    with side_executor() as side:  # started first: its matplotlib import overlaps torch's, below
         from atloc.evaluate import OWN_PROTOCOL, PROTOCOL_SOURCES, WHOLE_IMAGE_PROTOCOLS, evaluate_run, format_table
 
         metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,

@@ -7,7 +7,7 @@ import json
 
 
 def run(args: argparse.Namespace) -> int:
-    from atloc.device import environment_info
+    from atloc.environment import environment_info
 
     info = environment_info(measure=not args.no_measure)
     if args.json:

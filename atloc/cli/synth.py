@@ -11,7 +11,7 @@ import argparse
 import importlib
 from pathlib import Path
 
-from atloc.console import positive_int
+from atloc.command import positive_int
 
 #: scene kind -> (module, what it writes); each module's DEFAULT_WIDTH/HEIGHT/FRAMES are the flag defaults
 _SCENES = {

@@ -13,7 +13,7 @@ import importlib
 import os
 from functools import partial
 
-from atloc.console import call_main
+from atloc.command import call_main
 
 
 #: What the ``atloc`` parser adds to the namespace besides the viewer's own flags.

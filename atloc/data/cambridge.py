@@ -62,7 +62,7 @@ from atloc.data.aliases import resolve_sequences
 from atloc.data.formats import DatasetFormat, plain_image_loader
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.rigid import make_pose, quat_to_matrix
-from atloc.data.scene import open_scene, read_text
+from atloc.data.scene import check_scene_folder, read_text
 from atloc.errors import DatasetError
 from atloc.standard_tables import HLOC_OUTDOOR, StandardTables
 
@@ -203,7 +203,7 @@ def read_cambridge(
     root = Path(root)
     if ground_truth not in GROUND_TRUTHS:
         raise DatasetError(f"ground truth must be one of {', '.join(GROUND_TRUTHS)}, got {ground_truth!r}")
-    scene_dir, meta = open_scene(root, scene, split, "cambridge")
+    scene_dir, meta = check_scene_folder(root, scene, split, "cambridge")
     aliases = dict(meta.aliases) if meta else {}
     path = pose_file(scene_dir, split)
     entries = read_pose_file(path)

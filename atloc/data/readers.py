@@ -27,7 +27,7 @@ def looks_like_scene(kind: str, path: Path) -> bool:
     return dataset_format(kind).looks_like_scene(path)
 
 
-def find_scene(kind: str, root: Path, scene: str | None) -> tuple[Path, str]:
+def choose_scene(kind: str, root: Path, scene: str | None) -> tuple[Path, str]:
     """(root, scene) to read: ``scene`` as given, else the only scene folder under ``root``.
 
     ``root`` may also be a scene folder itself (``.../robotcar/loop``).
@@ -65,7 +65,7 @@ def open_index(
     ``focal`` for Cambridge Landmarks.
     """
     fmt = dataset_format(kind)
-    root, scene = find_scene(kind, root, scene)
+    root, scene = choose_scene(kind, root, scene)
     return fmt.read(root, scene, split, sequences, require_images, **options)
 
 

@@ -64,7 +64,7 @@ from atloc.data.aliases import PAPER_ALIASES, PAPER_SPLITS, merged_aliases, reso
 from atloc.data.bayer import demosaic_gbrg
 from atloc.data.formats import DatasetFormat, DisplayFrame
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
-from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
+from atloc.data.scene import check_scene_folder, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.data.undistort import CameraModel
 from atloc.errors import DatasetError, first_line
 from atloc.data.rigid import euler_zyx_to_matrix, make_pose
@@ -485,7 +485,7 @@ def read_robotcar(
     """
     root = Path(root)
     check_ground_truth(ground_truth, max_gap_s, max_extrapolation_s)
-    scene_dir, meta = open_scene(root, scene, split, "robotcar")
+    scene_dir, meta = check_scene_folder(root, scene, split, "robotcar")
     declared = dict(meta.aliases) if meta else {}
     paper = PAPER_SPLITS[scene][split] if scene in PAPER_SPLITS else None
     wanted = wanted_sequences(sequences, scene_dir / SPLIT_FILES[split], read_split, paper,

@@ -2,7 +2,7 @@
 
 A reader (``robotcar``, ``sevenscenes``) opens a scene the same way:
 
-1. ``open_scene``: the split is valid, the scene folder exists, its
+1. ``check_scene_folder``: the split is valid, the scene folder exists, its
    ``atloc_dataset.json`` (if any) declares the reader's format;
 2. ``wanted_sequences``: the sequences named by ``--seq``, else by the split
    file, else by the published split, each with where it was named;
@@ -37,7 +37,7 @@ def read_text(path: Path) -> str:
         raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
 
 
-def open_scene(root: Path, scene: str, split: str, kind: str) -> tuple[Path, DatasetMetadata | None]:
+def check_scene_folder(root: Path, scene: str, split: str, kind: str) -> tuple[Path, DatasetMetadata | None]:
     """The scene folder and its metadata (None when it has none), checked for a reader of format ``kind``."""
     scene_dir = Path(root) / scene
     if split not in SPLITS:

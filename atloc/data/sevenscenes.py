@@ -31,7 +31,7 @@ import numpy as np
 from atloc.data.aliases import SEVENSCENES_SPLITS, resolve_sequences
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.pseudo_gt import PSEUDO_GROUND_TRUTHS, check_sequences_exist, read_pseudo_gt, with_pseudo_gt
-from atloc.data.scene import open_scene, read_text, sequence_dirs, split_lines, wanted_sequences
+from atloc.data.scene import check_scene_folder, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.errors import DatasetError
 from atloc.data.rigid import rotation_deviation
 
@@ -176,7 +176,7 @@ def read_sevenscenes(
         raise DatasetError(f"ground truth {ground_truth} needs the folder of its files (--pseudo-gt)"
                            if pseudo_gt is None else f"--pseudo-gt {pseudo_gt}: applies to ground truth dslam or sfm, "
                            f"not {ground_truth}")
-    scene_dir, meta = open_scene(root, scene, split, "7scenes")
+    scene_dir, meta = check_scene_folder(root, scene, split, "7scenes")
     pgt = read_pseudo_gt(pseudo_gt, scene, ground_truth) if pseudo_gt is not None else None
     aliases = dict(meta.aliases) if meta else {}
     # aliases and numbers given as --seq become folder names here; split files and published splits name folders

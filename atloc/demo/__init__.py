@@ -17,7 +17,7 @@
 6. print the comparison with the mean-position baseline and write it, with
    the plan, the CPU and what was trained, to ``<out>/comparison.json``.
 
-Modules: ``atloc.demo.layout`` (what the demo trains and where it leaves it:
+Modules: ``atloc.demo.defaults`` (what the demo trains and where it leaves it:
 the one list of its models and sequences), ``atloc.demo.recipe`` (the training
 values), ``atloc.demo.plan`` (epochs from measured throughput) and
 ``atloc.demo.run`` (the steps above; the explain step is passed in by the

@@ -14,14 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional
 
-from atloc.demo.layout import (DEFAULT_OUT, EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, TARGET_RATIO,
+from atloc.demo.defaults import (DEFAULT_OUT, EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, TARGET_RATIO,
                                TEST_SEQUENCES)
 from atloc.demo.plan import BUDGET_MINUTES, DemoPlan, plan_demo
 from atloc.demo.recipe import RECIPE, train_config
 from atloc.errors import AtLocError
 from atloc.fileio import write_json_atomic
 from atloc.runs.config import TrainConfig
-from atloc.runs.layout import RunDir
+from atloc.runs.run_dir import RunDir
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +106,8 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     With ``--explain auto`` the explain outputs are planned in when the plan
     still fits the budget with them, else left for afterwards (said in the plan).
     """
-    from atloc.device import cpu_model, default_device, resolve_precision
+    from atloc.cpu import cpu_model
+    from atloc.precision import default_device, resolve_precision
     from atloc.runs.data import open_split
     from atloc.train.concurrent import runs_at_once, split_threads
     from atloc.train.throughput import measure_train_throughput
@@ -152,7 +153,7 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     ``build_explain(out, progress)``: builds the explain outputs of the runs in
     ``out`` and returns what it wrote by analysis (``explain.demo.build``).
     """
-    from atloc.device import cpu_model, cpu_speed_flags
+    from atloc.cpu import cpu_model, cpu_speed_flags
     from atloc.evaluate import evaluate_run, format_table
 
     cfg.validate()

@@ -10,7 +10,7 @@ from torch import nn
 from atloc.models.attention import ATTENTION_INITS
 from atloc.models.atloc import AtLoc, AtLocPlus, check_image_batch
 from atloc.models.backbone import Pretrained, imagenet_weights_path
-from atloc.models.checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
+from atloc.models.release_checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
 from atloc.models.protocol import Features, PoseRegressor, describe_family
 from atloc.models.uninitialised import without_weight_init
 

@@ -64,7 +64,7 @@ def build_resnet34(pretrained: Pretrained = "auto") -> tuple[ResNet, bool]:
     path = _resolve_pretrained(pretrained)
     net = resnet34()
     if path is not None:
-        from atloc.models.checkpoint import read_torch_file
+        from atloc.models.release_checkpoint import read_torch_file
 
         state = read_torch_file(path, "ResNet34 ImageNet weights")  # weights only: a pickle's code never runs
         try:

@@ -546,10 +546,10 @@ def load_ms_transformer_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     """The state dict in a checkpoint their ``main.py`` saved (``torch.save(model.state_dict())``), a
     ``module.`` prefix removed, checked against the network its sizes describe.
 
-    Read with ``weights_only=True`` (``atloc.models.checkpoint.read_torch_file``): a file whose pickle holds
+    Read with ``weights_only=True`` (``atloc.models.release_checkpoint.read_torch_file``): a file whose pickle holds
     code is refused. Every failure is a one-line CheckpointError naming the file.
     """
-    from atloc.models.checkpoint import read_torch_file
+    from atloc.models.release_checkpoint import read_torch_file
 
     path = Path(path)
     if not path.is_file():

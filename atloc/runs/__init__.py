@@ -6,7 +6,7 @@ all of them use these modules, so reading a run never pulls in the trainer.
 
 - ``atloc.runs.config``: ``TrainConfig`` (``config.json``)
 - ``atloc.runs.checkpoint``: the checkpoint format (``last.pt``, ``best.pt``)
-- ``atloc.runs.layout``: ``RunDir`` (paths), ``RunStats`` (``stats.json``)
+- ``atloc.runs.run_dir``: ``RunDir`` (paths), ``RunStats`` (``stats.json``)
 - ``atloc.runs.data``: the frames a run trains, validates and tests on
 - ``atloc.runs.open``: ``open_run``
 """
@@ -18,8 +18,8 @@ import importlib
 
 #: Public name -> the module defining it; imported on first use, so ``atloc.runs.config`` (which the CLI's
 #: parsers read) does not pull torch in through ``atloc.runs.open``.
-_EXPORTS = {"DataConfig": "config", "OptimConfig": "config", "TrainConfig": "config", "RunDir": "layout",
-            "RunStats": "layout", "Run": "open", "open_run": "open"}
+_EXPORTS = {"DataConfig": "config", "OptimConfig": "config", "TrainConfig": "config", "RunDir": "run_dir",
+            "RunStats": "run_dir", "Run": "open", "open_run": "open"}
 
 __all__ = sorted(_EXPORTS)
 

@@ -37,7 +37,7 @@ from atloc.data.stats import PoseStats
 from atloc.data.transforms import ColorJitter, ImageStats
 from atloc.errors import AtLocError, DatasetError
 from atloc.runs.config import DataConfig, TrainConfig
-from atloc.runs.layout import RunStats
+from atloc.runs.run_dir import RunStats
 
 log = logging.getLogger(__name__)
 

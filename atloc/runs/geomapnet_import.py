@@ -97,7 +97,7 @@ def load_geomapnet_checkpoint(path: str | Path, name: str | None = None) -> Geom
     import torch
 
     from atloc.models import build_model, infer_model_name
-    from atloc.models.checkpoint import read_torch_file
+    from atloc.models.release_checkpoint import read_torch_file
 
     path = Path(path)
     if name is not None and name not in GEOMAPNET_MODELS:
@@ -213,7 +213,7 @@ def import_geomapnet(checkpoint: Path, dataset: str, root: Path, scene: str, out
 def looks_like_mapnet(path: Path) -> bool:
     """Whether a readable checkpoint's ``model_state_dict`` keys are geomapnet's MapNet's (for a hint; any
     failure to read it answers False)."""
-    from atloc.models.checkpoint import read_torch_file
+    from atloc.models.release_checkpoint import read_torch_file
 
     try:
         raw = read_torch_file(Path(path), "a geomapnet checkpoint", mmap=True)

@@ -29,7 +29,7 @@ from atloc.models import build_model
 from atloc.runs.checkpoint import load_checkpoint
 from atloc.runs.config import DataConfig, TrainConfig, check_ground_truth
 from atloc.runs.data import image_store, make_dataset, open_split, resolve_dataset, validation_source
-from atloc.runs.layout import RunDir, RunStats
+from atloc.runs.run_dir import RunDir, RunStats
 
 #: ``checkpoint="auto"``: best.pt when the run validated on frames outside the test split, else last.pt.
 CHECKPOINT_CHOICES = ("auto", "best", "last")

@@ -3,7 +3,7 @@
 The release's ``train.py`` saves ``{"epoch", "model_state_dict",
 "optim_state_dict", "criterion_state_dict"}`` (``epoch_300.pth.tar``: a
 torch 0.4 pickle, possibly with DataParallel's ``module.`` prefix). The
-variant comes from the key names (``atloc.models.checkpoint``). What the
+variant comes from the key names (``atloc.models.release_checkpoint``). What the
 weights were trained with, and so what evaluating them needs, is written
 beside them as a run of this project:
 
@@ -101,7 +101,7 @@ def import_release(checkpoint: Path, dataset: str, root: Path, scene: str, out: 
     from atloc.data.release import RECORDED, read_release_stats
     from atloc.data.stats import PoseStats
     from atloc.models import MODEL_NAMES
-    from atloc.models.checkpoint import load_original_checkpoint
+    from atloc.models.release_checkpoint import load_original_checkpoint
 
     if model is not None and model not in MODEL_NAMES:
         raise AtLocError(f"--model {model}: must be one of {', '.join(MODEL_NAMES)}")
@@ -207,7 +207,7 @@ def write_import(out: Path, checkpoint: Path, name: str, model, trained: int | N
     from atloc.data.index import METADATA_FILE
     from atloc.data.transforms import ImageStats
     from atloc.runs.config import OptimConfig, TrainConfig
-    from atloc.runs.layout import RunStats
+    from atloc.runs.run_dir import RunStats
 
     files = stats.files
     run_stats = RunStats(data.dataset, stats.pose, ImageStats(files.image_mean, files.image_std), stats.train_mean)
@@ -282,7 +282,7 @@ def write_run_folder(out: Path, cfg, run_stats, payload: dict, provenance: dict)
     ``payload``) and ``import.json``, assembled in a temporary folder beside ``out`` and renamed into place (an
     empty ``out`` is replaced; nothing is left behind on failure)."""
     from atloc.runs.checkpoint import inference_payload, save_checkpoint
-    from atloc.runs.layout import RunDir
+    from atloc.runs.run_dir import RunDir
 
     tmp = out.parent / f".{out.name}.import-{socket.gethostname()}-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)

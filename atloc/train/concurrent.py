@@ -155,7 +155,7 @@ def _update(bar: tqdm, finished: dict[int, int], running: dict[int, object], wai
 def train_runs(cfgs: Sequence[TrainConfig], progress: bool = True, processes: int | None = None) -> int:
     """Train each config, at once where ``runs_at_once`` says so (default device), else one after another in
     this process. Returns how many ran at once."""
-    from atloc.device import default_device
+    from atloc.precision import default_device
 
     cfgs = list(cfgs)
     processes = processes if processes is not None else runs_at_once(default_device().type)

@@ -25,7 +25,8 @@ from torch.utils.data import DataLoader, DistributedSampler, RandomSampler, Subs
 from tqdm import tqdm
 
 from atloc.data.transforms import ImageNormalizer
-from atloc.device import autocast, resolve_precision, reuse_freed_memory
+from atloc.memory import reuse_freed_memory
+from atloc.precision import autocast, resolve_precision
 from atloc.errors import AtLocError
 from atloc.evaluate import FramePoses, predict, predict_with_attention, summarize_errors
 from atloc.losses import LossTerms, build_criterion
@@ -35,7 +36,7 @@ from atloc.runs.checkpoint import inference_payload, load_checkpoint, save_check
 from atloc.runs.config import TrainConfig
 from atloc.runs.data import (compute_run_stats, eval_loader, image_store, make_dataset, resolve_dataset,
                              training_and_validation, validation_source)
-from atloc.runs.layout import RunDir, RunStats
+from atloc.runs.run_dir import RunDir, RunStats
 from atloc.runs.lock import run_lock
 from atloc.train.distributed import DistEnv, init_distributed, shutdown
 

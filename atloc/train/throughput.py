@@ -11,7 +11,8 @@ import time
 
 import torch
 
-from atloc.device import autocast, reuse_freed_memory
+from atloc.memory import reuse_freed_memory
+from atloc.precision import autocast
 from atloc.losses import build_criterion
 from atloc.models import build_model
 from atloc.train.loop import make_optimizer

@@ -66,7 +66,7 @@ def test_matmul_timing_measures_the_work():
     """A matmul with 64x the work must take clearly longer: the timer times the multiplication, not a constant
     (the bound is loose: small products are overhead-bound and the machine may be busy)."""
     import torch
-    from atloc.device import time_matmul
+    from atloc.precision import time_matmul
     small, large = time_matmul(torch.float32, n=256, repeats=20), time_matmul(torch.float32, n=1024, repeats=5)
     assert large > 2 * small
 
@@ -78,12 +78,12 @@ def test_console_script_runs():
 
 
 def test_atloc_error_is_one_line_without_traceback(monkeypatch, capsys):
-    from atloc import device
+    from atloc import environment
     from atloc.errors import AtLocError
 
     def boom(measure):
         raise AtLocError("/some/file: broken")
-    monkeypatch.setattr(device, "environment_info", boom)  # (atloc info imports it when it runs)
+    monkeypatch.setattr(environment, "environment_info", boom)  # (atloc info imports it when it runs)
     assert main(["info"]) == 2
     err = capsys.readouterr().err
     assert err == "atloc info: error: /some/file: broken\n"

@@ -371,14 +371,14 @@ def test_code_version_covers_the_modules_that_compute(fresh_code_version):
     assert not any(name.startswith("atloc.data.synth") for name in features)
     assert "explain.saliency" in dict(ck.source_files("saliency")) and "explain.saliency" not in features
     assert "explain.embeddings" in dict(ck.source_files("embedding"))
-    assert "explain.nearest" in dict(ck.source_files("embedding-metrics"))
+    assert "explain.knn" in dict(ck.source_files("embedding-metrics"))
     # each kind: the forward pass and exactly the modules that compute it
     forward = set(dict(ck.source_files(None)))
     assert set(dict(ck.source_files("attention"))) - forward == {"explain.attention"}
-    assert set(dict(ck.source_files("embedding"))) - forward == {"explain.features", "explain.embeddings",
+    assert set(dict(ck.source_files("embedding"))) - forward == {"explain.split_features", "explain.embeddings",
                                                                   "explain.embedding_metrics"}
     assert set(dict(ck.source_files("embedding-metrics"))) - forward == {
-        "explain.features", "explain.embeddings", "explain.embedding_metrics", "explain.nearest"}
+        "explain.split_features", "explain.embeddings", "explain.embedding_metrics", "explain.knn"}
     assert set(dict(ck.source_files("sanity"))) - forward == {"explain.saliency", "explain.randomise",
                                                                "explain.controls"}
     with pytest.raises(Exception, match="add the modules that compute it"):

@@ -19,7 +19,7 @@ from sklearn.manifold import trustworthiness as sklearn_trustworthiness
 
 from explain import embedding_metrics as em
 from explain import embeddings as emb
-from explain.features import split_features
+from explain.split_features import split_features
 
 from tests.helpers import count_calls, direct_own_group_share, direct_trustworthiness, link_copy, loop_poses
 

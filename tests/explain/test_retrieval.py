@@ -14,7 +14,7 @@ from atloc.geometry import rotation_error_deg
 from atloc.runs import open_run
 from explain import retrieval as ret
 from explain.cache import sequence_features
-from explain.features import split_features
+from explain.split_features import split_features
 
 
 def _quat_z(deg: float) -> np.ndarray:

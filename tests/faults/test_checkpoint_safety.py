@@ -69,7 +69,7 @@ def _never_ran(marker: Path) -> None:
 
 
 def test_read_torch_file_refuses_it_naming_the_global(crafted):
-    from atloc.models.checkpoint import read_torch_file
+    from atloc.models.release_checkpoint import read_torch_file
 
     path, marker = crafted
     with pytest.raises(AtLocError, match=r"not loaded: holds Python objects beyond tensors \(posix.system\)") as info:
@@ -79,7 +79,7 @@ def test_read_torch_file_refuses_it_naming_the_global(crafted):
 
 
 def test_an_original_release_checkpoint_is_refused(crafted):
-    from atloc.models.checkpoint import load_original_checkpoint
+    from atloc.models.release_checkpoint import load_original_checkpoint
 
     path, marker = crafted
     with pytest.raises(AtLocError, match="beyond tensors"):

@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from atloc.cli import main
-from atloc.device import resolve_precision
+from atloc.precision import resolve_precision
 from atloc.runs import RunDir
 from tests.helpers import RESUME_ATOL, tiny_args
 

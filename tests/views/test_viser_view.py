@@ -13,7 +13,7 @@ import pytest
 from atloc.cli import main as atloc_main
 from atloc.errors import AtLocError
 from views import frames as fr
-from atloc.console import port_free
+from atloc.ports import port_free
 from views import viser_view
 
 from tests.helpers import REAL_SEQ, free_port

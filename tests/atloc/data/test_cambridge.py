@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 import atloc.cli
 from atloc.data.cambridge import HEADER, frame_id, nvm_focal, read_cambridge, read_pose_file
-from atloc.data.readers import find_scene, open_index, sequence_names
+from atloc.data.readers import choose_scene, open_index, sequence_names
 from atloc.errors import DatasetError
 
 from tests.helpers import raises_dataset_error, write_metadata
@@ -127,7 +127,7 @@ def test_the_intrinsics_principal_point_at_the_centre_focal_from_the_reconstruct
 
 def test_scene_and_sequence_folders_are_recognised(known):
     root, _ = known
-    assert find_scene("cambridge", root / "KingsCollege", None) == (root, "KingsCollege")
+    assert choose_scene("cambridge", root / "KingsCollege", None) == (root, "KingsCollege")
     assert sequence_names("cambridge", root / "KingsCollege") == ["seq1", "seq2", "seq4"]
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import atloc.cli
-from atloc.data.readers import find_scene, open_index
+from atloc.data.readers import choose_scene, open_index
 from atloc.data.stats import main as inspect_main
 from atloc.errors import DatasetError
 
@@ -127,7 +127,7 @@ def test_open_index_dispatch_and_errors(tmp_path):
         open_index("7scenes", tmp_path / "7s", "office", require_images=False)
     assert open_index("7scenes", tmp_path / "7s", "fire", require_images=False).scene == "fire"
     # a scene folder given as the root
-    assert find_scene("7scenes", tmp_path / "7s" / "chess", None) == (tmp_path / "7s", "chess")
+    assert choose_scene("7scenes", tmp_path / "7s" / "chess", None) == (tmp_path / "7s", "chess")
     assert len(open_index("7scenes", tmp_path / "7s" / "chess", None, require_images=False)) == 7
 
 

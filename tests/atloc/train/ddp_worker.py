@@ -66,9 +66,9 @@ def run(rank: int, world: int, port: int, cfg_dict: dict, faults: dict, result_d
         start = time.perf_counter()
         loop.time = types.SimpleNamespace(perf_counter=lambda: start + (time.perf_counter() - start) * 10_000)
     if mine.get("bf16_speedup"):  # what this rank would measure for --precision auto
-        import atloc.device
+        import atloc.precision
 
-        atloc.device.cpu_precision_timing = lambda: {"speedup": mine["bf16_speedup"]}
+        atloc.precision.cpu_precision_timing = lambda: {"speedup": mine["bf16_speedup"]}
     if mine.get("nan_at_step"):
         calls = {"n": 0}
         original = loop.TrainStep.forward

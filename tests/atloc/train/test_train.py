@@ -207,12 +207,12 @@ def test_the_same_seed_gives_the_same_weights_and_metrics_another_seed_others(ti
 @pytest.mark.slow
 def test_a_resumed_auto_run_keeps_the_precision_it_trained_with(tiny_street, cache_dir, tmp_path, monkeypatch):
     """``--precision auto`` is measured; a resume on a machine that now measures otherwise must not switch."""
-    import atloc.device
+    import atloc.precision
 
     out = tmp_path / "run"
-    monkeypatch.setattr(atloc.device, "cpu_precision_timing", lambda: {"speedup": 3.0})  # bf16 wins
+    monkeypatch.setattr(atloc.precision, "cpu_precision_timing", lambda: {"speedup": 3.0})  # bf16 wins
     train(tiny_config(tiny_street, out, cache_dir, epochs=1, precision="auto"))
-    monkeypatch.setattr(atloc.device, "cpu_precision_timing", lambda: {"speedup": 0.5})  # now fp32 would
+    monkeypatch.setattr(atloc.precision, "cpu_precision_timing", lambda: {"speedup": 0.5})  # now fp32 would
     train(tiny_config(tiny_street, out, cache_dir, epochs=2, precision="auto", resume=True))
     assert [r["precision"] for r in RunDir(out).read_metrics_log()] == ["bf16", "bf16"]
     # an explicit flag still decides

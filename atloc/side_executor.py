@@ -41,7 +41,7 @@ class InlineExecutor(Executor):
 def _warm_up() -> None:
     """matplotlib's import and its first figure (the font cache): the side process's start-up work.
 
-    Its exit skips the garbage collection of what it imported, as ``atloc.console.exit_process`` does
+    Its exit skips the garbage collection of what it imported, as ``atloc.command.exit_process`` does
     (the worker process ends through ``sys.exit``, which runs atexit handlers first)."""
     import atexit
     import gc
@@ -55,11 +55,11 @@ def _warm_up() -> None:
     figure.savefig(io.BytesIO(), format="png")
 
 
-def side_process() -> Executor:
+def side_executor() -> Executor:
     """A one-worker process pool, its worker already starting (and importing matplotlib); an
     ``InlineExecutor`` where this system cannot make one (no semaphores, no process spawning).
 
-    Use it as a context manager (``with side_process() as side:``) so the worker is shut down.
+    Use it as a context manager (``with side_executor() as side:``) so the worker is shut down.
     """
     try:
         pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))

@@ -15,12 +15,15 @@ import contextlib
 import functools
 import json
 import logging
-import platform
 import time
 from pathlib import Path
 from typing import Literal
 
 import torch
+
+from atloc.cpu import cpu_bf16_native, cpu_model, cpu_speed_flags
+from atloc.fileio import default_cache_dir, write_json_atomic
+from atloc.models.resnet import resnet34
 
 Precision = Literal["auto", "bf16", "fp32"]
 
@@ -31,51 +34,6 @@ BF16_MIN_SPEEDUP = 1.2
 #: Where the timing is cached, under the atloc cache folder.
 PRECISION_CACHE = "precision.json"
 
-
-@functools.lru_cache(maxsize=1)
-def cpu_flags() -> frozenset[str]:
-    """The CPU feature flags Linux reports (empty elsewhere)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                return frozenset(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return frozenset()
-
-
-@functools.lru_cache(maxsize=1)
-def cpu_model() -> str:
-    """``model name`` of /proc/cpuinfo with its family and model numbers (a hypervisor may shorten the name)."""
-    fields: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            key = key.strip()
-            if key in ("model name", "cpu family", "model") and key not in fields:
-                fields[key] = value.strip()
-            if not line.strip() and fields:
-                break
-    except OSError:
-        pass
-    name = fields.get("model name") or platform.processor() or platform.machine()
-    if "cpu family" in fields and "model" in fields:
-        name += f" (family {fields['cpu family']}, model {fields['model']})"
-    return name
-
-
-#: CPU features that decide how fast ResNet34 runs (fp32 vector width, bf16 matrix instructions).
-SPEED_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
-
-
-def cpu_speed_flags() -> list[str]:
-    """The ``SPEED_FLAGS`` this CPU has."""
-    return [f for f in SPEED_FLAGS if f in cpu_flags()]
-
-
-def cpu_bf16_native() -> bool:
-    """Whether the CPU has bf16 matrix instructions (AMX or AVX512-BF16)."""
-    return bool({"amx_bf16", "avx512_bf16"} & cpu_flags())
 
 
 def default_device() -> torch.device:
@@ -108,8 +66,6 @@ def time_resnet(dtype: torch.dtype, repeats: int = 5) -> float:
     """Best-of-``repeats`` seconds of a ResNet34 forward pass (batch 8, 64x64, channels-last, inference mode) on
     the CPU, under bf16 autocast for ``torch.bfloat16``: the model's own layers, not a proxy. The best, not the
     median: on a shared machine other work only ever adds time (its cost: docs/benchmarks.md)."""
-    from atloc.models.resnet import resnet34
-
     torch.manual_seed(0)
     net = resnet34().eval().to(memory_format=torch.channels_last)
     x = torch.randn(8, 3, 64, 64).contiguous(memory_format=torch.channels_last)
@@ -141,8 +97,6 @@ def cpu_precision_timing(cache_dir: Path | None = None) -> dict:
     (``<cache>/precision.json``) is reused while its key (the probe, CPU, flags,
     threads, torch version) matches; a damaged or stale file is measured again.
     """
-    from atloc.fileio import default_cache_dir, write_json_atomic
-
     path = Path(cache_dir if cache_dir is not None else default_cache_dir()) / PRECISION_CACHE
     key = _timing_key()
     try:
@@ -191,73 +145,3 @@ def time_matmul(dtype: torch.dtype, n: int = 1024, repeats: int = 10, budget_s: 
             if time.perf_counter() - start >= budget_s:
                 break
     return (time.perf_counter() - start) / done
-
-
-#: glibc's mallopt parameters (malloc.h).
-_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_MAX = -1, -2, -4
-
-
-@functools.lru_cache(maxsize=1)
-def reuse_freed_memory(trim_threshold: int = 1 << 30, top_pad: int = 64 << 20) -> bool:
-    """Keep freed memory in this process for reuse (glibc only); returns whether the setting took.
-
-    By default glibc serves every large block (a layer's activations or
-    gradients, megabytes each) with a fresh ``mmap`` and unmaps it when freed,
-    so each training step faults in and zeroes the same memory again. Heap
-    blocks that are kept (not trimmed back to the kernel below
-    ``trim_threshold`` bytes free) are reused as they are: the process's peak
-    memory stays what the step needs, and it is not handed back while the
-    process lives. Measured by ``benchmarks/train_levers.py``.
-    """
-    import ctypes
-    import ctypes.util
-
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name) if name else None
-        mallopt = libc.mallopt if libc is not None else None
-    except (OSError, AttributeError):
-        mallopt = None
-    if mallopt is None or platform.libc_ver()[0] != "glibc":
-        return False
-    return all(mallopt(param, value) == 1 for param, value in
-               ((_M_MMAP_MAX, 0), (_M_TRIM_THRESHOLD, trim_threshold), (_M_TOP_PAD, top_pad)))
-
-
-def environment_info(measure: bool = True) -> dict:
-    """Versions, threads, bf16 support, GPUs; with ``measure`` a short bf16-vs-fp32 matmul timing."""
-    import torchvision
-
-    from atloc import __version__
-    from atloc.models.backbone import imagenet_weights_path
-
-    weights = imagenet_weights_path()
-    info = {
-        "atloc": __version__,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "cpu": cpu_model(),
-        "cpu_flags": cpu_speed_flags(),
-        "torch": torch.__version__,
-        "torchvision": torchvision.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "cpu_bf16_native": cpu_bf16_native(),
-        "bf16_fast_cpu": bf16_is_fast("cpu"),
-        "cuda_available": torch.cuda.is_available(),
-        "gpus": [torch.cuda.get_device_name(i) for i in range(torch.cuda.device_count())],
-        "default_device": str(default_device()),
-        # --no-measure: what the flags suggest; auto itself decides by the timing (measured once, then cached)
-        "precision_auto": resolve_precision("auto", default_device()) if measure else
-        ("bf16" if bf16_is_fast(default_device()) else "fp32"),
-        "precision_auto_basis": "timed ResNet34 forward pass" if measure else "CPU flags only (--no-measure)",
-        "imagenet_weights": str(weights) if weights.is_file() else f"absent (expected {weights})",
-    }
-    if measure:
-        timing = cpu_precision_timing()
-        info["resnet34_forward_ms"] = {"fp32": timing["fp32_ms"], "bf16": timing["bf16_ms"],
-                                       "bf16_speedup": timing["speedup"], "measured": timing["measured"]}
-        fp32, bf16 = time_matmul(torch.float32), time_matmul(torch.bfloat16)
-        info["matmul_1024_ms"] = {"fp32": round(fp32 * 1e3, 2), "bf16": round(bf16 * 1e3, 2),
-                                  "bf16_speedup": round(fp32 / bf16, 2)}
-    return info

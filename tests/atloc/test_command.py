@@ -1,4 +1,4 @@
-"""atloc.console: flags passed by keyword, one parser per analysis for both spellings, the shared switches."""
+"""atloc.command: flags passed by keyword, one parser per analysis for both spellings, the shared switches."""
 
 from __future__ import annotations
 
@@ -12,8 +12,16 @@ import pytest
 
 from atloc.cli import main as atloc_main
 from atloc.cli.explain import ANALYSES, command_name
-from atloc.console import (OneLineErrorParser, add_progress_argument, add_run_arguments, call_main,
-                           non_negative_int, positive_int, run_cli, tcp_port)
+from atloc.command import (
+    OneLineErrorParser,
+    add_progress_argument,
+    add_run_arguments,
+    call_main,
+    non_negative_int,
+    positive_int,
+    run_cli,
+    tcp_port,
+)
 
 VIEWERS = ("views.rerun_view", "views.viser_view")
 
@@ -121,7 +129,7 @@ def test_run_cli_turns_an_unknown_flag_into_one_line(capsys):
 def test_exit_process_keeps_the_status_output_and_atexit_handlers_and_skips_the_final_collection():
     """The exit status and buffered output arrive, atexit handlers run (after the freeze: what was alive is set
     aside, so the interpreter's last collection has nothing of it to walk)."""
-    code = ("import atexit, gc, sys\nfrom atloc.console import exit_process\n"
+    code = ("import atexit, gc, sys\nfrom atloc.command import exit_process\n"
             "atexit.register(lambda: print('atexit frozen', gc.get_freeze_count() > 1000))\n"
             "sys.stdout.write('buffered ')\nexit_process(3)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -1,4 +1,4 @@
-"""explain.features: a split's features are its sequences' cached ones, in order; bad names list what exists."""
+"""explain.split_features: a split's features are its sequences' cached ones, in order; bad names list what exists."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.cache import sequence_features, split_sequences
 from explain.cache_key import cache_key
-from explain.features import check_feature, check_split, split_features
+from explain.split_features import check_feature, check_split, split_features
 
 
 def test_bad_names_list_what_exists():

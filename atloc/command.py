@@ -1,4 +1,4 @@
-"""What every entry point shares: one-line errors, flag validators, the run flags, port checks.
+"""What every command shares: one-line errors, flag validators, the shared flags, calling ``main`` by keyword.
 
 The bottom of the layers (docs/design.md §1): the ``atloc`` command,
 ``python -m explain.*`` and ``python -m views.*`` all import this module, and
@@ -12,17 +12,15 @@ builds every parser through it.
 from __future__ import annotations
 
 import argparse
-import errno
 import gc
 import inspect
 import logging
-import socket
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
-from atloc.demo.layout import demo_runs
+from atloc.demo.defaults import demo_runs
 from atloc.errors import AtLocError, os_error_line
 
 # ------------------------------------------------------------------------------------------------- one-line errors
@@ -157,31 +155,3 @@ def add_run_arguments(parser: argparse.ArgumentParser, many: bool = False) -> No
 def add_progress_argument(parser: argparse.ArgumentParser) -> None:
     """``--progress/--no-progress`` (default on): the same switch in every command."""
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bars")
-
-
-# ------------------------------------------------------------------------------------------------------- ports
-
-
-def port_free(host: str, port: int) -> bool:
-    """Whether a TCP server could bind ``host:port`` now.
-
-    With SO_REUSEADDR, as the servers themselves bind (asyncio, Rerun's): a
-    port held only by connections in TIME_WAIT is free, one with a listener is not.
-    """
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            if exc.errno in (errno.EADDRINUSE, errno.EACCES):
-                return False
-            raise AtLocError(f"cannot bind {host}:{port} ({exc.strerror})") from None
-    return True
-
-
-def check_port(host: str, port: int, flag: str = "--port") -> None:
-    """Raise a one-line AtLocError when ``host:port`` is taken, suggesting ``flag``."""
-    if not 0 < port < 65536:
-        raise AtLocError(f"{flag} {port}: not a TCP port (1..65535)")
-    if not port_free(host, port):
-        raise AtLocError(f"port {port} on {host} is in use; choose another with {flag} (e.g. {flag} {port + 1})")

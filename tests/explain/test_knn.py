@@ -1,4 +1,4 @@
-"""explain.nearest: retrieval errors on poses of known answer, and the shared search against brute force."""
+"""explain.knn: retrieval errors on poses of known answer, and the shared search against brute force."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from explain.nearest import nearest_reference, retrieval_errors
+from explain.knn import nearest_reference, retrieval_errors
 from tests.helpers import loop_poses
 
 
