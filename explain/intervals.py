@@ -110,6 +110,25 @@ def integrated_time(series: np.ndarray) -> float:
     its neighbours). The sums rho_2m + rho_2m+1 are added while
     positive and made non-increasing, which cuts the noisy tail. A constant
     series, or one with fewer than 2 values, gives 1.
+
+    Args:
+        series: values in time order, shape (N,); NaN where missing.
+
+    Returns:
+        tau (float, >= 1): about how many consecutive frames hold one independent frame's information.
+
+    Examples:
+        >>> integrated_time(np.ones(10)), integrated_time(np.array([3.0, np.nan]))  # constant; one value
+        (1.0, 1.0)
+        >>> e = np.random.default_rng(0).normal(size=400)
+        >>> integrated_time(e)  # white noise: every frame independent
+        1.0
+        >>> ma = np.convolve(e, np.ones(5), "valid")  # moving sums of 5: tau = 5 in theory
+        >>> f"{integrated_time(ma):.2f}"
+        '5.12'
+        >>> ma[::7] = np.nan  # every 7th frame missing: about the same
+        >>> f"{integrated_time(ma):.2f}"
+        '5.06'
     """
     x = np.asarray(series, np.float64)
     present = np.isfinite(x)
@@ -140,6 +159,19 @@ def group_labels(counted: np.ndarray, groups: int) -> np.ndarray:
     counted: (N,) bool. A span runs from one group's first counted frame to
     the next group's, so uncounted frames fall in the group of the counted
     frame before them (the first span starts at frame 0). Returns (N,) int.
+
+    Args:
+        counted: whether each frame counts, shape (N,) bool.
+        groups: the number of groups.
+
+    Returns:
+        each frame's group, shape (N,) int, non-decreasing in time.
+
+    Examples:
+        >>> group_labels(np.ones(6, bool), 3).tolist()
+        [0, 0, 1, 1, 2, 2]
+        >>> group_labels(np.array([False, True, False, True, True, False, True]), 2).tolist()  # 2 counted each
+        [0, 0, 0, 0, 1, 1, 1]
     """
     counted = np.asarray(counted, bool)
     firsts = [chunk[0] for chunk in np.array_split(np.flatnonzero(counted), groups) if len(chunk)]
@@ -163,6 +195,28 @@ def jackknife_interval(estimate: Callable[[np.ndarray], float], counted: np.ndar
     treated as missing); e.g. the linearised statistic. groups: None for the
     adaptive rule; a number fixes the group count (comparisons, tests) and
     skips the too-short check.
+
+    Args:
+        estimate: the statistic of a subset of frames, ``rows`` (M,) int -> float.
+        counted: the frames that count, shape (N,) bool.
+        series: series whose autocorrelation sets the group count, each of shape (N,).
+        level: the coverage of the interval.
+        groups: a fixed group count, or None for the adaptive rule.
+
+    Returns:
+        an ``Interval`` (NaN bounds and a ``reason`` when there are too few independent frames).
+
+    Examples:
+        For a mean, the jackknife over q equal groups is the t interval of the q batch means:
+
+        >>> x = np.random.default_rng(1).normal(size=100)
+        >>> iv = jackknife_interval(lambda rows: float(x[rows].mean()), np.ones(100, bool), [x], groups=10)
+        >>> f"{iv.estimate:.4f} [{iv.lo:.4f}, {iv.hi:.4f}]"
+        '-0.0736 [-0.1983, 0.0510]'
+        >>> batches = x.reshape(10, 10).mean(axis=1)
+        >>> half = stats.t.ppf(0.975, 9) * batches.std(ddof=1) / np.sqrt(10)
+        >>> bool(np.isclose(iv.hi - iv.estimate, half)), bool(np.isclose(iv.estimate - iv.lo, half))
+        (True, True)
     """
     counted = np.asarray(counted, bool)
     rows = np.arange(len(counted))
@@ -194,7 +248,34 @@ def jackknife_interval(estimate: Callable[[np.ndarray], float], counted: np.ndar
 
 
 def mean_interval(values: np.ndarray, level: float = LEVEL, groups: int | None = None) -> Interval:
-    """The interval of the mean of (N,) per-frame values in time order; NaN frames keep their place, do not count."""
+    """The interval of the mean of (N,) per-frame values in time order; NaN frames keep their place, do not count.
+
+    Args:
+        values: per-frame values in time order, shape (N,); NaN where a frame does not count.
+        level: the coverage of the interval.
+        groups: a fixed group count, or None for the adaptive rule (``jackknife_interval``).
+
+    Returns:
+        an ``Interval`` of the mean of the finite values.
+
+    Examples:
+        >>> x = np.random.default_rng(0).normal(1.0, 1.0, 200)
+        >>> iv = mean_interval(x)
+        >>> f"{iv.estimate:.3f} [{iv.lo:.3f}, {iv.hi:.3f}], {iv.groups} groups", bool(iv.lo < 1.0 < iv.hi)
+        ('1.015 [0.856, 1.174], 20 groups', True)
+
+        Each frame shown four times holds no more information: the interval is not half as wide.
+
+        >>> iv4 = mean_interval(np.repeat(x, 4))
+        >>> f"{iv.hi - iv.lo:.3f} vs {iv4.hi - iv4.lo:.3f}"
+        '0.318 vs 0.341'
+        >>> x[:20] = np.nan  # not counted
+        >>> mean_interval(x).frames
+        180
+        >>> short = mean_interval(np.arange(5.0))
+        >>> short.estimate, short.too_short, short.reason
+        (2.0, True, 'too short for an honest interval: 5 frames (at least 10 needed)')
+    """
     x = np.asarray(values, np.float64)
     counted = np.isfinite(x)
 
@@ -207,12 +288,48 @@ def mean_interval(values: np.ndarray, level: float = LEVEL, groups: int | None =
 
 def paired_difference_interval(a: np.ndarray, b: np.ndarray, level: float = LEVEL,
                                groups: int | None = None) -> Interval:
-    """The interval of mean(a - b) over frames where both of the (N,) paired series are finite."""
+    """The interval of mean(a - b) over frames where both of the (N,) paired series are finite.
+
+    Args:
+        a: per-frame values, shape (N,).
+        b: the same frames' other values, shape (N,).
+        level: the coverage of the interval.
+        groups: a fixed group count, or None for the adaptive rule (``jackknife_interval``).
+
+    Returns:
+        an ``Interval`` of ``mean(a - b)``.
+
+    Examples:
+        What the two share cancels, so the paired interval is much narrower than either series':
+
+        >>> rng = np.random.default_rng(2)
+        >>> a = rng.normal(size=60)
+        >>> b = a - 0.2 + 0.01 * rng.normal(size=60)
+        >>> iv = paired_difference_interval(a, b)
+        >>> f"{iv.estimate:.4f} [{iv.lo:.4f}, {iv.hi:.4f}]", bool(iv.lo < 0.2 < iv.hi)
+        ('0.2003 [0.1979, 0.2027]', True)
+        >>> f"{iv.hi - iv.lo:.4f} vs {mean_interval(a).hi - mean_interval(a).lo:.4f}"
+        '0.0048 vs 0.3933'
+    """
     return mean_interval(np.asarray(a, np.float64) - np.asarray(b, np.float64), level, groups)
 
 
 def ratio_of_means(numerator: np.ndarray, denominator: np.ndarray) -> float:
-    """sum(numerator) / sum(denominator) over the frames where both are finite; NaN unless that sum is > 0."""
+    """sum(numerator) / sum(denominator) over the frames where both are finite; NaN unless that sum is > 0.
+
+    Args:
+        numerator: per-frame values, shape (N,).
+        denominator: per-frame values, shape (N,).
+
+    Returns:
+        the ratio (float), NaN when no frame has both or the denominators' sum is not positive.
+
+    Examples:
+        >>> ratio_of_means([1.0, 2.0, np.nan], [2.0, 2.0, 5.0])  # the third frame does not count
+        0.75
+        >>> ratio_of_means([1.0, 1.0], [-1.0, 1.0]), ratio_of_means([], [])
+        (nan, nan)
+    """
     num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
     ok = np.isfinite(num) & np.isfinite(den)
     bottom = den[ok].sum()
@@ -224,6 +341,23 @@ def ratio_interval(numerator: np.ndarray, denominator: np.ndarray, level: float 
     """The interval of sum(numerator) / sum(denominator) over frames where both (N,) series are finite.
 
     The group count follows the linearised ratio numerator - ratio * denominator.
+
+    Args:
+        numerator: per-frame values, shape (N,).
+        denominator: per-frame values, shape (N,).
+        level: the coverage of the interval.
+        groups: a fixed group count, or None for the adaptive rule (``jackknife_interval``).
+
+    Returns:
+        an ``Interval`` of ``ratio_of_means(numerator, denominator)``.
+
+    Examples:
+        >>> rng = np.random.default_rng(3)
+        >>> den = rng.uniform(1.0, 2.0, 100)
+        >>> num = 0.3 * den + 0.05 * rng.normal(size=100)
+        >>> iv = ratio_interval(num, den)
+        >>> f"{iv.estimate:.4f} [{iv.lo:.4f}, {iv.hi:.4f}]", bool(iv.lo < 0.3 < iv.hi)
+        ('0.3054 [0.2975, 0.3132]', True)
     """
     num, den = np.asarray(numerator, np.float64), np.asarray(denominator, np.float64)
     counted = np.isfinite(num) & np.isfinite(den)
