@@ -46,7 +46,23 @@ PAIR_SEED = 0
 
 
 def trust_neighbors(n: int, wanted: int = TRUST_NEIGHBORS) -> int:
-    """The neighbourhood size used for N points: ``wanted``, lowered to stay below N / 2 (sklearn's bound)."""
+    """The neighbourhood size used for N points: ``wanted``, lowered to stay below N / 2 (sklearn's bound).
+
+    Args:
+        n: the number of points N.
+        wanted: the neighbourhood size asked for.
+
+    Returns:
+        k (int, >= 1); raises AtLocError for fewer than 3 points.
+
+    Examples:
+        >>> trust_neighbors(100), trust_neighbors(5)
+        (10, 2)
+        >>> trust_neighbors(2)
+        Traceback (most recent call last):
+        ...
+        atloc.errors.AtLocError: trustworthiness needs at least 3 frames, got 2
+    """
     k = min(wanted, (n - 1) // 2)
     if k < 1:
         raise AtLocError(f"trustworthiness needs at least 3 frames, got {n}")
@@ -54,7 +70,19 @@ def trust_neighbors(n: int, wanted: int = TRUST_NEIGHBORS) -> int:
 
 
 def candidate_counts(groups: np.ndarray | None, n: int) -> np.ndarray:
-    """(N,) how many points each point may have as a neighbour: the N - 1 others, or those of other groups."""
+    """(N,) how many points each point may have as a neighbour: the N - 1 others, or those of other groups.
+
+    Args:
+        groups: each point's group, shape (N,), or None for no groups.
+        n: the number of points N.
+
+    Returns:
+        the candidates of each point, shape (N,) int64.
+
+    Examples:
+        >>> candidate_counts(None, 4).tolist(), candidate_counts(np.array([0, 0, 1, 1, 1]), 5).tolist()
+        ([3, 3, 3, 3], [3, 3, 2, 2, 2])
+    """
     if groups is None:
         return np.full(n, n - 1, np.int64)
     groups = np.asarray(groups)
@@ -65,7 +93,21 @@ def candidate_counts(groups: np.ndarray | None, n: int) -> np.ndarray:
 def group_trust_neighbors(groups: np.ndarray, wanted: int = TRUST_NEIGHBORS) -> int:
     """The neighbourhood size with neighbours from other groups only: ``wanted``, lowered to half the fewest
     candidates any point has (the bound that keeps the score in [0, 1], as ``trust_neighbors``); 0 when some point
-    has fewer than 2 (one group only, say)."""
+    has fewer than 2 (one group only, say).
+
+    Args:
+        groups: each point's group, shape (N,).
+        wanted: the neighbourhood size asked for.
+
+    Returns:
+        k (int, >= 0).
+
+    Examples:
+        >>> group_trust_neighbors(np.repeat([0, 1], 20)), group_trust_neighbors(np.array([0, 0, 1, 1, 1]))
+        (10, 1)
+        >>> group_trust_neighbors(np.zeros(5))  # one group: no candidates
+        0
+    """
     return max(0, min(wanted, int(candidate_counts(groups, len(groups)).min()) // 2))
 
 
@@ -80,6 +122,24 @@ def trustworthiness(original: np.ndarray, embedded: np.ndarray, n_neighbors: int
     ``embedded`` its k farthest in ``original``). Without groups m_i = N - 1 and this is sklearn's
     ``trustworthiness`` to the last bit (the same distances, ranks and neighbour search; a test holds it).
     k must leave every point 2k candidates (``trust_neighbors``, ``group_trust_neighbors``).
+
+    Args:
+        original: points, shape (N, D).
+        embedded: the same points elsewhere, shape (N, d).
+        n_neighbors: k.
+        groups: each point's group, shape (N,), or None.
+
+    Returns:
+        T (float), 1 when every point's k nearest in ``embedded`` are among its k nearest in ``original``.
+
+    Examples:
+        >>> rng = np.random.default_rng(0)
+        >>> x, e = rng.uniform(size=(40, 3)), rng.normal(size=(40, 2))
+        >>> t = trustworthiness(x, e, 5)
+        >>> f"{t:.4f}", bool(t == sklearn_trustworthiness(x, e, n_neighbors=5))  # sklearn's, to the last bit
+        ('0.5505', True)
+        >>> trustworthiness(x, x, 5, groups=np.repeat([0, 1], 20))  # a picture of itself
+        1.0
     """
     x = np.asarray(original, np.float64)
     e = np.asarray(embedded, np.float64)
@@ -114,6 +174,29 @@ def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_N
 
     Without ``groups``: sklearn's, k from ``trust_neighbors``. With ``groups`` (N,): neighbours from other groups
     only (``trustworthiness``), k from ``group_trust_neighbors``; NaN when a point has fewer than 2 candidates.
+
+    Args:
+        original: points, shape (N, D).
+        embedded: the same points elsewhere, shape (N, d).
+        n_neighbors: the neighbourhood size asked for (lowered for small N).
+        groups: each point's group (sequence, lap), shape (N,), or None.
+
+    Returns:
+        the score (float) in [0, 1], or NaN.
+
+    Examples:
+        Two laps of a loop, the second starting a quarter turn on; a "feature" that is only the time within the
+        lap (and which lap) looks trustworthy until neighbours must come from the other lap:
+
+        >>> n = 40
+        >>> lap, frame = np.repeat([0, 1], n), np.tile(np.arange(n), 2)
+        >>> angle, radius = 2 * np.pi * frame / n + np.pi / 2 * lap, 1 + 0.05 * lap
+        >>> positions = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros(2 * n)], axis=1)
+        >>> time_only = sequence_fraction(lap, frame) + 10 * lap[:, None]
+        >>> f"{trust(positions, time_only):.3f}", f"{trust(positions, time_only, groups=lap):.3f}"
+        ('0.934', '0.547')
+        >>> f"{trust(positions, positions[:, :2], groups=lap):.3f}"  # the places themselves: the other lap agrees
+        '0.999'
     """
     if groups is None:
         return float(sklearn_trustworthiness(np.asarray(original, np.float64), np.asarray(embedded, np.float64),
@@ -124,7 +207,23 @@ def trust(original: np.ndarray, embedded: np.ndarray, n_neighbors: int = TRUST_N
 
 def own_group_share(embedded: np.ndarray, groups: np.ndarray, n_neighbors: int = TRUST_NEIGHBORS) -> float:
     """The share of each point's k nearest others in ``embedded`` (N, d) (k from ``trust_neighbors``) that are
-    of its own group (N,), averaged over the points."""
+    of its own group (N,), averaged over the points.
+
+    Args:
+        embedded: points, shape (N, d).
+        groups: each point's group, shape (N,).
+        n_neighbors: the neighbourhood size asked for (lowered for small N).
+
+    Returns:
+        the share (float) in [0, 1].
+
+    Examples:
+        >>> lap = np.repeat([0, 1], 20)
+        >>> own_group_share(np.stack([np.arange(40.0), 100.0 * lap], axis=1), lap)  # laps far apart
+        1.0
+        >>> own_group_share(np.tile(np.arange(20.0), 2)[:, None] + 0.01 * lap[:, None], lap) < 0.6  # interleaved
+        True
+    """
     e = np.asarray(embedded, np.float64)
     groups = np.asarray(groups)
     found = NearestNeighbors(n_neighbors=trust_neighbors(len(e), n_neighbors)).fit(e).kneighbors(
@@ -141,6 +240,21 @@ def neighbour_groups(sequence: np.ndarray, frame: np.ndarray) -> tuple[np.ndarra
 
     sequence, frame: (N,) each frame's sequence id and its row in that sequence. Several sequences: the
     sequences. One: ``SINGLE_SEQUENCE_BLOCKS`` blocks of consecutive frames (by row), which stand for its laps.
+
+    Args:
+        sequence: each frame's sequence id, shape (N,).
+        frame: each frame's row in its sequence, shape (N,).
+
+    Returns:
+        the groups, shape (N,), and a phrase saying what they are.
+
+    Examples:
+        >>> groups, what = neighbour_groups(np.array([3, 3, 5, 5]), np.array([0, 1, 0, 1]))
+        >>> groups.tolist(), what
+        ([3, 3, 5, 5], 'sequences')
+        >>> groups, what = neighbour_groups(np.zeros(8, int), np.arange(8)[::-1])  # one sequence, rows reversed
+        >>> groups.tolist(), what  # doctest: +ELLIPSIS
+        ([3, 3, 2, 2, 1, 1, 0, 0], '4 blocks of consecutive frames (the split has one sequence; ...)')
     """
     sequence, frame = np.asarray(sequence), np.asarray(frame)
     if len(np.unique(sequence)) > 1:
@@ -154,7 +268,19 @@ def neighbour_groups(sequence: np.ndarray, frame: np.ndarray) -> tuple[np.ndarra
 
 def sequence_fraction(groups: np.ndarray, frame: np.ndarray) -> np.ndarray:
     """(N, 1) each frame's place along its own group, 0 at its first frame and 1 at its last (by ``frame``): the
-    control "feature" that holds no image, only time within the lap."""
+    control "feature" that holds no image, only time within the lap.
+
+    Args:
+        groups: each frame's group, shape (N,).
+        frame: each frame's row (or time) in its group, shape (N,).
+
+    Returns:
+        the fractions, shape (N, 1) float64 (0 for a group of one frame).
+
+    Examples:
+        >>> sequence_fraction(np.array([0, 0, 0, 1, 1]), np.array([10, 11, 12, 0, 4])).ravel().tolist()
+        [0.0, 0.5, 1.0, 0.0, 1.0]
+    """
     groups, frame = np.asarray(groups), np.asarray(frame, np.float64)
     out = np.zeros(len(frame))
     for g in np.unique(groups):
@@ -165,7 +291,23 @@ def sequence_fraction(groups: np.ndarray, frame: np.ndarray) -> np.ndarray:
 
 
 def pair_sample(n: int, max_pairs: int = MAX_PAIRS, seed: int = PAIR_SEED) -> tuple[np.ndarray, np.ndarray] | None:
-    """None when all n (n - 1) / 2 pairs fit in ``max_pairs``, else a fixed sample (i (P,), j (P,)), i != j."""
+    """None when all n (n - 1) / 2 pairs fit in ``max_pairs``, else a fixed sample (i (P,), j (P,)), i != j.
+
+    Args:
+        n: the number of points.
+        max_pairs: the most pairs, P.
+        seed: the seed of the sample (the same sample every time).
+
+    Returns:
+        None, or the pairs' first and second indices, each shape (P,) int, ``i != j`` (drawn with replacement).
+
+    Examples:
+        >>> pair_sample(5) is None  # 10 pairs: all of them
+        True
+        >>> i, j = pair_sample(5, max_pairs=4)
+        >>> i.shape, bool((i != j).all()), bool(np.array_equal(pair_sample(5, max_pairs=4)[0], i))
+        ((4,), True, True)
+    """
     if n * (n - 1) // 2 <= max_pairs:
         return None
     rng = np.random.default_rng(seed)
@@ -175,7 +317,23 @@ def pair_sample(n: int, max_pairs: int = MAX_PAIRS, seed: int = PAIR_SEED) -> tu
 
 
 def pair_distances(x: np.ndarray, pairs: tuple[np.ndarray, np.ndarray] | None, chunk: int = 8192) -> np.ndarray:
-    """L2 distance of the pairs of rows of x (N, D): all pairs in ``pdist`` order (pairs None), or (P,) given ones."""
+    """L2 distance of the pairs of rows of x (N, D): all pairs in ``pdist`` order (pairs None), or (P,) given ones.
+
+    Args:
+        x: points, shape (N, D).
+        pairs: None for all pairs, or indices (i (P,), j (P,)) from ``pair_sample``.
+        chunk: pairs computed at a time (memory).
+
+    Returns:
+        the distances, shape (N (N - 1) / 2,) in ``pdist`` order or (P,).
+
+    Examples:
+        >>> x = np.array([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])
+        >>> pair_distances(x, None).tolist()  # (0, 1), (0, 2), (1, 2)
+        [5.0, 10.0, 5.0]
+        >>> pair_distances(x, (np.array([2, 1]), np.array([0, 0]))).tolist()
+        [10.0, 5.0]
+    """
     x = np.asarray(x, dtype=np.float64)
     if pairs is None:
         return pdist(x)
@@ -189,6 +347,27 @@ def distance_correlation(features: np.ndarray, positions: np.ndarray, max_pairs:
     """Spearman rho of feature distance with position distance over the same pairs of frames, and the pair count.
 
     (N, D), (N, 3) -> (rho, pairs): every pair up to ``max_pairs``, else a fixed sample of that many.
+
+    Args:
+        features: per-frame features, shape (N, D).
+        positions: the frames' positions, shape (N, 3).
+        max_pairs: the most pairs (``pair_sample``).
+        seed: the seed of the sample of pairs.
+
+    Returns:
+        rho (float) and the number of pairs (int).
+
+    Examples:
+        >>> rng = np.random.default_rng(0)
+        >>> positions = rng.uniform(size=(40, 3))
+        >>> rho, pairs = distance_correlation(2 * positions + 1, positions)  # distances scaled: the same order
+        >>> f"{rho:.6f}", pairs  # 40 * 39 / 2 pairs
+        ('1.000000', 780)
+        >>> rho, pairs = distance_correlation(rng.normal(size=(40, 8)), positions)
+        >>> f"{rho:.3f}", pairs
+        ('-0.023', 780)
+        >>> distance_correlation(2 * positions + 1, positions, max_pairs=100)[1]  # a fixed sample
+        100
     """
     pairs = pair_sample(len(features), max_pairs, seed)
     d_feature = pair_distances(features, pairs)
