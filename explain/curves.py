@@ -26,7 +26,25 @@ CURVE_COLUMNS = ("loss", "val_median_t_m", "val_median_r_deg", *ATTENTION_SUMMAR
 
 def curve_rows(rows: list[dict]) -> pd.DataFrame:
     """metrics.jsonl rows -> one row per epoch (``CURVE_COLUMNS``, NaN where not recorded); epoch 0 from the
-    first row's ``attention_start``."""
+    first row's ``attention_start``.
+
+    Args:
+        rows: the log's rows (dicts) in order, as ``RunDir.read_metrics_log`` gives them.
+
+    Returns:
+        a DataFrame of E rows (E epochs, plus epoch 0 when recorded) and the columns ``epoch``, ``CURVE_COLUMNS``
+        (float64).
+
+    Examples:
+        >>> start = {"row_entropy": 5.5, "row_max": 0.01, "branch_ratio": 0.1}
+        >>> rows = [{"epoch": 1, "loss": 2.5, "attention_start": start},
+        ...         {"epoch": 2, "loss": 1.5, "val": {"median_t_m": 0.8, "median_r_deg": 12.0}}]
+        >>> curves = curve_rows(rows)
+        >>> curves.columns.tolist()
+        ['epoch', 'loss', 'val_median_t_m', 'val_median_r_deg', 'row_entropy', 'row_max', 'branch_ratio']
+        >>> curves[["epoch", "loss", "val_median_t_m", "row_entropy"]].values.tolist()  # epoch 0: as initialised
+        [[0.0, nan, nan, 5.5], [1.0, 2.5, nan, nan], [2.0, 1.5, 0.8, nan]]
+    """
     out = []
     for r in rows:
         if "attention_start" in r:
@@ -39,10 +57,28 @@ def curve_rows(rows: list[dict]) -> pd.DataFrame:
 
 
 def training_curves(run_dirs: dict[str, Path], on_error: Callable[[str], object] | None = None) -> pd.DataFrame:
-    """Label -> run folder, to the curves of all of them (a ``run`` column first); runs without a log are skipped.
+    r"""Label -> run folder, to the curves of all of them (a ``run`` column first); runs without a log are skipped.
 
     ``on_error``: called with the one-line message of a run whose log is damaged, which is then skipped
     (default: the AtLocError is raised).
+
+    Args:
+        run_dirs: label -> run folder.
+        on_error: called with the message of each run whose metrics.jsonl is damaged, or None to raise.
+
+    Returns:
+        a DataFrame with the columns ``run``, ``epoch``, ``CURVE_COLUMNS``: ``curve_rows`` of each run, one after
+        the other (no rows, the same columns, when no run has a log).
+
+    Examples:
+        >>> import json, tempfile
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     _ = Path(folder, "metrics.jsonl").write_text(json.dumps({"epoch": 1, "loss": 2.5}) + "\n")
+        ...     curves = training_curves({"mine": Path(folder), "not started": Path(folder, "missing")})
+        >>> curves[["run", "epoch", "loss"]].values.tolist()
+        [['mine', 1, 2.5]]
+        >>> len(training_curves({})), training_curves({}).columns[:3].tolist()
+        (0, ['run', 'epoch', 'loss'])
     """
     parts = []
     for label, path in run_dirs.items():
