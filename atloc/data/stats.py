@@ -33,7 +33,15 @@ FLAT_RATIO = 1e-3
 
 @dataclass
 class PoseStats:
-    """Mean and std of positions, each (3,) float64 metres; std is never below ``MIN_STD``."""
+    """Mean and std of positions, each (3,) float64 metres; std is never below ``MIN_STD``.
+
+    Examples:
+        An axis with (almost) no spread gets std 1, so normalising it only subtracts the mean:
+
+        >>> stats = PoseStats([10.0, 20.0, 0.5], [40.0, 30.0, 0.001])  # 1 mm of altitude jitter
+        >>> stats.t_std.tolist()
+        [40.0, 30.0, 1.0]
+    """
 
     t_mean: np.ndarray
     t_std: np.ndarray
@@ -60,16 +68,50 @@ class PoseStats:
 
     @classmethod
     def identity(cls) -> "PoseStats":
-        """Mean 0, std 1: no normalisation (7-Scenes)."""
+        """Mean 0, std 1: no normalisation (7-Scenes).
+
+        Examples:
+            >>> PoseStats.identity().normalize(np.array([1.0, -2.0, 3.0])).tolist()
+            [1.0, -2.0, 3.0]
+        """
         return cls(np.zeros(3), np.ones(3))
 
     def normalize(self, t: Any) -> Any:
-        """``(t - mean) / std``. (..., 3) NumPy array or torch tensor -> same kind, same dtype for tensors."""
+        """``(t - mean) / std``. (..., 3) NumPy array or torch tensor -> same kind, same dtype for tensors.
+
+        Args:
+            t: positions in metres, shape (..., 3).
+
+        Returns:
+            the normalised positions, shape (..., 3): float64 for NumPy, the tensor's dtype (float32 for an
+            integer tensor) and device for torch.
+
+        Examples:
+            >>> stats = PoseStats([10.0, 20.0, 0.0], [2.0, 4.0, 1.0])
+            >>> stats.normalize(np.array([[10.0, 20.0, 0.0], [12.0, 16.0, 1.0]])).tolist()
+            [[0.0, 0.0, 0.0], [1.0, -1.0, 1.0]]
+            >>> import torch
+            >>> stats.normalize(torch.tensor([12.0, 16.0, 1.0], dtype=torch.float16)).dtype
+            torch.float16
+        """
         mean, std = self._like(t)
         return (t - mean) / std
 
     def denormalize(self, t: Any) -> Any:
-        """``t * std + mean``, the inverse of ``normalize``. (..., 3) -> (..., 3)."""
+        """``t * std + mean``, the inverse of ``normalize``. (..., 3) -> (..., 3).
+
+        Args:
+            t: normalised positions, shape (..., 3), NumPy or torch.
+
+        Returns:
+            positions in metres, shape (..., 3), the same kind.
+
+        Examples:
+            >>> stats = PoseStats([10.0, 20.0, 0.0], [2.0, 4.0, 1.0])
+            >>> t = np.array([[3.5, -1.25, 7.0]])
+            >>> stats.denormalize(stats.normalize(t)).tolist()  # the positions back
+            [[3.5, -1.25, 7.0]]
+        """
         mean, std = self._like(t)
         return t * std + mean
 
@@ -87,6 +129,19 @@ class PoseStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PoseStats":
+        """The statistics ``to_dict`` wrote (a run's stats.json); DatasetError for anything else.
+
+        Examples:
+            >>> d = PoseStats([10.0, 20.0, 0.0], [2.0, 4.0, 1.0]).to_dict()
+            >>> d
+            {'t_mean': [10.0, 20.0, 0.0], 't_std': [2.0, 4.0, 1.0]}
+            >>> PoseStats.from_dict(d).t_std.tolist()
+            [2.0, 4.0, 1.0]
+            >>> PoseStats.from_dict({"t_mean": [0.0, 0.0]})
+            Traceback (most recent call last):
+            ...
+            atloc.errors.DatasetError: not pose statistics (KeyError: 't_std')
+        """
         try:
             return cls(d["t_mean"], d["t_std"])
         except (KeyError, TypeError, ValueError) as exc:
