@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from atloc.data.pairing import release_pairing
-from atloc.data.robotcar import GROUND_TRUTHS, read_robotcar
+from atloc.data.robotcar import read_robotcar
+from atloc.data.robotcar_poses import GROUND_TRUTHS
 from atloc.geometry import matrix_to_quat, rotation_error_deg
 
 #: ``data/RobotCar/loop/pose_stats.txt`` (mean, std): NVlabs/geomapnet e9a7a88, ronferens/hyperatloc d31eded.

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from atloc.data import robotcar
+from atloc.data import robotcar, robotcar_camera
 from atloc.data.formats import FORMAT_NAMES, DisplayFrame, dataset_format
 from atloc.data.index import Intrinsics
 from atloc.errors import DatasetError
@@ -45,7 +45,7 @@ NED_TO_ENU = np.array(robotcar.NED_TO_ENU)
 #: (northing, easting, altitude) -> (east, north, up): a swap, det -1 (the stored triple is left-handed). (3, 3)
 NEA_TO_ENU = np.array(robotcar.NEA_TO_ENU)
 #: Columns: the optical x (right), y (down), z (forward) axes in body coordinates (x forward, y right, z down).
-OPTICAL_TO_BODY = np.array(robotcar.OPTICAL_TO_BODY)
+OPTICAL_TO_BODY = np.array(robotcar_camera.OPTICAL_TO_BODY)
 
 #: The formats' names (``atloc.data.formats.FORMAT_NAMES``; the name older code imports).
 KINDS = FORMAT_NAMES

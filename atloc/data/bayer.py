@@ -1,4 +1,4 @@
-"""Bayer GBRG mosaics (Oxford RobotCar's stereo centre camera).
+"""Bayer GBRG mosaics (Oxford RobotCar's stereo centre camera): sampled from RGB, demosaiced, read from a PNG.
 
 The pattern, top-left 2x2 block::
 
@@ -14,8 +14,12 @@ convention; on older versions the same conversion is ``COLOR_BayerGR2RGB``.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
+
+from atloc.errors import DatasetError
 
 _GBRG_TO_RGB = getattr(cv2, "COLOR_BayerGBRG2RGB", cv2.COLOR_BayerGR2RGB)
 
@@ -43,3 +47,18 @@ def demosaic_gbrg(raw: np.ndarray) -> np.ndarray:
     if raw.ndim != 2:
         raise ValueError(f"expected a single-channel Bayer image of shape (H, W), got {raw.shape}")
     return cv2.cvtColor(raw, _GBRG_TO_RGB)
+
+
+def read_bayer(path: Path) -> np.ndarray:
+    """A centre-camera PNG's raw mosaic, (H, W) uint8 or uint16; DatasetError naming the file otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError("image file not found", path)
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise DatasetError("cannot decode image", path)
+    if raw.ndim != 2:
+        raise DatasetError(f"expected a single-channel Bayer image, got shape {raw.shape}", path)
+    if raw.dtype not in (np.uint8, np.uint16):
+        raise DatasetError(f"unsupported pixel type {raw.dtype}", path)
+    return raw

@@ -37,11 +37,13 @@ their verbatim copies in ``atloc.data.release_files``.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from atloc.data.bayer import read_bayer
 from atloc.data.formats import dataset_format
 from atloc.data.release_files import FILES, SOURCE_COMMIT, SOURCE_REPOSITORY
 from atloc.data.robotcar import ROBOTCAR
@@ -240,13 +242,9 @@ class ReleaseRobotCarLoader:
         return base if self.camera is None else f"{base}+undistort-as-sdk:{self.camera.name}:{self.camera.digest}"
 
     def __call__(self, path: Path) -> np.ndarray:
-        import warnings
-
         with warnings.catch_warnings():  # its other algorithms import scipy names scipy deprecates
             warnings.simplefilter("ignore", DeprecationWarning)
             from colour_demosaicing import demosaicing_CFA_Bayer_bilinear
-
-        from atloc.data.robotcar import read_bayer
 
         mosaic = read_bayer(path)
         raw = mosaic.astype(np.float64)

@@ -26,8 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from atloc.data.index import Intrinsics
 from atloc.data.rigid import euler_zyx_to_matrix
+from atloc.data.robotcar_camera import CENTRE_INTRINSICS, OPTICAL_TO_BODY
+from atloc.data.robotcar_images import IMAGE_FOLDER
+from atloc.data.robotcar_ins import INS_BAD, INS_FILE, INS_GOOD
+from atloc.data.robotcar_poses import TIMESTAMPS_FILE
 from atloc.data.synth import writers
 from atloc.data.synth.annotations import frame_record, save_annotations, stack_records
 from atloc.data.synth.distractors import WALK_FRAMES, paint_colours
@@ -50,10 +53,6 @@ FORMATS = ("robotcar", "cambridge")
 CAMERA_HEIGHT = 1.6
 KEEPOUT_S, KEEPOUT_OFF = 8.0, 1.5  # half length along the road and half width across it, metres
 PARKED_OFFSET = -(ROAD_HALF + PARKING_HALF) / 2  # the inner parking strip
-#: Bumblebee XB3 centre camera (stereo_narrow_left), scaled to the image size.
-ROBOTCAR_CAMERA = Intrinsics(964.828979, 964.828979, 643.788025, 484.407990, 1280, 960)
-#: Columns: optical x, y, z in body coordinates (optical x = body y, y = body z, z = body x).
-OPTICAL_TO_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -122,7 +121,7 @@ def utm_to_ned(nea: np.ndarray) -> np.ndarray:
 def body_to_camera(body_to_ned: np.ndarray) -> np.ndarray:
     """Body pose(s) in NED (..., 4, 4) -> optical camera-to-NED (..., 4, 4) (same centre)."""
     out = np.array(body_to_ned, np.float64, copy=True)
-    out[..., :3, :3] = out[..., :3, :3] @ OPTICAL_TO_BODY
+    out[..., :3, :3] = out[..., :3, :3] @ np.array(OPTICAL_TO_BODY)
     return out
 
 
@@ -313,7 +312,7 @@ class StreetJob:
 
     def __init__(self, root: Path, seed: int, frames: int, width: int, height: int, fmt: str = FORMATS[0]):
         self.root, self.seed, self.width, self.height, self.format = root, seed, width, height, fmt
-        self.intr = ROBOTCAR_CAMERA.scaled(width, height)
+        self.intr = CENTRE_INTRINSICS.scaled(width, height)  # the RobotCar centre camera at this size
         self.K = self.intr.matrix()
         self.world = StreetWorld(np.random.default_rng([seed, 7]))
         self.seqs = [Traversal(spec, i, self.world, seed) for i, spec in enumerate(sequence_specs(frames))]
@@ -342,7 +341,7 @@ class StreetJob:
         if self.format == "cambridge":
             writers.write_color_png(self.folder(seq) / writers.cambridge_image(frame), rgb)
         else:
-            writers.write_bayer_png(self.folder(seq) / "stereo" / "centre" / f"{int(tr.image_ts[frame])}.png", rgb)
+            writers.write_bayer_png(self.folder(seq) / IMAGE_FOLDER / f"{int(tr.image_ts[frame])}.png", rgb)
         return frame_record(owner, light, g, xy)
 
 
@@ -367,15 +366,15 @@ def _write_sequence(job: StreetJob, tr: Traversal, results: list[dict]) -> np.nd
     """Timestamps, INS, VO and annotations of one traversal; returns its reader-convention poses (N, 4, 4)."""
     seq_dir = job.root / tr.spec.name
     rng = np.random.default_rng([job.seed, 303, tr.index])
-    writers.write_stereo_timestamps(seq_dir / "stereo.timestamps", tr.image_ts)
+    writers.write_stereo_timestamps(seq_dir / TIMESTAMPS_FILE, tr.image_ts)
     ts, bad = _ins_rows(tr, rng)
     p, v, rpy = tr.state(tr.seconds(ts))
     p = p + bad[:, None] * rng.normal(0, 0.6, p.shape) * np.array([1, 1, 0.3])  # bad GPS agreement drifts
     nea = ned_to_utm(p)
     lat = LATLON_ORIGIN[0] + (nea[:, 0] - UTM_ORIGIN[0]) / 111_250.0
     lon = LATLON_ORIGIN[1] + (nea[:, 1] - UTM_ORIGIN[1]) / (111_320.0 * np.cos(np.radians(LATLON_ORIGIN[0])))
-    status = np.where(bad, writers.INS_BAD, writers.INS_GOOD)
-    writers.write_ins_csv(seq_dir / "gps" / "ins.csv", ts, status, lat, lon, nea[:, 0], nea[:, 1], nea[:, 2], v, rpy,
+    status = np.where(bad, INS_BAD, INS_GOOD)
+    writers.write_ins_csv(seq_dir / INS_FILE, ts, status, lat, lon, nea[:, 0], nea[:, 1], nea[:, 2], v, rpy,
                           UTM_ZONE)
     t_img = tr.seconds(tr.image_ts)
     body = tr.body_poses(t_img)
@@ -427,7 +426,7 @@ def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DE
     with writers.staging(out, scene, overwrite) as tmp:
         job = StreetJob(tmp, seed, frames, width, height, format)
         for tr in job.seqs:
-            (job.folder(tr.index) / ("" if format == "cambridge" else "stereo/centre")).mkdir(parents=True)
+            (job.folder(tr.index) / ("" if format == "cambridge" else IMAGE_FOLDER)).mkdir(parents=True)
         specs = [tr.spec for tr in job.seqs]
         results = writers.render_sequences(job, [s.frames for s in specs], workers, desc=f"street {scene}")
         generator = writers.generator_record("street", out, scene, seed, frames, width, height,

@@ -36,15 +36,12 @@ from tqdm import tqdm
 from atloc import __version__
 from atloc.data.bayer import mosaic_gbrg
 from atloc.data.index import METADATA_FILE, DatasetMetadata, Intrinsics
+from atloc.data.robotcar_ins import INS_HEADER
 from atloc.errors import AtLocError
 
 log = logging.getLogger(__name__)
 
-INS_HEADER = ("timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
-              "velocity_north,velocity_east,velocity_down,roll,pitch,yaw")
 VO_HEADER = "source_timestamp,destination_timestamp,x,y,z,roll,pitch,yaw"
-INS_GOOD = "INS_SOLUTION_GOOD"
-INS_BAD = "INS_BAD_GPS_AGREEMENT"
 
 
 # ---------------------------------------------------------------- output folder
@@ -141,7 +138,7 @@ def write_ins_csv(path: Path, timestamps: np.ndarray, status: Sequence[str], lat
                   northing: np.ndarray, easting: np.ndarray, altitude: np.ndarray, velocity_ned: np.ndarray,
                   rpy: np.ndarray, utm_zone: str = "30U") -> None:
     """``gps/ins.csv`` with the real header; one row per timestamp (M,), velocities (M, 3), roll/pitch/yaw (M, 3)."""
-    rows = [INS_HEADER]
+    rows = [",".join(INS_HEADER)]
     for i in range(len(timestamps)):
         v, a = velocity_ned[i], rpy[i]
         rows.append(

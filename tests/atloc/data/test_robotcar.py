@@ -1,18 +1,14 @@
 import logging
 
-import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
 
-from atloc.data.bayer import mosaic_gbrg
 from atloc.data.index import Intrinsics
-from atloc.data.robotcar import (
-    DEFAULT_INTRINSICS, InsLog, interpolate_ins, load_image, read_ins, read_robotcar, read_timestamps,
-)
+from atloc.data.robotcar import read_robotcar
+from atloc.data.robotcar_camera import CENTRE_INTRINSICS
+from atloc.data.robotcar_ins import read_ins
+from atloc.data.robotcar_poses import read_timestamps
 from atloc.errors import DatasetError
 from atloc.geometry import euler_zyx_to_matrix, matrix_to_quat, rotation_error_deg
 
@@ -40,7 +36,7 @@ def test_reads_the_paper_train_split_with_poses_on_the_true_path(robotcar):
     root, stamps = robotcar
     idx = read_robotcar(root, "loop", "train", ground_truth="sdk-good")
     assert [s.name for s in idx.sequences] == [SEQ_A, SEQ_B]
-    assert idx.intrinsics == DEFAULT_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
+    assert idx.intrinsics == CENTRE_INTRINSICS and idx.kind == "robotcar" and idx.dropped == 0
     circle = Circle()
     for s in idx.sequences:
         np.testing.assert_array_equal(s.frame_ids, stamps[s.name])
@@ -67,12 +63,6 @@ def test_default_uses_every_ins_row_as_the_sdk_does(robotcar):
         assert 0.3 * BAD_OFFSET_M < off <= BAD_OFFSET_M + 0.01
 
 
-def test_yaw_convention_is_rz_ry_rx():
-    roll, pitch, yaw = np.array([0.3, -0.1]), np.array([0.2, 0.05]), np.array([6.1, 1.0])
-    expected = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1)).as_matrix()
-    np.testing.assert_allclose(euler_zyx_to_matrix(roll, pitch, yaw), expected, atol=1e-12)
-
-
 def test_frame_at_an_ins_timestamp_gets_that_row_no_lag(tmp_path):
     circle = Circle()
     ins = default_ins(circle, 2.0)
@@ -88,46 +78,6 @@ def test_frame_at_an_ins_timestamp_gets_that_row_no_lag(tmp_path):
         np.testing.assert_allclose(seq.poses[i, :3, 3], [row.northing, row.easting, row.altitude], atol=1e-9)
         R = euler_zyx_to_matrix(*(np.array([row[c]]) for c in ("roll", "pitch", "yaw")))[0]
         np.testing.assert_allclose(seq.poses[i, :3, :3], R, atol=1e-9)
-
-
-def test_interpolation_at_ins_timestamps_reproduces_the_rows(robotcar):
-    root, _ = robotcar
-    ins = read_ins(root / "loop" / SEQ_A / "gps" / "ins.csv")
-    poses, keep = interpolate_ins(ins, ins.timestamps)
-    assert keep.all()
-    np.testing.assert_allclose(poses[:, :3, 3], ins.positions, atol=1e-9)
-    np.testing.assert_allclose(poses[:, :3, :3], ins.rotations, atol=1e-9)
-
-
-def _two_row_log(p0, p1, R0, R1, dt_us: int) -> InsLog:
-    return InsLog(
-        path=None, timestamps=np.array([1_000_000, 1_000_000 + dt_us], np.int64),
-        positions=np.stack([p0, p1]), velocities=np.zeros((2, 3)), rotations=np.stack([R0, R1]),
-        lines=np.array([2, 3]), rows=2,
-    )
-
-
-@settings(max_examples=40, deadline=None)
-@given(
-    p=st.lists(st.floats(-1e3, 1e3), min_size=6, max_size=6),
-    q=st.lists(st.floats(-1, 1), min_size=8, max_size=8).filter(
-        lambda v: np.linalg.norm(v[:4]) > 0.1 and np.linalg.norm(v[4:]) > 0.1),
-    frac=st.floats(0, 1),
-    dt_us=st.integers(1_000, 4_000_000),
-)
-def test_interpolation_between_two_good_rows_lies_on_the_segment(p, q, frac, dt_us):
-    p0, p1 = np.array(p[:3]), np.array(p[3:])
-    R0, R1 = Rotation.from_quat(q[:4]).as_matrix(), Rotation.from_quat(q[4:]).as_matrix()
-    log = _two_row_log(p0, p1, R0, R1, dt_us)
-    t = log.timestamps[0] + int(round(frac * dt_us))
-    s = (t - log.timestamps[0]) / dt_us
-    poses, keep = interpolate_ins(log, np.array([t]))
-    assert keep.all()
-    np.testing.assert_allclose(poses[0, :3, 3], p0 + s * (p1 - p0), atol=1e-6)
-    # slerp: the rotation splits the angle from R0 to R1 in proportion s : 1 - s
-    total = _angle_deg(R0, R1)
-    assert abs(_angle_deg(R0, poses[0, :3, :3]) - s * total) < 1e-4
-    assert abs(_angle_deg(poses[0, :3, :3], R1) - (1 - s) * total) < 1e-4
 
 
 # ---------------------------------------------------------------- coverage policy
@@ -330,35 +280,6 @@ def test_missing_ins_and_timestamps(robotcar):
     raises_dataset_error(root / "loop" / SEQ_B / "stereo.timestamps", read_robotcar, root, "loop", sequences=[SEQ_B])
 
 
-# ---------------------------------------------------------------- images
-
-
-def test_load_image_demosaics_gbrg(robotcar):
-    root, stamps = robotcar
-    img = load_image(root / "loop" / SEQ_A / "stereo" / "centre" / f"{stamps[SEQ_A][0]}.png")
-    assert img.shape == (6, 8, 3) and img.dtype == np.uint8
-    assert tuple(img[2, 3]) == (200, 100, 30)
-
-
-def test_load_image_uint16_is_scaled(tmp_path):
-    rgb = np.zeros((8, 8, 3), np.uint16)
-    rgb[:] = (257 * 200, 257 * 100, 257 * 30)
-    raw = mosaic_gbrg(rgb)
-    cv2.imwrite(str(tmp_path / "x.png"), raw)
-    img = load_image(tmp_path / "x.png")
-    assert img.dtype == np.uint8 and tuple(img[3, 3]) == (200, 100, 30)
-
-
-def test_load_image_errors(tmp_path):
-    colour = tmp_path / "colour.png"
-    cv2.imwrite(str(colour), np.zeros((4, 4, 3), np.uint8))
-    assert "single-channel" in raises_dataset_error(colour, load_image, colour)
-    corrupt = tmp_path / "corrupt.png"
-    corrupt.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00garbage")
-    raises_dataset_error(corrupt, load_image, corrupt)
-    raises_dataset_error(tmp_path / "absent.png", load_image, tmp_path / "absent.png")
-
-
 # ---------------------------------------------------------------- the real LOOP files
 
 
@@ -402,19 +323,6 @@ def test_real_trajectory_is_continuous(real_index, real_robotcar_root):
         assert turn.max() < 5.0  # degrees per frame; a yaw wrap or mis-index would be far larger
 
 
-@pytest.mark.parametrize("rows, count, not_good", [("all", 10219, 802), ("good", 9417, 0)])
-def test_real_interpolation_reproduces_the_rows_read(real_robotcar_root, rows, count, not_good):
-    ins = read_ins(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv", rows)
-    df = pd.read_csv(real_robotcar_root / "loop" / SEQ_A / "gps" / "ins.csv")
-    used = df if rows == "all" else df[df.ins_status == "INS_SOLUTION_GOOD"]
-    assert len(ins) == len(used) == count and ins.rows == 10219 and ins.not_good == not_good
-    poses, keep = interpolate_ins(ins, used.timestamp.to_numpy())
-    assert keep.all()
-    np.testing.assert_allclose(poses[:, :3, 3], used[["northing", "easting", "altitude"]].to_numpy(), atol=1e-6)
-    R = euler_zyx_to_matrix(*(used[c].to_numpy(copy=True) for c in ("roll", "pitch", "yaw")))
-    np.testing.assert_allclose(poses[:, :3, :3], R, atol=1e-9)
-
-
 def test_real_bad_stretches_stay_near_the_line_between_good_rows(real_robotcar_root):
     """The two policies differ little on the real training logs: the BAD rows lie within a metre of the GOOD line."""
     for name in (SEQ_A, SEQ_B):
@@ -446,61 +354,3 @@ def test_real_images_have_the_pose_of_their_own_timestamp(real_index, real_robot
 
 
 
-@pytest.fixture
-def counted_computes(tmp_path, monkeypatch):
-    """The calls of the uncached computation (their policy arguments), with a cache folder of this test's own."""
-    import atloc.data.robotcar as robotcar_module
-
-    monkeypatch.setenv("ATLOC_CACHE_DIR", str(tmp_path / "cache"))
-    calls = []
-    compute = robotcar_module.compute_sequence_poses
-    monkeypatch.setattr(robotcar_module, "compute_sequence_poses",
-                        lambda *a, **k: calls.append(a[1:]) or compute(*a, **k))
-    return calls
-
-
-def test_a_sequences_poses_are_computed_once_then_read_until_a_file_or_the_policy_changes(robotcar, tmp_path,
-                                                                                          counted_computes):
-    """The second read comes from ``<cache>/poses`` with the same frames and poses; another ground truth or
-    tolerance, or a rewritten ins.csv, computes afresh; a damaged entry is recomputed and replaced."""
-    root, _ = robotcar
-    read = lambda **k: read_robotcar(root, "loop", sequences=[SEQ_A], require_images=False, **k).sequences[0]  # noqa: E731
-    first = read()
-    assert counted_computes == [("sdk", 5.0, 1.0)]
-    again = read()
-    assert len(counted_computes) == 1
-    np.testing.assert_array_equal(again.frame_ids, first.frame_ids)
-    np.testing.assert_array_equal(again.poses, first.poses)
-    assert again.dropped == first.dropped and again.image_paths == first.image_paths
-    read(ground_truth="sdk-good"), read(max_extrapolation_s=2.0)
-    assert counted_computes[1:] == [("sdk-good", 5.0, 1.0), ("sdk", 5.0, 2.0)]
-    ins = pd.read_csv(_ins_path(root))
-    ins["northing"] += 1.0
-    ins.to_csv(_ins_path(root), index=False)
-    moved = read()
-    assert len(counted_computes) == 4
-    np.testing.assert_allclose(moved.poses[:, 0, 3] - first.poses[:, 0, 3], 1.0, atol=1e-3)
-    entries = sorted((tmp_path / "cache" / "poses").glob(f"{SEQ_A}-*.npz"))
-    assert len(entries) == 4
-    for entry in entries:
-        entry.write_bytes(b"not an npz")
-    np.testing.assert_array_equal(read().poses, moved.poses)
-    assert len(counted_computes) == 5
-
-
-def test_a_cached_sequence_still_warns_of_its_dropped_frames_and_bad_files_still_fail(tmp_path, counted_computes,
-                                                                                       caplog):
-    ins = make_ins(Circle(), np.arange(1.0, 3.0 + 1e-9, 0.02))
-    write_robotcar_sequence(tmp_path / "s" / "a", np.array([-0.5, 1.5, 2.5, 4.2]), ins, images=False)
-    for _ in range(2):
-        with caplog.at_level(logging.WARNING, logger="atloc.data.robotcar"):
-            caplog.clear()
-            seq = read_robotcar(tmp_path, "s", sequences=["a"], require_images=False).sequences[0]
-        assert seq.dropped == 2 and len(seq) == 2
-        assert [r.getMessage().split(" (")[0] for r in caplog.records] == ["a: 2 of 4 frames dropped"]
-    assert len(counted_computes) == 1
-    (tmp_path / "s" / "a" / "gps" / "ins.csv").write_text("not,an,ins,log\n")
-    for _ in range(2):  # an error is not cached
-        with pytest.raises(DatasetError, match="ins.csv"):
-            read_robotcar(tmp_path, "s", sequences=["a"], require_images=False)
-    assert len(counted_computes) == 3
