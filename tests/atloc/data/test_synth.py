@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from atloc.data.bayer import demosaic_gbrg, mosaic_gbrg
 from atloc.data.index import ANNOTATIONS_FILE, METADATA_FILE, Intrinsics
-from atloc.data.synth import indoor, load_annotations, street
+from atloc.data.synth import indoor, load_annotations, street, street_traversal
 from atloc.data.synth.annotations import save_annotations
 from atloc.data.synth.distractors import point_box_distance
 from atloc.errors import AtLocError, DatasetError
@@ -344,8 +344,8 @@ def test_street_distractors_keep_out_of_the_camera(street_scene):
                 assert np.linalg.norm(dyn.foot[:, :2] - cams[i, :2], axis=1).min() > 1.5
         cs, coff = tr._car_lane(t)
         ds = np.abs(tr.loop.wrap(cs - s_c[:, None]))
-        inside = (ds < street.KEEPOUT_S + tr.car_p[:, 6]) & \
-            (np.abs(coff - off_c[:, None]) < street.KEEPOUT_OFF + tr.car_p[:, 7])
+        inside = (ds < street_traversal.KEEPOUT_S + tr.car_p[:, 6]) & \
+            (np.abs(coff - off_c[:, None]) < street_traversal.KEEPOUT_OFF + tr.car_p[:, 7])
         assert not inside.any()
 
 
