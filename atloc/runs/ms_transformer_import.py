@@ -145,8 +145,9 @@ def import_ms_transformer(checkpoint: Path, dataset: str, root: Path, scene: str
     from atloc.data.release import ReleaseStats
     from atloc.data.stats import PoseStats
     from atloc.models.ms_regressor import MSTransformerRegressor
-    from atloc.models.ms_transformer import (IMAGENET_MEAN, IMAGENET_STD, TEST_CROP, TEST_RESIZE,
-                                             load_ms_transformer_state_dict, ms_transformer_config_from_state_dict)
+    from atloc.models.ms_transformer import IMAGENET_MEAN, IMAGENET_STD, TEST_CROP, TEST_RESIZE
+    from atloc.models.ms_transformer_checkpoint import (load_ms_transformer_state_dict,
+                                                        ms_transformer_config_from_state_dict)
     from atloc.models.uninitialised import without_weight_init
     from atloc.runs.config import DataConfig
     from atloc.runs.release_import import (ImportedStats, ImportResult, check_import_target, check_test_split,
