@@ -10,6 +10,8 @@ from torch import nn
 from atloc.models.attention import ATTENTION_INITS
 from atloc.models.atloc import AtLoc, AtLocPlus, check_image_batch
 from atloc.models.backbone import Pretrained, imagenet_weights_path
+from atloc.models.ms_regressor import MSTransformerRegressor
+from atloc.models.ms_transformer import MSTransformerConfig
 from atloc.models.release_checkpoint import OriginalCheckpoint, infer_model_name, load_original_checkpoint
 from atloc.models.protocol import Features, PoseRegressor, describe_family
 from atloc.models.uninitialised import without_weight_init
@@ -73,9 +75,6 @@ def _build(name: str, pretrained: Pretrained, dropout: float, attention_init: st
         return AtLoc("none", pretrained, dropout, family=name)
     if name == "ms-transformer":
         # its backbone's ImageNet weights are the original's own file (not here): built at random init
-        from atloc.models.ms_regressor import MSTransformerRegressor
-        from atloc.models.ms_transformer import MSTransformerConfig
-
         settings = {k: v for k, v in architecture.items() if k not in ("family", "scene")}
         return MSTransformerRegressor(MSTransformerConfig(**settings), scene=int(architecture.get("scene", 0)))
     raise ValueError(f"unknown model {name!r}; valid: {', '.join(MODEL_NAMES)}")

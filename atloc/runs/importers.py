@@ -12,6 +12,8 @@ import importlib
 from pathlib import Path
 from typing import Callable
 
+from atloc.errors import AtLocError, CheckpointError
+
 #: The AtLoc release's variants (``atloc.runs.release_import``).
 ATLOC_RELEASE_MODELS = ("atloc", "atloc-basic", "atloc-lstm", "atloc-plus")
 #: ``--model`` -> ``module:function`` of its importer; no ``--model``: the AtLoc release's, variant from the keys.
@@ -42,10 +44,6 @@ def import_checkpoint(checkpoint: Path, dataset: str, root: Path, scene: str, ou
                       model: str | None = None, camera_models: Path | None = None, **options):
     """Import ``checkpoint`` with the importer of ``model``. Without ``model``, a checkpoint the AtLoc release's
     importer finds no AtLoc weights in but whose keys are geomapnet's MapNet's is refused with that said."""
-    from atloc.errors import CheckpointError
-
-    from atloc.errors import AtLocError
-
     given = {k: v for k, v in options.items() if v is not None}
     takes = FAMILY_OPTIONS.get(model or "", ())
     for name in given:
@@ -58,7 +56,7 @@ def import_checkpoint(checkpoint: Path, dataset: str, root: Path, scene: str, ou
     except CheckpointError as exc:
         if model is not None or "no AtLoc weights" not in str(exc):
             raise
-        from atloc.runs.geomapnet_import import looks_like_mapnet
+        from atloc.runs.geomapnet_import import looks_like_mapnet  # the importers' module: see importer()
 
         if not looks_like_mapnet(checkpoint):
             raise
