@@ -63,6 +63,7 @@ from atloc.data.formats import DatasetFormat, plain_image_loader
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.rigid import make_pose, quat_to_matrix
 from atloc.data.scene import check_scene_folder, read_text
+from atloc.data.sevenscenes import load_image as load_rgb
 from atloc.errors import DatasetError
 from atloc.standard_tables import HLOC_OUTDOOR, StandardTables
 
@@ -324,8 +325,6 @@ def png_size(path: Path) -> tuple[int, int] | None:
 
 def load_image(path: Path) -> np.ndarray:
     """A frame's image as (H, W, 3) uint8 RGB (PNGs, as 7-Scenes' colour images are read)."""
-    from atloc.data.sevenscenes import load_image as load_rgb
-
     return load_rgb(path)
 
 

@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from atloc.data.formats import dataset_format
 from atloc.data.index import DatasetIndex
+from atloc.data.release import release_resize, release_resized_shape
 from atloc.errors import DatasetError, first_line
 from atloc.fileio import atomic_path, default_cache_dir, write_json_atomic
 
@@ -101,8 +102,6 @@ def resizer(method: str) -> Callable[[np.ndarray, int], np.ndarray]:
     if method == "atloc":
         return resize_short_side
     if method in ("release", "torchvision"):
-        from atloc.data.release import release_resize
-
         return release_resize
     raise DatasetError(f"unknown resize method {method!r}; valid: {', '.join(RESIZE_METHODS)}")
 
@@ -110,8 +109,6 @@ def resizer(method: str) -> Callable[[np.ndarray, int], np.ndarray]:
 def resized_shape_of(method: str) -> Callable[[int, int, int], tuple[int, int]]:
     """The (H, W) rule of a ``RESIZE_METHODS`` name."""
     if method in ("release", "torchvision"):
-        from atloc.data.release import release_resized_shape
-
         return release_resized_shape
     resizer(method)  # the name check
     return resized_shape

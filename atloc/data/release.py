@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from atloc.data.bayer import read_bayer
 from atloc.data.formats import dataset_format
@@ -204,8 +205,6 @@ def release_resized_shape(height: int, width: int, short_side: int) -> tuple[int
 
 def release_resize(image: np.ndarray, short_side: int) -> np.ndarray:
     """(H, W, 3) uint8 resized as ``transforms.Resize(short_side)`` on a PIL image (bilinear)."""
-    from PIL import Image
-
     h, w = image.shape[:2]
     nh, nw = release_resized_shape(h, w, short_side)
     if (nh, nw) == (h, w):

@@ -29,11 +29,13 @@ import cv2
 import numpy as np
 
 from atloc.data.aliases import SEVENSCENES_SPLITS, resolve_sequences
+from atloc.data.formats import DatasetFormat, plain_image_loader
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.pseudo_gt import PSEUDO_GROUND_TRUTHS, check_sequences_exist, read_pseudo_gt, with_pseudo_gt
 from atloc.data.scene import check_scene_folder, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.errors import DatasetError
 from atloc.data.rigid import rotation_deviation
+from atloc.standard_tables import SEVEN_SCENES_5CM_5DEG, StandardTables
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 #: The poses a scene is read with: its own pose files (the default), or a pseudo ground truth from ``pseudo_gt``.
@@ -234,9 +236,6 @@ def _line_of(text: str, row: int) -> int:
 
 
 # ---------------------------------------------------------------- the format
-
-from atloc.data.formats import DatasetFormat, plain_image_loader  # noqa: E402  (the format, after its reader)
-from atloc.standard_tables import SEVEN_SCENES_5CM_5DEG, StandardTables  # noqa: E402
 
 
 def looks_like_scene(path: Path) -> bool:

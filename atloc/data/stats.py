@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 
 from atloc.data.index import DatasetIndex
+from atloc.data.pseudo_gt import fit_frames
+from atloc.data.readers import ground_truth_choices, open_index
 from atloc.errors import DatasetError
 from atloc.fileio import write_json_atomic
 
@@ -209,9 +211,6 @@ def main(
     ``pseudo_gt``, the summary names it and adds ``frame_fit``: how its poses map onto the format's default ones
     over the split's frames (``atloc.data.pseudo_gt.fit_frames``).
     """
-    from atloc.data.pseudo_gt import fit_frames
-    from atloc.data.readers import ground_truth_choices, open_index
-
     index = open_index(dataset, Path(root), scene, split, sequences, require_images=False, **options)
     out = summarize(index, sequences)
     default = ground_truth_choices(dataset)[0]

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from atloc.data.release import release_centre_origin
 from atloc.errors import AtLocError
 from atloc.fileio import write_json_atomic
 
@@ -38,8 +39,6 @@ def crop_origin(height: int, width: int, size: int, train: bool, generator: torc
         raise AtLocError(f"crop {size} is larger than the stored images ({width}x{height})")
     if not train:
         if preprocess == "release":
-            from atloc.data.release import release_centre_origin
-
             return release_centre_origin(height, width, size)
         if preprocess == "torchvision":
             return int(round((height - size) / 2.0)), int(round((width - size) / 2.0))

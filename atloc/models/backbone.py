@@ -18,6 +18,7 @@ from typing import Literal, Union
 import torch
 from torch import nn
 from atloc.errors import AtLocError, first_line
+from atloc.models.release_checkpoint import read_torch_file
 from atloc.models.resnet import ResNet, resnet34
 
 log = logging.getLogger(__name__)
@@ -64,8 +65,6 @@ def build_resnet34(pretrained: Pretrained = "auto") -> tuple[ResNet, bool]:
     path = _resolve_pretrained(pretrained)
     net = resnet34()
     if path is not None:
-        from atloc.models.release_checkpoint import read_torch_file
-
         state = read_torch_file(path, "ResNet34 ImageNet weights")  # weights only: a pickle's code never runs
         try:
             net.load_state_dict(state)

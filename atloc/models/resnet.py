@@ -14,8 +14,11 @@ on all three.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_weights
 
 #: Blocks per stage of ResNet34.
 RESNET34_LAYERS = (3, 4, 6, 3)
@@ -122,8 +125,6 @@ def fold_batch_norm(model: nn.Module) -> nn.Module:
     instead of convolution and normalisation passing over it in turn.
     Returns ``model``.
     """
-    from torch.nn.utils.fusion import fuse_conv_bn_weights
-
     def fold(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
         # torch's fuse_conv_bn_eval, less its deep copy of the convolution (this one is replaced anyway)
         conv.weight, conv.bias = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean, bn.running_var,
@@ -148,8 +149,6 @@ def inference_copy(model: nn.Module) -> nn.Module:
     (``fold_batch_norm``), weights channels-last; give it channels-last batches. Its outputs equal the model's to
     float rounding (within 1e-3 at 256 px). At 256 px a forward pass costs about 11% less than the model's
     (docs/benchmarks.md). ``model`` is left as it was."""
-    import copy
-
     was_training = model.training
     model.eval()
     try:

@@ -20,6 +20,7 @@ The parameters hold arbitrary bytes until loaded: only for a model whose
 from __future__ import annotations
 
 import functools
+import importlib
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -41,8 +42,6 @@ _originals: dict[tuple[object, str], object] = {}
 
 def _init_bindings() -> list[tuple[object, str]]:
     """(module, name) of every binding of an init function: ``nn.init``'s own and those in ``BOUND_BY_NAME``."""
-    import importlib
-
     functions = {id(getattr(nn.init, name)) for name in INIT_FUNCTIONS}
     out = [(nn.init, name) for name in INIT_FUNCTIONS]
     for module_name in BOUND_BY_NAME:

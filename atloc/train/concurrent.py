@@ -25,10 +25,13 @@ import queue
 import time
 from collections.abc import Sequence
 
+import torch
 from tqdm import tqdm
 
 from atloc.errors import AtLocError
+from atloc.precision import default_device
 from atloc.runs.config import TrainConfig
+from atloc.train.loop import train
 
 log = logging.getLogger(__name__)
 
@@ -51,18 +54,13 @@ def runs_at_once(device_type: str, threads: int | None = None, most: int = 2) ->
 
 
 def _threads(threads: int | None) -> int:
-    import torch
-
     return threads if threads is not None else torch.get_num_threads()
 
 
 def _child(cfg: TrainConfig, threads: int, progress, errors, log_level: int) -> None:
     """Entry point of one child: train ``cfg`` with ``threads`` threads, reporting into ``progress``."""
-    import torch
-
     torch.set_num_threads(threads)
     logging.basicConfig(level=log_level, format=f"{cfg.out.name}: %(message)s")
-    from atloc.train.loop import train
 
     def report(done: int, total: int) -> None:
         progress[0], progress[1] = done, total
@@ -155,15 +153,11 @@ def _update(bar: tqdm, finished: dict[int, int], running: dict[int, object], wai
 def train_runs(cfgs: Sequence[TrainConfig], progress: bool = True, processes: int | None = None) -> int:
     """Train each config, at once where ``runs_at_once`` says so (default device), else one after another in
     this process. Returns how many ran at once."""
-    from atloc.precision import default_device
-
     cfgs = list(cfgs)
     processes = processes if processes is not None else runs_at_once(default_device().type)
     if processes > 1 and len(cfgs) > 1:
         train_concurrently(cfgs, processes, progress)
         return min(processes, len(cfgs))
-    from atloc.train.loop import train
-
     for cfg in cfgs:
         cfg.progress = progress
         train(cfg)

@@ -15,6 +15,7 @@ import functools
 
 import cv2
 import numpy as np
+import skimage.data
 
 #: The sample photographs that load offline (22 of them).
 PHOTOS: tuple[str, ...] = (
@@ -29,8 +30,6 @@ def load_photo(name: str) -> np.ndarray:
     """One sample photograph as float32 RGB in [0, 1]. -> (H, W, 3)."""
     if name not in PHOTOS:
         raise ValueError(f"{name!r} is not one of the offline sample photographs {PHOTOS}")
-    import skimage.data  # imported here: it is slow to import and only the generator needs it
-
     img = np.asarray(getattr(skimage.data, name)())
     if img.dtype == bool:
         img = img.astype(np.uint8) * 255
