@@ -15,7 +15,8 @@ name is not a string literal (an f-string, a concatenation, a variable, a table 
 site*: it fails unless ``DYNAMIC_IMPORTS`` lists it, keyed by (module, function, the argument as written),
 with every module it can reach, the code's own table those come from (checked equal), a reason and its
 measured cost (``scripts/import_costs.py``). The reached modules are edges of the graph like any other, so
-they are held to the layers and the floors too.
+they are held to the layers and the floors too. ``python -m tests.test_layers`` prints every dynamic site with
+what its table gives now.
 
 ``atloc.cli`` is the ``atloc`` command's dispatcher, on top of everything: the only place under ``atloc``
 that may import explain, views or app, and nothing but itself (and ``python -m atloc``) imports it.
@@ -416,19 +417,22 @@ _COMMAND_MODULES = ("atloc.cli.app", "atloc.cli.data", "atloc.cli.demo", "atloc.
                     "explain.faithfulness", "explain.feature_distance", "explain.neighbours", "explain.retrieval",
                     "explain.robustness", "explain.saliency", "explain.sanity", "views.rerun_view",
                     "views.viser_view")
-_CACHE_KEY_MODULES = ("atloc.data", "atloc.evaluate", "atloc.geometry", "atloc.models", "atloc.runs.checkpoint",
-                      "atloc.runs.data", "atloc.runs.open", "atloc.runs.run_dir", "explain.attention", "explain.cache",
-                      "explain.cache_key", "explain.controls", "explain.embedding_metrics", "explain.embeddings",
-                      "explain.knn", "explain.randomise", "explain.saliency", "explain.split_features")
+_CACHE_KEY_MODULES = (
+    "atloc.data", "atloc.evaluate", "atloc.geometry", "atloc.models", "atloc.runs.checkpoint", "atloc.runs.data",
+    "atloc.runs.open", "atloc.runs.run_dir", "explain.attention", "explain.cache", "explain.cache_key",
+    "explain.controls", "explain.embedding_metrics", "explain.embeddings", "explain.gradcam_layer", "explain.knn",
+    "explain.map_normalisation", "explain.method_options", "explain.randomise", "explain.saliency",
+    "explain.saliency_methods", "explain.saliency_targets", "explain.split_features")
 
 #: The dynamic import sites: (module, function, the module-name argument as written) -> what it reaches and why.
-#: Costs: scripts/import_costs.py here (Intel Xeon, 2 logical CPUs shared with other jobs), best of 3.
+#: Costs: scripts/import_costs.py (NAME@AFTER: NAME's import after AFTER's) on an Intel Xeon with 2 logical CPUs
+#: shared with other jobs (load average 1 to 5), best of 3.
 DYNAMIC_IMPORTS: dict[tuple[str, str, str], Dynamic] = {
     ("atloc.cli", "load_command", "module"): Dynamic(
         _COMMAND_MODULES, _dispatcher_targets,
         "the dispatcher: a command's module is imported when that command runs, from the table COMMANDS",
-        "importing every command module up front: torch, torchvision, captum, umap, rerun, viser, streamlit, "
-        "about 9 s here, on `atloc --help` and every command"),
+        "importing the 22 command modules up front: 8.6 s here (best of 3 at load average 5; torch, torchvision, "
+        "captum, sklearn, matplotlib, cv2), against 61 ms for `atloc --help`'s parser as it is"),
     ("atloc.cli", "summary", "target.split(':')[0]"): Dynamic(
         _COMMAND_MODULES, _dispatcher_targets,
         "the dispatcher's help lines: find_spec locates a command's module to read its docstring, not to run it",
@@ -453,7 +457,8 @@ DYNAMIC_IMPORTS: dict[tuple[str, str, str], Dynamic] = {
         "`atloc import --model` names its importer as 'module:function' (IMPORTERS, SOURCES); the command's "
         "parser reads the keys; one family's importer is imported when it runs",
         "the importers after atloc.runs.importers: 120 ms (release_import), 124 ms (geomapnet_import), "
-        "104 ms (ms_transformer_import), on `atloc import --help` and every bad flag"),
+        "104 ms (ms_transformer_import), numpy, on `atloc import --help` and every bad flag; 1.3 s more (torch) "
+        "once they import atloc.models at their tops"),
     ("atloc.models.uninitialised", "_init_bindings", "module_name"): Dynamic(
         ("torch.nn.modules.activation",), lambda: constant("atloc/models/uninitialised.py", "BOUND_BY_NAME"),
         "torch's modules that bind nn.init functions by name, patched by without_weight_init",
@@ -769,3 +774,14 @@ def test_atloc_help_imports_no_analysis_or_viewer():
             "             and m not in ('explain', 'views', 'views.flags')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+if __name__ == "__main__":
+    # `python -m tests.test_layers`: each dynamic site, listed or not, with what the code's table gives now (the
+    # `reaches` to write in DYNAMIC_IMPORTS), and what is wrong with the listing.
+    found = {s.key: s for sites in all_sites().values() for s in sites if s.target is None}
+    for key, site in sorted(found.items()):
+        entry = DYNAMIC_IMPORTS.get(key)
+        reaches = sorted(entry.table()) if entry else "NOT LISTED"
+        print(f"{key!r}  # {site.how}, line {site.line}\n    reaches: {reaches}")
+    print("\n".join(dynamic_problems(all_sites(), DYNAMIC_IMPORTS)) or "DYNAMIC_IMPORTS matches the code")
