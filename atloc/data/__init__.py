@@ -1,3 +1,3 @@
-"""Datasets: readers for the real 7-Scenes and Oxford RobotCar formats, the
-embedded scenes the project generates in those formats, statistics, caches
-and the torch datasets."""
+"""Datasets: readers for the real 7-Scenes, Oxford RobotCar and Cambridge
+Landmarks formats, the embedded scenes the project generates in those formats,
+statistics, caches and the torch datasets."""

@@ -28,7 +28,9 @@ if TYPE_CHECKING:
 
     from atloc.data.index import DatasetIndex
 
-#: Format name -> the module that defines it (as ``FORMAT``), in the order the names are listed.
+#: Format name -> the module that defines it (as ``FORMAT``), in the order the names are listed. A reader imports
+#: this module for ``DatasetFormat``, so this one imports a reader only when its format is asked for (which also
+#: keeps cv2 out of ``FORMAT_NAMES``' users: tests/test_layers.py ``DYNAMIC_IMPORTS`` lists the cost).
 FORMAT_MODULES: dict[str, str] = {
     "7scenes": "atloc.data.sevenscenes",
     "robotcar": "atloc.data.robotcar",

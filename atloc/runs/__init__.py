@@ -17,7 +17,8 @@ from __future__ import annotations
 import importlib
 
 #: Public name -> the module defining it; imported on first use, so ``atloc.runs.config`` (which the CLI's
-#: parsers read) does not pull torch in through ``atloc.runs.open``.
+#: parsers read) does not pull torch in through ``atloc.runs.open`` (1.3 s measured: tests/test_layers.py
+#: ``DYNAMIC_IMPORTS``, which checks these against the layers).
 _EXPORTS = {"DataConfig": "config", "OptimConfig": "config", "TrainConfig": "config", "RunDir": "run_dir",
             "RunStats": "run_dir", "Run": "open", "open_run": "open"}
 

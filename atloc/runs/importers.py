@@ -3,7 +3,8 @@
 Each importer takes ``(checkpoint, dataset, root, scene, out, stats=None, model=None, camera_models=None)``
 (and the options only its family has, ``FAMILY_OPTIONS``) and returns an
 ``atloc.runs.release_import.ImportResult``; a new family adds one entry to ``IMPORTERS``.
-Importers are named as strings, so the command line is parsed without importing torch.
+Importers are named as strings, so the command line is parsed without importing them (tests/test_layers.py
+``DYNAMIC_IMPORTS`` lists what that saves and checks the modules named here against the layers).
 """
 
 from __future__ import annotations
