@@ -68,9 +68,8 @@ IMPORT_COSTS: dict[str, str] = {
 # ------------------------------------------------------------------------------------------------------------
 DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
     ('app/pages.py', 'trajectories_view', 'app.trajectories'): (
-        'TODO: say why',
-        "not measured: ImportError: cannot import name 'check_choice' from 'explain.saliency' "
-        '(/work/main/explain/saliency.py)'),
+        'TODO: move it to the top (7 ms)',
+        '7 ms after app.pages'),
     ('app/trajectories.py', 'recording_panel', 'views.rerun_view'): (
         'measured: keeps it out of `import app.trajectories`',
         '583 ms after app.trajectories (brings in matplotlib, pandas)'),
@@ -105,11 +104,11 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.demo.run`',
         '96 ms after atloc.demo.run (brings in cv2, skimage, tqdm)'),
     ('atloc/demo/run.py', 'ensure_trained', 'atloc.train.concurrent'): (
-        'TODO: move it to the top (26 ms)',
-        '26 ms after atloc.demo.run (brings in tqdm)'),
+        'measured: keeps it out of `import atloc.demo.run`',
+        '2344 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
     ('atloc/demo/run.py', 'main', 'atloc.cpu'): (
-        'TODO: move it to the top (1 ms)',
-        '1 ms after atloc.demo.run'),
+        'TODO: move it to the top (0 ms)',
+        '0 ms after atloc.demo.run'),
     ('atloc/demo/run.py', 'main', 'atloc.evaluate'): (
         'measured: keeps it out of `import atloc.demo.run`',
         '1982 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
@@ -123,8 +122,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.demo.run`',
         '3773 ms after atloc.demo.run (brings in PIL, cv2, torch, tqdm)'),
     ('atloc/demo/run.py', 'make_plan', 'atloc.train.concurrent'): (
-        'TODO: move it to the top (29 ms)',
-        '29 ms after atloc.demo.run (brings in tqdm)'),
+        'measured: keeps it out of `import atloc.demo.run`',
+        '2778 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
     ('atloc/demo/run.py', 'make_plan', 'atloc.train.throughput'): (
         'measured: keeps it out of `import atloc.demo.run`',
         '1199 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
@@ -138,8 +137,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.plots`',
         '280 ms after atloc.plots (brings in PIL, matplotlib)'),
     ('atloc/plots.py', 'top_view_axes', 'atloc.data.formats'): (
-        'TODO: move it to the top (4 ms)',
-        '4 ms after atloc.plots'),
+        'TODO: move it to the top (8 ms)',
+        '8 ms after atloc.plots'),
     ('atloc/runs/checkpoint.py', 'save_checkpoint', 'atloc.errors'): (
         'TODO: move it to the top (0 ms)',
         '0 ms after atloc.runs.checkpoint'),
@@ -153,8 +152,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.config`',
         '91 ms after atloc.runs.config (brings in numpy)'),
     ('atloc/runs/data.py', 'resolve_dataset', 'atloc.data.synth.street'): (
-        'TODO: move it to the top (20 ms)',
-        '20 ms after atloc.runs.data (brings in skimage)'),
+        'TODO: move it to the top (41 ms)',
+        '41 ms after atloc.runs.data (brings in skimage)'),
     ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.formats'): (
         'TODO: move it to the top (0 ms)',
         '0 ms after atloc.runs.geomapnet_import'),
@@ -165,8 +164,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.geomapnet_import`',
         '62 ms after atloc.runs.geomapnet_import (brings in cv2)'),
     ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.stats'): (
-        'TODO: move it to the top (20 ms)',
-        '20 ms after atloc.runs.geomapnet_import'),
+        'TODO: move it to the top (25 ms)',
+        '25 ms after atloc.runs.geomapnet_import'),
     ('atloc/runs/geomapnet_import.py', 'load_geomapnet_checkpoint', 'atloc.models'): (
         'measured: keeps it out of `import atloc.runs.geomapnet_import`',
         '1405 ms after atloc.runs.geomapnet_import (brings in efficientnet_pytorch, torch, tqdm)'),
@@ -196,8 +195,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
         '53 ms after atloc.runs.ms_transformer_import (brings in cv2)'),
     ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.data.stats'): (
-        'TODO: move it to the top (36 ms)',
-        '36 ms after atloc.runs.ms_transformer_import'),
+        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
+        '53 ms after atloc.runs.ms_transformer_import'),
     ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.models.ms_regressor'): (
         'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
         '1762 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
@@ -211,11 +210,11 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
         '1152 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
     ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.runs.config'): (
-        'TODO: move it to the top (21 ms)',
-        '21 ms after atloc.runs.ms_transformer_import'),
+        'TODO: move it to the top (28 ms)',
+        '28 ms after atloc.runs.ms_transformer_import'),
     ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.runs.release_import'): (
-        'TODO: move it to the top (23 ms)',
-        '23 ms after atloc.runs.ms_transformer_import'),
+        'TODO: move it to the top (35 ms)',
+        '35 ms after atloc.runs.ms_transformer_import'),
     ('atloc/runs/ms_transformer_import.py', 'scene_names', 'atloc.models.ms_transformer'): (
         'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
         '1722 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
@@ -241,8 +240,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.release_import`',
         '112 ms after atloc.runs.release_import (brings in PIL, cv2)'),
     ('atloc/runs/release_import.py', 'import_release', 'atloc.data.stats'): (
-        'TODO: move it to the top (24 ms)',
-        '24 ms after atloc.runs.release_import'),
+        'TODO: move it to the top (25 ms)',
+        '25 ms after atloc.runs.release_import'),
     ('atloc/runs/release_import.py', 'import_release', 'atloc.models'): (
         'measured: keeps it out of `import atloc.runs.release_import`',
         '2785 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
@@ -250,8 +249,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import atloc.runs.release_import`',
         '3126 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
     ('atloc/runs/release_import.py', 'imported_data_config', 'atloc.runs.config'): (
-        'TODO: move it to the top (10 ms)',
-        '10 ms after atloc.runs.release_import'),
+        'TODO: move it to the top (12 ms)',
+        '12 ms after atloc.runs.release_import'),
     ('atloc/runs/release_import.py', 'protocol_sequences', 'atloc.data.index'): (
         'TODO: move it to the top (7 ms)',
         '7 ms after atloc.runs.release_import'),
@@ -274,8 +273,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'TODO: move it to the top (9 ms)',
         '9 ms after atloc.runs.release_import'),
     ('atloc/runs/release_import.py', 'write_import', 'atloc.runs.run_dir'): (
-        'TODO: move it to the top (5 ms)',
-        '5 ms after atloc.runs.release_import'),
+        'TODO: move it to the top (10 ms)',
+        '10 ms after atloc.runs.release_import'),
     ('atloc/runs/release_import.py', 'write_run_folder', 'atloc.runs.checkpoint'): (
         'measured: keeps it out of `import atloc.runs.release_import`',
         '2465 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
@@ -283,8 +282,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'TODO: move it to the top (6 ms)',
         '6 ms after atloc.runs.release_import'),
     ('atloc/runs/run_dir.py', 'RunStats.from_dict', 'atloc.data.stats'): (
-        'TODO: move it to the top (33 ms)',
-        '33 ms after atloc.runs.run_dir'),
+        'TODO: move it to the top (48 ms)',
+        '48 ms after atloc.runs.run_dir'),
     ('atloc/runs/run_dir.py', 'RunStats.from_dict', 'atloc.data.transforms'): (
         'measured: keeps it out of `import atloc.runs.run_dir`',
         '2304 ms after atloc.runs.run_dir (brings in PIL, cv2, torch, tqdm)'),
@@ -304,8 +303,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'TODO: move it to the top (3 ms)',
         '3 ms after atloc.standard_tables'),
     ('atloc/standard_tables.py', 'standard_tables', 'atloc.data.formats'): (
-        'TODO: move it to the top (3 ms)',
-        '3 ms after atloc.standard_tables'),
+        'TODO: move it to the top (7 ms)',
+        '7 ms after atloc.standard_tables'),
     ('explain/cache_key.py', 'library_versions', 'cv2'): (
         'TODO: move it to the top (0 ms)',
         '0 ms after explain.cache_key'),
@@ -334,8 +333,8 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'measured: keeps it out of `import views.demo`',
         '2909 ms after views.demo (brings in PIL, cv2, efficientnet_pytorch, matplotlib, numpy, pandas, torch, tqdm)'),
     ('views/frames.py', 'crop_intrinsics', 'atloc.data.transforms'): (
-        'TODO: move it to the top (35 ms)',
-        '35 ms after views.frames (brings in PIL)'),
+        'TODO: move it to the top (42 ms)',
+        '42 ms after views.frames (brings in PIL)'),
     ('views/rerun_view.py', 'blueprint', 'rerun.blueprint'): (
         'measured: keeps it out of `import views.rerun_view`',
         '422 ms after views.rerun_view (brings in rerun)'),
