@@ -17,6 +17,7 @@ import inspect
 import logging
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -71,11 +72,11 @@ def call_main(main: Callable[..., Any], args: argparse.Namespace, ignore: tuple[
 
 
 def run_cli(main: Callable[..., Any], parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse ``argv`` with ``parser`` and call ``main`` by keyword (``call_main``); exit status 0, or 2 with
-    one line on stderr for bad input (a refused flag, an AtLocError, an OSError).
+    """Parse ``argv`` with ``parser`` and call ``main`` by keyword (``call_main``); the exit status: 0 (or
+    ``main``'s own, when it returns an int), or 2 with one line on stderr for bad input (a refused flag, an
+    AtLocError, an OSError).
 
-    ``parser`` should be a ``OneLineErrorParser`` (argparse's own errors print the usage too). ``main``
-    returns what it wrote, not an exit status.
+    ``parser`` should be a ``OneLineErrorParser`` (argparse's own errors print the usage too).
     """
     try:
         args = parser.parse_args(argv)
@@ -85,10 +86,62 @@ def run_cli(main: Callable[..., Any], parser: argparse.ArgumentParser, argv: lis
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
     def call() -> int:
-        call_main(main, args)
-        return 0
+        result = call_main(main, args)
+        return result if isinstance(result, int) and not isinstance(result, bool) else 0
 
     return run_reporting_errors(parser.prog, call)
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command, declared once: the flags ``add_flags(parser)`` adds, passed by keyword to ``main``.
+
+    Every spelling of a command parses with ``parser(prog)``: ``python -m <module>`` (``prog`` defaults to it)
+    and the ``atloc`` dispatcher, which hands the words after the command's name to ``cli(argv, prog)``; so a
+    flag cannot exist in one spelling and not the other. ``main`` returns what it wrote (or an exit status,
+    when it returns an int). A module ends with::
+
+        COMMAND = Command(main, add_flags)
+
+        if __name__ == "__main__":
+            COMMAND.run_as_main()
+
+    ``description`` defaults to the first line of ``main``'s module docstring.
+    """
+
+    main: Callable[..., Any]
+    add_flags: Callable[[argparse.ArgumentParser], None]
+    description: str | None = None
+    epilog: str | None = None
+
+    @property
+    def module(self) -> str:
+        return self.main.__module__
+
+    @property
+    def prog(self) -> str:
+        """How the command is spelled when its module runs on its own."""
+        return f"python -m {self.module}"
+
+    def parser(self, prog: str | None = None) -> OneLineErrorParser:
+        """The command's parser: one-line errors, its flags, ``prog`` in its usage and messages."""
+        description = self.description
+        if description is None:
+            doc = sys.modules[self.module].__doc__ if self.module in sys.modules else None
+            description = (doc or "").strip().splitlines()[0] if doc else None
+        parser = OneLineErrorParser(prog=prog or self.prog, description=description, epilog=self.epilog,
+                                    formatter_class=argparse.RawDescriptionHelpFormatter if self.epilog else
+                                    argparse.HelpFormatter)
+        self.add_flags(parser)
+        return parser
+
+    def cli(self, argv: list[str] | None = None, prog: str | None = None) -> int:
+        """The command line ``argv`` (default ``sys.argv[1:]``): exit status 0, or 2 with a one-line error."""
+        return run_cli(self.main, self.parser(prog), argv)
+
+    def run_as_main(self) -> NoReturn:
+        """``python -m <module>``: ``cli()``, then ``exit_process``."""
+        exit_process(self.cli())
 
 
 def exit_process(code: int) -> NoReturn:
@@ -150,6 +203,25 @@ def add_run_arguments(parser: argparse.ArgumentParser, many: bool = False) -> No
         parser.add_argument("--run", type=Path, required=True, help="a run directory (atloc train / atloc demo)")
     parser.add_argument("--checkpoint", default="auto", help="auto, best, last or a checkpoint file")
     parser.add_argument("--root", type=Path, default=None, help="the dataset's new place, if it has moved")
+
+
+def add_seq_argument(parser: argparse.ArgumentParser, many: bool = False, required: bool = False,
+                     default: str = "the test split's first", what: str = "sequence") -> None:
+    """``--seq``: one sequence (``many=False``: a str) or several (a list), by folder name or alias; destination
+    ``seq`` always. ``default`` says in the help what is read without it; ``what`` names the thing."""
+    plural = f"{what}s" if many else what
+    help_ = f"{plural} or alias{'es' if many else ''}" + ("" if required else f" (default: {default})")
+    parser.add_argument("--seq", nargs="+" if many else None, required=required, default=None, metavar="NAME",
+                        help=help_)
+
+
+def add_out_argument(parser: argparse.ArgumentParser, default: str | Path | None = None, required: bool = False,
+                     what: str = "output folder") -> None:
+    """``--out``: where the command writes; ``default`` is a ``Path`` (the default itself) or a string saying
+    where it writes without the flag (``RUN/explain/saliency/...``: the default is None)."""
+    value = default if isinstance(default, Path) else None
+    help_ = what + ("" if required or default is None else f" (default {default})")
+    parser.add_argument("--out", type=Path, required=required, default=value, help=help_)
 
 
 def add_progress_argument(parser: argparse.ArgumentParser) -> None:

@@ -26,6 +26,10 @@ class DatasetError(AtLocError):
         self.line = line
 
 
+class NoSuchSequence(DatasetError):
+    """A sequence named (by ``--seq``, an alias or a published split) that the scene does not hold."""
+
+
 class CheckpointError(AtLocError):
     """A checkpoint file cannot be loaded into the requested model."""
 

@@ -10,7 +10,6 @@ numbers also in the AtLoc paper's layout (``atloc.standard_tables``).
 
 from __future__ import annotations
 
-import csv
 import logging
 import time
 from concurrent.futures import Executor
@@ -26,16 +25,22 @@ from tqdm import tqdm
 
 from atloc.data.formats import dataset_format
 from atloc.data.index import DatasetIndex
+from atloc.data.pairing import RELEASE_SHIFTS, paired_index, release_shifts
 from atloc.data.stats import PoseStats
 from atloc.data.transforms import ImageNormalizer
-from atloc.memory import reuse_freed_memory
-from atloc.precision import autocast
 from atloc.errors import AtLocError
+from atloc.fileio import file_digest, write_json_atomic
 from atloc.geometry import matrix_to_quat, position_error, qexp, quat_hemisphere, rotation_error_deg
-from atloc.fileio import atomic_path, file_digest, write_json_atomic
+from atloc.ground_truths import open_ground_truths, score
+from atloc.memory import reuse_freed_memory
 from atloc.models import describe_family
 from atloc.models.attention import ATTENTION_SUMMARIES, attention_statistics
 from atloc.plots import plot_trajectory
+from atloc.precision import autocast, default_device, resolve_precision
+from atloc.runs import open_run
+from atloc.runs.data import eval_loader
+from atloc.runs.predictions import write_predictions_csv
+from atloc.runs.release_import import protocol_sequences, read_import, release_caveats
 from atloc.side_executor import InlineExecutor, result_of
 from atloc.standard_tables import RECALL_RULE, Threshold, format_paper_table, paper_table, recall_at, recall_key, \
     recall_thresholds
@@ -149,28 +154,6 @@ def sequence_metrics(poses: FramePoses, index: DatasetIndex, train_mean_m: np.nd
     return result
 
 
-def write_predictions_csv(path: Path, poses: FramePoses, frame_ids: np.ndarray, id_name: str) -> None:
-    """One row per frame: id, true and predicted position and quaternion (w x y z), both errors."""
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow([id_name, "tx", "ty", "tz", "qw", "qx", "qy", "qz",
-                    "tx_pred", "ty_pred", "tz_pred", "qw_pred", "qx_pred", "qy_pred", "qz_pred",
-                    "t_error_m", "r_error_deg"])
-        t_err, r_err = poses.t_error_m, poses.r_error_deg
-        for i in range(len(frame_ids)):
-            w.writerow([int(frame_ids[i]), *np.round(poses.t_true[i], 6), *np.round(poses.q_true[i], 8),
-                        *np.round(poses.t_pred[i], 6), *np.round(poses.q_pred[i], 8),
-                        round(float(t_err[i]), 6), round(float(r_err[i]), 6)])
-
-
-def read_predictions_csv(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a predictions CSV as arrays (the id column under its own name)."""
-    with Path(path).open() as fh:
-        rows = list(csv.reader(fh))
-    header, body = rows[0], np.array(rows[1:], dtype=np.float64).reshape(-1, len(rows[0]))
-    return {name: body[:, i] for i, name in enumerate(header)}
-
-
 def format_table(metrics: dict, title: str = "") -> str:
     """Per sequence and overall: mean and median position / rotation error, the baseline, the recall at each
     of ``recall_thresholds`` (percent); then the overall numbers as the paper lays them out (``paper_table``)."""
@@ -227,8 +210,6 @@ def protocol_settings(protocol: str, kind: str, run_ground_truth: str, preproces
     if protocol not in PROTOCOLS:
         raise AtLocError(f"--protocol {protocol}: must be one of {', '.join(PROTOCOLS)}")
     imported = protocol in PROTOCOL_SOURCES  # the release's RobotCar loader, which geomapnet's is line for line
-    from atloc.data.pairing import RELEASE_SHIFTS
-
     fmt = dataset_format(kind)
     if ground_truth is None and imported and "release" in fmt.ground_truths:  # RobotCar's release ground truth
         ground_truth = "release"
@@ -276,13 +257,6 @@ def evaluate_run(run: Path, split: str = "test", sequences: list[str] | None = N
     and ``unlike_release`` / ``unlike_geomapnet`` (what that protocol cannot reproduce for this run,
     ``release_caveats``).
     """
-    from atloc.data.pairing import paired_index, release_shifts
-    from atloc.precision import default_device, resolve_precision
-    from atloc.ground_truths import open_ground_truths, score
-    from atloc.runs import open_run
-    from atloc.runs.data import eval_loader
-    from atloc.runs.release_import import protocol_sequences, read_import, release_caveats
-
     started = time.perf_counter()
     side = side or InlineExecutor()
     opened = open_run(run, checkpoint, root=root)  # hashes the checkpoint bytes it loads

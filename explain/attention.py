@@ -34,7 +34,7 @@ import torch
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import Command, add_out_argument, add_progress_argument, add_run_arguments, add_seq_argument
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.models import ATTENTION_MODELS
@@ -276,22 +276,18 @@ def write_spatial(ref: SequenceRef, out: Path, frames: list[int] | None, overwri
     return result
 
 
-def build_parser(prog: str = "python -m explain.attention") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser)
-    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
+    add_seq_argument(parser, many=True, default="the test split's")
     parser.add_argument("--frames", type=int, nargs="+", default=None,
                         help="frames whose matrices to save (default: 8 spread over each sequence)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default RUN/explain/attention)")
+    add_out_argument(parser, "RUN/explain/attention")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached matrices")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.attention") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

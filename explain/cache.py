@@ -29,20 +29,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from atloc.command import (
-    OneLineErrorParser,
-    add_progress_argument,
-    add_run_arguments,
-    exit_process,
-    positive_int,
-    run_cli,
-)
+from atloc.command import Command, add_progress_argument, add_run_arguments, add_seq_argument, positive_int
 from atloc.data.datasets import PoseDataset
 from atloc.data.index import DatasetIndex
 from atloc.data.readers import unknown_sequence
 from atloc.data.transforms import ImageNormalizer
 from atloc.demo.defaults import demo_runs
-from atloc.errors import AtLocError, DatasetError
+from atloc.errors import AtLocError, NoSuchSequence
 from atloc.evaluate import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
@@ -75,9 +68,7 @@ def open_sequence(run: Run, seq: str) -> SequenceRef:
     """The sequence ``seq`` (folder name or alias) of the run's dataset; a one-line error lists those there are."""
     try:
         index = run.index("test", [seq])
-    except DatasetError as exc:
-        if "not found" not in str(exc):
-            raise
+    except NoSuchSequence:
         raise unknown_sequence(run.kind, run.scene_dir, seq) from None
     name = index.sequences[0].name
     return SequenceRef(run, name, run.label(name, index), run.stem(name, index), index)
@@ -273,21 +264,17 @@ def main(run: Path, seq: list[str] | None = None, split: str = "test", checkpoin
     return paths
 
 
-def build_parser(prog: str = "python -m explain.cache") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser)
-    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the split's)")
+    add_seq_argument(parser, many=True, default="the split's")
     parser.add_argument("--split", default="test", choices=["train", "test"])
     parser.add_argument("--overwrite", action="store_true", help="recompute even when cached")
     parser.add_argument("--batch-size", type=positive_int, default=64)
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.cache") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

@@ -18,7 +18,7 @@ import logging
 import time
 from pathlib import Path
 
-from atloc.command import OneLineErrorParser, add_progress_argument, exit_process, run_cli
+from atloc.command import Command, add_out_argument, add_progress_argument
 from atloc.demo.defaults import DEFAULT_OUT, EXPLAIN_SEQUENCES, SALIENCY_SEQUENCES, demo_runs
 from atloc.errors import AtLocError
 from explain import attention, distractors, embeddings, feature_distance, saliency
@@ -72,17 +72,13 @@ def main(out: Path = DEFAULT_OUT, progress: bool = True) -> dict[str, list[Path]
     return built
 
 
-def build_parser(prog: str = "python -m explain.demo") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the demo's folder (atloc demo --out)")
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
+    add_out_argument(parser, DEFAULT_OUT, what="the demo's folder (atloc demo --out)")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.demo") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

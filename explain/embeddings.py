@@ -49,7 +49,7 @@ from matplotlib.figure import Figure
 from sklearn.manifold import TSNE
 from tqdm import tqdm
 
-from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import Command, add_out_argument, add_progress_argument, add_run_arguments
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
 from atloc.plots import top_view_axes
@@ -449,23 +449,19 @@ def main(runs: list[Path] | None = None, split: str = "test", method: list[str] 
     return paths
 
 
-def build_parser(prog: str = "python -m explain.embeddings") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser, many=True)
     parser.add_argument("--split", default="test", help="test or train")
     parser.add_argument("--method", nargs="+", default=list(METHODS), help="tsne and/or umap (default both)")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: RUN/explain/embeddings)")
+    add_out_argument(parser, "RUN/explain/embeddings")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached maps and numbers")
     parser.add_argument("--seed", type=int, default=0, help="seed of t-SNE and UMAP")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.embeddings") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

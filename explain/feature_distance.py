@@ -34,7 +34,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # the Agg canvas, attached per figure: no pyplot
 from matplotlib.figure import Figure
 
-from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import Command, add_out_argument, add_progress_argument, add_run_arguments, add_seq_argument
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run
@@ -375,25 +375,21 @@ def main(seq: str, runs: list[Path] | None = None, start: int = 0, feature: str 
     return [csv_path, png_path]
 
 
-def build_parser(prog: str = "python -m explain.feature_distance") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
-    parser.add_argument("--seq", required=True, help="sequence folder or alias (LOOP1, PROBE_STATIC, PROBE_LIGHT, ...)")
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
+    add_seq_argument(parser, required=True, what="sequence folder")
     add_run_arguments(parser, many=True)
     parser.add_argument("--start", type=int, default=0, help="the frame (row in the sequence) to measure from")
     parser.add_argument("--feature", default="attended",
                         help=f"which feature: {', '.join(FEATURE_KINDS)} (attended: what the pose heads see)")
     parser.add_argument("--normalise", default="train", choices=NORMALISE_CHOICES,
                         help="train: divide by each run's median training-pair distance; none: raw L2")
-    parser.add_argument("--out", type=Path, default=None, help="folder (default: RUN/explain/feature_distance)")
+    add_out_argument(parser, "RUN/explain/feature_distance")
     parser.add_argument("--overwrite", action="store_true", help="recompute the cached forward passes")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.feature_distance") -> int:
-    """The command line: exit status 0, or 2 with a one-line ``error: ...`` on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

@@ -16,14 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from atloc.command import (
-    OneLineErrorParser,
-    add_progress_argument,
-    add_run_arguments,
-    exit_process,
-    positive_int,
-    run_cli,
-)
+from atloc.command import Command, add_progress_argument, add_run_arguments, add_seq_argument, positive_int
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
 from atloc.runs import Run, open_run
@@ -65,21 +58,17 @@ def main(run: Path, seq: str, frame: int, k: int = 5, feature: str = "attended",
     return table
 
 
-def build_parser(prog: str = "python -m explain.neighbours") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser)
-    parser.add_argument("--seq", required=True, help="sequence or alias")
+    add_seq_argument(parser, required=True)
     parser.add_argument("--frame", type=int, required=True, help="frame (row in the sequence)")
     parser.add_argument("--k", type=positive_int, default=5, help="how many training frames")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.neighbours") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

@@ -35,12 +35,12 @@ from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
 from atloc.command import (
-    OneLineErrorParser,
+    Command,
+    add_out_argument,
     add_progress_argument,
     add_run_arguments,
-    exit_process,
+    add_seq_argument,
     positive_int,
-    run_cli,
 )
 from atloc.errors import AtLocError
 from atloc.geometry import rotation_error_deg
@@ -208,21 +208,17 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, k: int = 
     return out
 
 
-def build_parser(prog: str = "python -m explain.retrieval") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser, many=True)
-    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
+    add_seq_argument(parser, many=True, default="the test split's")
     parser.add_argument("--k", type=positive_int, default=DEFAULT_K, help="training frames the k-NN pose averages")
     parser.add_argument("--feature", default="attended", help="attended or encoder")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default FIRST_RUN/explain/retrieval)")
+    add_out_argument(parser, "FIRST_RUN/explain/retrieval")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.retrieval") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from atloc.command import OneLineErrorParser, add_progress_argument, add_run_arguments, exit_process, run_cli
+from atloc.command import Command, add_out_argument, add_progress_argument, add_run_arguments, add_seq_argument
 from atloc.data.formats import dataset_format
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path, write_json_atomic
@@ -304,19 +304,15 @@ def main(runs: list[Path] | None = None, seq: list[str] | None = None, checkpoin
     return out
 
 
-def build_parser(prog: str = "python -m explain.robustness") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The command's flags, one to one with ``main``'s parameters."""
     add_run_arguments(parser, many=True)
-    parser.add_argument("--seq", nargs="+", default=None, help="sequences or aliases (default: the test split's)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default FIRST_RUN/explain/robustness)")
+    add_seq_argument(parser, many=True, default="the test split's")
+    add_out_argument(parser, "FIRST_RUN/explain/robustness")
     add_progress_argument(parser)
-    return parser
 
-
-def cli(argv: list[str] | None = None, prog: str = "python -m explain.robustness") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
+COMMAND = Command(main, add_flags)
 
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

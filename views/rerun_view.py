@@ -44,22 +44,26 @@ import math
 import os
 import shutil
 import subprocess
+from functools import partial
 from pathlib import Path
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from atloc.command import OneLineErrorParser, exit_process, run_cli
+from atloc.command import Command, add_progress_argument, add_seq_argument, positive_int, tcp_port
 from atloc.ports import check_port
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.servers import run_until_stopped
 from views import frames as fr
-from views.flags import MAX_IMAGES, add_rerun_arguments
+from views.flags import add_ground_truth_arguments
 from views.trajectory import SequenceView
 
 log = logging.getLogger(__name__)
+
+#: At most this many images are logged per sequence by default (``--image-every`` overrides).
+MAX_IMAGES = 1000
 
 APP_ID = "atloc-view"
 TRUTH_COLOR = (40, 200, 80)
@@ -328,16 +332,31 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
     return written
 
 
-def build_parser(prog: str = "python -m views.rerun_view") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
-    add_rerun_arguments(parser)
-    return parser
+def add_flags(parser: argparse.ArgumentParser, positional_run: bool = False) -> None:
+    """The flags of ``main``, one to one; ``positional_run``: the run as ``atloc view rerun`` takes it."""
+    if positional_run:
+        parser.add_argument("run", type=Path, nargs="?", default=None, help="run directory (omit with --dataset)")
+    else:
+        parser.add_argument("--run", type=Path, default=None, help="run directory (omit with --dataset)")
+    add_seq_argument(parser, many=True, default="every sequence the run has predictions for")
+    out = parser.add_mutually_exclusive_group()
+    out.add_argument("--spawn", action="store_true", help="also open the native Rerun viewer on the files")
+    out.add_argument("--serve", action="store_true", help="also serve them to a browser (rerun --serve-web)")
+    parser.add_argument("--save", type=Path, default=None, metavar="FILE.rrd",
+                        help="the file to write, for one sequence (default RUN/views/<seq>.rrd)")
+    add_ground_truth_arguments(parser)
+    parser.add_argument("--image-every", type=positive_int, default=None, metavar="K",
+                        help=f"log every K-th image (default: at most {MAX_IMAGES} per sequence)")
+    parser.add_argument("--host", default="127.0.0.1", help="address --serve binds (default 127.0.0.1)")
+    parser.add_argument("--port", type=tcp_port, default=9876, help="gRPC port of --serve (default 9876)")
+    parser.add_argument("--web-port", type=tcp_port, default=9090,
+                        help="HTTP port of --serve's web viewer (default 9090)")
+    add_progress_argument(parser)
 
 
-def cli(argv: list[str] | None = None, prog: str = "python -m views.rerun_view") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
-
+COMMAND = Command(main, add_flags)
+#: ``atloc view rerun``: the same flags, the run given positionally.
+ATLOC_VIEW_COMMAND = Command(main, partial(add_flags, positional_run=True))
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

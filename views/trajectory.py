@@ -30,10 +30,19 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from matplotlib import colormaps
 
+from atloc.data.aliases import sequence_label, sequence_of_stem, sequence_stem
 from atloc.data.formats import FORMAT_NAMES, dataset_format
+from atloc.data.image_store import image_loader, resize_short_side, resized_shape, resized_shape_of
 from atloc.data.index import DatasetIndex, Intrinsics
-from atloc.errors import AtLocError, DatasetError
+from atloc.data.readers import choose_scene, open_index, scene_aliases, sequence_folders, unknown_sequence
+from atloc.errors import AtLocError, NoSuchSequence
+from atloc.runs import Run, open_run
+from atloc.runs.predictions import id_column, missing_column, predicted_pose, read_predictions_csv
+from explain.cache import features_key, open_sequence, read_cached, sequence_dir
+from explain.render import Display, saliency_panels
+from explain.saliency import saliency_key
 from views import frames as fr
 
 log = logging.getLogger(__name__)
@@ -67,8 +76,6 @@ class ErrorScale:
 
     def colors(self, errors: np.ndarray) -> np.ndarray:
         """(N,) errors -> (N, 3) uint8 RGB."""
-        from matplotlib import colormaps
-
         x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)
         return (colormaps[self.colormap](x)[..., :3] * 255).round().astype(np.uint8)
 
@@ -236,45 +243,32 @@ def predicted_sequences(run) -> list[str]:
     if not folder.is_dir():
         return []
     aliases = run.aliases()
-    names = []
-    for csv_path in sorted(folder.glob("*.csv")):
-        stem = csv_path.stem
-        alias, _, rest = stem.partition("_")
-        names.append(rest if rest and aliases.get(alias) == rest else stem)
-    return names
+    return [sequence_of_stem(csv_path.stem, aliases) for csv_path in sorted(folder.glob("*.csv"))]
 
 
 def sequence_labels(run) -> dict[str, str]:
     """``{label: folder}`` of the sequences of ``run`` with predictions (labels as ``LOOP1 (<folder>)``)."""
-    from atloc.data.aliases import sequence_label
-
     aliases = run.aliases()
     return {sequence_label(name, aliases): name for name in predicted_sequences(run)}
 
 
 def _open(run, checkpoint: str, root: Path | None):
-    from atloc.runs import Run, open_run
-
     return run if isinstance(run, Run) else open_run(Path(run), checkpoint, root=root, load_model=False)
 
 
 def read_predictions(path: Path, index_frame_ids: np.ndarray, eval_hint: str) -> dict[str, np.ndarray]:
     """The columns of a predictions CSV, checked to hold the sequence's frames in order."""
-    from atloc.evaluate import read_predictions_csv
-
     try:
         cols = read_predictions_csv(path)
     except (OSError, ValueError, IndexError) as exc:
         raise AtLocError(f"{path}: not a predictions CSV ({' '.join(str(exc).split())[:120]}); "
                          f"write it again with `{eval_hint}`") from None
-    need = ("tx", "ty", "tz", "qw", "qx", "qy", "qz", "tx_pred", "ty_pred", "tz_pred", "qw_pred", "qx_pred",
-            "qy_pred", "qz_pred", "t_error_m", "r_error_deg")
-    missing = [c for c in need if c not in cols]
+    missing = missing_column(cols)
     if missing:
-        raise AtLocError(f"{path}: no column {missing[0]}; write it again with `{eval_hint}`")
-    ids = cols.get("timestamp", cols.get("frame"))
-    if ids is None or len(ids) != len(index_frame_ids) or not np.array_equal(ids.astype(np.int64), index_frame_ids):
-        got = 0 if ids is None else len(ids)
+        raise AtLocError(f"{path}: no column {missing}; write it again with `{eval_hint}`")
+    ids = id_column(cols)
+    if len(ids) != len(index_frame_ids) or not np.array_equal(ids, index_frame_ids):
+        got = len(ids)
         raise AtLocError(f"{path}: its {got} frames are not the {len(index_frame_ids)} frames of the sequence in the "
                          f"data; write it again with `{eval_hint}`")
     return cols
@@ -289,8 +283,6 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
     = (method, target) when cached). Raises AtLocError (one line) for an
     unknown sequence (listing those there are) or a missing predictions CSV.
     """
-    from explain.cache import features_key, open_sequence, read_cached, sequence_dir
-
     opened = _open(run, checkpoint, root)
     ref = open_sequence(opened, seq)
     index: DatasetIndex = ref.index
@@ -305,8 +297,7 @@ def open_run_view(run, seq: str, checkpoint: str = "auto", root: Path | None = N
     cols = read_predictions(csv_path, frame_ids, hint)
     kind = index.kind
     truth = fr.camera_poses(kind, index.poses)
-    pred = fr.camera_poses_tq(kind, np.stack([cols["tx_pred"], cols["ty_pred"], cols["tz_pred"]], 1),
-                              np.stack([cols["qw_pred"], cols["qx_pred"], cols["qy_pred"], cols["qz_pred"]], 1))
+    pred = fr.camera_poses_tq(kind, *predicted_pose(cols))
     origin = default_origin(kind, truth)
     truth, pred = fr.shift_origin(truth, origin), fr.shift_origin(pred, origin)
     view = SequenceView(kind=kind, name=ref.name, label=ref.label, stem=ref.stem, source=opened.dir.path,
@@ -344,8 +335,6 @@ def _check_metrics_checkpoint(opened, csv_path: Path, hint: str) -> None:
 
 
 def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None) -> None:
-    from atloc.data.image_store import resized_shape_of
-
     run = ref.run
     paths = ref.index.image_paths
     if not paths or not Path(paths[0]).is_file():
@@ -362,8 +351,6 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
     view._images = images
     if saliency is None:
         return
-    from explain.cache import read_cached, sequence_dir
-    from explain.saliency import saliency_key
 
     method, target = saliency
     key = saliency_key(ref, method, target)  # the key explain writes the maps of the default options under
@@ -373,8 +360,6 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
     where = {int(r): i for i, r in enumerate(held["rows"])}
 
     def overlays(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from explain.render import Display, saliency_panels
-
         mask = np.array([int(r) in where for r in rows], bool)
         kept = rows[mask]
         if not len(kept):
@@ -393,23 +378,18 @@ def _attach_run_images(view: SequenceView, ref, saliency: tuple[str, str] | None
 def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = None,
                       images: bool = True) -> SequenceView:
     """Ground truth of one sequence of a dataset on disk (no run): the route, and thumbnails when images exist."""
-    from atloc.data.readers import choose_scene, open_index, unknown_sequence
-
     if dataset not in FORMAT_NAMES:
         raise AtLocError(f"--dataset {dataset!r}: expected one of {', '.join(FORMAT_NAMES)}")
     root = Path(root)
     base, scene_name = choose_scene(dataset, root, scene)
     try:
         index = open_index(dataset, base, scene_name, "test", [seq], require_images=False)
-    except DatasetError as exc:
-        if "not found" not in str(exc):
-            raise
+    except NoSuchSequence:
         raise unknown_sequence(dataset, base / scene_name, seq) from None
     s = index.sequences[0]
     truth = fr.camera_poses(dataset, s.poses)
     origin = default_origin(dataset, truth)
     truth = fr.shift_origin(truth, origin)
-    from atloc.data.aliases import sequence_label, sequence_stem
 
     view = SequenceView(kind=dataset, name=s.name, label=sequence_label(s.name, index.aliases),
                         stem=sequence_stem(s.name, index.aliases), source=base / scene_name, model=None,
@@ -422,16 +402,11 @@ def open_dataset_view(dataset: str, root: Path, seq: str, scene: str | None = No
 
 def dataset_labels(kind: str, scene_dir: Path) -> dict[str, str]:
     """``{label: folder}`` of the sequences of a scene on disk."""
-    from atloc.data.aliases import sequence_label
-    from atloc.data.readers import scene_aliases, sequence_folders
-
     aliases = scene_aliases(kind, scene_dir)
     return {sequence_label(f, aliases): f for f in sequence_folders(kind, scene_dir)}
 
 
 def _attach_thumbnails(view: SequenceView, kind: str, paths: list[Path]) -> None:
-    from atloc.data.image_store import image_loader, resize_short_side, resized_shape
-
     loader = image_loader(kind)
     native = view.intrinsics
     h, w = resized_shape(native.height, native.width, THUMBNAIL_SHORT_SIDE)

@@ -30,18 +30,22 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from atloc.command import OneLineErrorParser, exit_process, run_cli
+from atloc.command import Command, add_seq_argument, positive_int, tcp_port
 from atloc.ports import check_port
 from atloc.errors import AtLocError
 from views import frames as fr
-from views.flags import DEFAULT_CAMERAS, add_viser_arguments
+from views.flags import add_ground_truth_arguments
 from views.trajectory import ErrorScale, SequenceView, same_frames, strided_rows
 
 log = logging.getLogger(__name__)
+
+#: Ground-truth frustums along the path in the viser scene by default.
+DEFAULT_CAMERAS = 100
 
 TRUTH_COLOR = (40, 200, 80)
 CAMERA_COLOR = (110, 110, 110)
@@ -433,16 +437,28 @@ def main(runs: list[Path] | None = None, seq: str | None = None, dataset: str | 
     return scene_
 
 
-def build_parser(prog: str = "python -m views.viser_view") -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(prog=prog, description=__doc__.splitlines()[0])
-    add_viser_arguments(parser)
-    return parser
+def add_flags(parser: argparse.ArgumentParser, positional_runs: bool = False) -> None:
+    """The flags of ``main``, one to one; ``positional_runs``: the runs as ``atloc view viser`` takes them."""
+    if positional_runs:
+        parser.add_argument("runs", type=Path, nargs="*", default=None, metavar="RUN",
+                            help="run directories (the first is shown; with one, the runs beside it with "
+                                 "predictions are offered too); omit with --dataset")
+    else:
+        parser.add_argument("--run", dest="runs", type=Path, action="append", default=None,
+                            help="a run directory; repeat to offer several (omit with --dataset)")
+    add_seq_argument(parser, default="the run's first with predictions")
+    add_ground_truth_arguments(parser)
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=tcp_port, default=8080, help="port to listen on (default 8080)")
+    parser.add_argument("--compare", type=Path, default=None, metavar="RUN",
+                        help="show this run's prediction beside the first from the start")
+    parser.add_argument("--cameras", type=positive_int, default=DEFAULT_CAMERAS,
+                        help=f"ground-truth frustums along the path (default {DEFAULT_CAMERAS})")
 
 
-def cli(argv: list[str] | None = None, prog: str = "python -m views.viser_view") -> int:
-    """The command line: exit status 0, or 2 with a one-line error on stderr."""
-    return run_cli(main, build_parser(prog), argv)
-
+COMMAND = Command(main, add_flags)
+#: ``atloc view viser``: the same flags, the runs given positionally.
+ATLOC_VIEW_COMMAND = Command(main, partial(add_flags, positional_runs=True))
 
 if __name__ == "__main__":
-    exit_process(cli())
+    COMMAND.run_as_main()

@@ -15,9 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from atloc.cli.dataclass_args import add_retired_flag
+from atloc.command import Command, add_seq_argument
 from atloc.data.aliases import SPLITS
+from atloc.data.formats import FORMATS, dataset_format
 from atloc.data.index import DATASET_KINDS
-from atloc.runs.config import DataConfig
+from atloc.data.stats import main as stats_main
+from atloc.errors import AtLocError
+from atloc.runs.config import DataConfig, check_ground_truth
 
 #: What ``--ins-rows`` (before the ground truths had names) became.
 INS_ROWS_HINT = "use --ground-truth sdk (was all), sdk-good (was good) or release"
@@ -27,19 +31,13 @@ GROUND_TRUTH_CHOICES: tuple[str, ...] = typing.get_args(
     next(a for a in typing.get_args(typing.get_type_hints(DataConfig)["ground_truth"]) if a is not type(None)))
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("data", help="inspect datasets on disk", description="Look at datasets on disk.")
-    sub = parser.add_subparsers(dest="data_command", metavar="ACTION")
-    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
-
-    p = sub.add_parser("inspect", help="frames, coverage and translation statistics of one split",
-                       description="Read one split of a dataset from its pose files and summarise it.")
+def add_flags(p: argparse.ArgumentParser) -> None:
+    """The flags of ``inspect``, one to one."""
     p.add_argument("--dataset", required=True, choices=DATASET_KINDS, help="on-disk format")
     p.add_argument("--root", required=True, type=Path, help="folder holding the scene folders (or a scene folder)")
     p.add_argument("--scene", help="scene folder name (default: the only one under --root)")
     p.add_argument("--split", default="train", choices=SPLITS)
-    p.add_argument("--seq", dest="sequences", nargs="+", metavar="NAME",
-                   help="sequence folders or aliases (LOOP1, seq-03) to read instead of the split")
+    add_seq_argument(p, many=True, what="sequence folder", default="the split's")
     p.add_argument("--ground-truth", choices=GROUND_TRUTH_CHOICES, default=None,
                    help="RobotCar: sdk (default: every INS row, the SDK's interpolation), sdk-good "
                         "(INS_SOLUTION_GOOD rows only) or release (what the AtLoc release computed); 7-Scenes: "
@@ -57,38 +55,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(default 1)")
     p.add_argument("--focal", type=float, help="7-Scenes: focal length in pixels at 640x480 (default 525); "
                    "Cambridge Landmarks: at the images' size (default: reconstruction.nvm's)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_inspect)
+    p.add_argument("--json", dest="as_json", action="store_true", help="print one JSON object")
 
 
-def _inspect(args: argparse.Namespace) -> int:
-    from atloc.data.stats import main
-    from atloc.errors import AtLocError
-    from atloc.runs.config import check_ground_truth
-
-    coverage = [f for f, v in (("--max-gap", args.max_gap), ("--max-extrapolation", args.max_extrapolation))
-                if v is not None]
+def inspect(dataset: str, root: Path, scene: str | None = None, split: str = "train", seq: list[str] | None = None,
+            ground_truth: str | None = None, pseudo_gt: Path | None = None, max_gap: float | None = None,
+            max_extrapolation: float | None = None, focal: float | None = None, as_json: bool = False) -> int:
+    """Print the summary of one split read from its pose files (``atloc.data.stats.main``), or one JSON object."""
+    coverage = [f for f, v in (("--max-gap", max_gap), ("--max-extrapolation", max_extrapolation)) if v is not None]
     if coverage:
-        option_applies(" and ".join(coverage), "max_gap_s", args.dataset)
-    check_ground_truth(DataConfig(dataset=args.dataset, ground_truth=args.ground_truth, pseudo_gt=args.pseudo_gt))
-    if args.ground_truth == "release" and coverage:
+        option_applies(" and ".join(coverage), "max_gap_s", dataset)
+    check_ground_truth(DataConfig(dataset=dataset, ground_truth=ground_truth, pseudo_gt=pseudo_gt))
+    if ground_truth == "release" and coverage:
         raise AtLocError(f"{' and '.join(coverage)}: the release ground truth has no coverage policy (it holds the "
                          f"last GOOD row and drops no frame); use --ground-truth sdk or sdk-good")
-    if args.focal is not None:
-        option_applies("--focal", "focal", args.dataset)
-    given = {"max_gap_s": args.max_gap, "max_extrapolation_s": args.max_extrapolation, "focal": args.focal,
-             "ground_truth": args.ground_truth, "pseudo_gt": args.pseudo_gt}
+    if focal is not None:
+        option_applies("--focal", "focal", dataset)
+    given = {"max_gap_s": max_gap, "max_extrapolation_s": max_extrapolation, "focal": focal,
+             "ground_truth": ground_truth, "pseudo_gt": pseudo_gt}
     options: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
-    summary = main(args.dataset, args.root, args.scene, args.split, args.sequences, **options)
-    print(json.dumps(summary) if args.json else format_summary(summary))
+    summary = stats_main(dataset, root, scene, split, seq, **options)
+    print(json.dumps(summary) if as_json else format_summary(summary))
     return 0
 
 
 def option_applies(flag: str, option: str, dataset: str) -> None:
     """AtLocError when the reader of ``dataset`` has no option ``option``, naming the formats whose readers do."""
-    from atloc.data.formats import FORMATS, dataset_format
-    from atloc.errors import AtLocError
-
     if option not in dataset_format(dataset).options:
         takes = [name for name, fmt in FORMATS.items() if option in fmt.options]
         raise AtLocError(f"{flag} {'apply' if ' and ' in flag else 'applies'} to --dataset {' and '.join(takes)} only")
@@ -127,3 +119,6 @@ def frame_fit_line(fit: dict[str, Any]) -> str:
             f"{fit['scale']:.4f}, rotation {fit['rotation_deg']:.2f}°, centroids {fit['centroid_offset_m']:.3f} m "
             f"apart; camera centres {fit['median_unaligned_m']:.3f} m apart (median), "
             f"{fit['median_residual_m']:.3f} m after the similarity)")
+
+
+COMMAND = Command(inspect, add_flags, description="Read one split of a dataset from its pose files and summarise it.")

@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import os
+from functools import partial
 from pathlib import Path
 
-from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
 import atloc.demo as demo_module
-from atloc.demo.run import DemoConfig
+from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
+from atloc.command import Command
+from atloc.demo.run import DemoConfig, main
 
 
 def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
     """What the demo builds after training: the explain outputs, then the Rerun recordings of both runs."""
-    import os
-
-    os.environ.setdefault("RERUN_ANALYTICS", "off")
-    # the CLI is the entry layer: the one place atloc reaches explain and views
+    os.environ.setdefault("RERUN_ANALYTICS", "off")  # rerun-sdk's telemetry, read when it is imported
+    # the dispatcher reaches explain and views only when the demo has trained (`atloc demo --help` stays light)
     from explain.demo import build
     from views.demo import build_demo_views
 
@@ -24,16 +25,11 @@ def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
     return built
 
 
-def run(args: argparse.Namespace) -> int:
-    from atloc.demo.run import main
-
-    main(dataclass_from_args(DemoConfig, args), build_explain=build_outputs)
+def demo_from_flags(**flags) -> int:
+    """Run the demo of the ``DemoConfig`` the flags give."""
+    main(dataclass_from_args(DemoConfig, argparse.Namespace(**flags)), build_explain=build_outputs)
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "demo", help="the main job: embedded scenes, AtLoc vs atloc-basic trained and evaluated (about 8 min on 2 cores)",
-        description=demo_module.__doc__.split("\n\n")[0])
-    add_dataclass_arguments(p, DemoConfig)
-    p.set_defaults(func=run)
+COMMAND = Command(demo_from_flags, partial(add_dataclass_arguments, cls=DemoConfig),
+                  description=demo_module.__doc__.split("\n\n")[0])

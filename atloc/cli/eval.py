@@ -7,23 +7,27 @@ from pathlib import Path
 
 from atloc.cli.data import GROUND_TRUTH_CHOICES, INS_ROWS_HINT
 from atloc.cli.dataclass_args import add_retired_flag
-from atloc.command import add_progress_argument, non_negative_int, positive_int
+from atloc.command import Command, add_progress_argument, add_seq_argument, non_negative_int, positive_int
+from atloc.side_executor import side_executor
 from atloc.data.pairing import PAIRINGS
 from atloc.data.formats import FORMAT_NAMES
 from atloc.standard_tables import parse_threshold, standard_tables
 
 
-def run(args: argparse.Namespace) -> int:
-    from atloc.side_executor import side_executor
-
+def evaluate(run: Path, split: str = "test", seq: list[str] | None = None, checkpoint: str = "auto",
+             root: Path | None = None, ground_truth: list[str] | None = None, pseudo_gt: list[Path] | None = None,
+             align: str = "none", protocol: str | None = None, pairing: str | None = None,
+             recall: list[tuple[float, float]] | None = None, batch_size: int = 32, workers: int = 0,
+             progress: bool = True) -> int:
+    """Evaluate ``run`` (``atloc.evaluate.evaluate_run``) and print what was scored, how, and the tables."""
     with side_executor() as side:  # started first: its matplotlib import overlaps torch's, below
+        # deferred on purpose (tests/test_deferred_imports.py): torch's import overlaps the side process's start
         from atloc.evaluate import OWN_PROTOCOL, PROTOCOL_SOURCES, WHOLE_IMAGE_PROTOCOLS, evaluate_run, format_table
 
-        metrics = evaluate_run(args.run, split=args.split, sequences=args.seq, checkpoint=args.checkpoint,
-                               root=args.root, batch_size=args.batch_size, workers=args.workers,
-                               progress=args.progress, ground_truth=args.ground_truth, pairing=args.pairing,
-                               pseudo_gt=args.pseudo_gt, align=args.align,
-                               protocol=args.protocol, side=side, recall=args.recall)
+        metrics = evaluate_run(run, split=split, sequences=seq, checkpoint=checkpoint, root=root,
+                               batch_size=batch_size, workers=workers, progress=progress, ground_truth=ground_truth,
+                               pairing=pairing, pseudo_gt=pseudo_gt, align=align, protocol=protocol, side=side,
+                               recall=recall)
     differs = ", ".join(f"{k} {v} (own: {OWN_PROTOCOL[k]})" for k, v in metrics["differs_from_own"].items())
     protocol = metrics["protocol"]
     unlike = "".join(f"; unlike {PROTOCOL_SOURCES.get(protocol)}: {u}" for u in metrics.get(f"unlike_{protocol}", []))
@@ -37,23 +41,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"{metrics['split']} split: {', '.join(metrics['sequences'])} ({metrics['split_source']})")
     scored = "".join([f", ground truth {metrics['ground_truth']}" if metrics.get("ground_truth") else "",
                       f", {metrics['pairing']} pairing" if metrics["pairing"] != "exact" else ""])
-    print(format_table(metrics, f"{metrics['model']} ({args.run}, {Path(metrics['checkpoint']).name} of epoch "
+    print(format_table(metrics, f"{metrics['model']} ({run}, {Path(metrics['checkpoint']).name} of epoch "
                                 f"{metrics['checkpoint_epoch']}, {metrics['split']} split{scored})"))
     compared = metrics.get("ground_truths", {})
     if len(compared) > 1 or any(g["frame_fit"] for g in compared.values()):
-        from atloc.ground_truths import format_side_by_side
+        from atloc.ground_truths import format_side_by_side  # (imports torch: see evaluate's deferred import)
 
         print()
         print(format_side_by_side(metrics))
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("eval", help="evaluate a trained run: metrics.json, predictions/, trajectory plots")
+def add_flags(p: argparse.ArgumentParser) -> None:
+    """The flags of ``evaluate``, one to one."""
     p.add_argument("run", type=Path, help="run directory (from atloc train)")
     p.add_argument("--split", default="test", choices=["train", "test"], help="split to evaluate (default: test)")
-    p.add_argument("--seq", nargs="+", default=None, metavar="NAME",
-                   help="sequences or aliases (LOOP1, ...) instead of the split")
+    add_seq_argument(p, many=True, default="the split's")
     p.add_argument("--checkpoint", default="auto",
                    help="auto (best.pt when the run validated on frames outside the test split, else last.pt), "
                         "best, last or a checkpoint file (default: auto)")
@@ -97,4 +100,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="loader processes (default 0: the loader only crops from the image store, and a process of "
                         "its own would take CPU time from the network's threads)")
     add_progress_argument(p)
-    p.set_defaults(func=run)
+
+
+COMMAND = Command(evaluate, add_flags,
+                  description="Evaluate a trained run: metrics.json, per-frame predictions, trajectory plots.")

@@ -12,19 +12,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from atloc.command import Command, add_out_argument
 from atloc.data.formats import FORMAT_NAMES
+from atloc.runs.importers import IMPORTERS, import_checkpoint
 
 #: How ``atloc import`` says where each protocol's models come from.
 PROTOCOL_SOURCES = {"release": "the release", "geomapnet": "geomapnet's eval.py",
                     "ms-transformer": "MS-Transformer's main.py test"}
 
 
-def run(args: argparse.Namespace) -> int:
-    from atloc.runs.importers import import_checkpoint
-
-    done = import_checkpoint(args.checkpoint, args.dataset, args.root, args.scene, args.out, stats=args.stats,
-                             model=args.model, camera_models=args.camera_models, labels=args.labels,
-                             ms_scene=args.ms_scene)
+def import_run(checkpoint: Path, dataset: str, root: Path, scene: str, out: Path, stats: Path | None = None,
+               model: str | None = None, camera_models: Path | None = None, labels: Path | None = None,
+               ms_scene: str | None = None) -> int:
+    """Write the run folder ``out`` for ``checkpoint`` (``atloc.runs.importers.import_checkpoint``) and say what
+    it holds and how to evaluate it."""
+    done = import_checkpoint(checkpoint, dataset, root, scene, out, stats=stats, model=model,
+                             camera_models=camera_models, labels=labels, ms_scene=ms_scene)
     weights = ", ".join(f"{k} {v:.4f}" for k, v in done.loss_weights.items()) or "none in the checkpoint"
     split = f"{', '.join(done.test_split)} ({done.splits_source})" if done.test_split else done.splits_source
     print(f"imported {done.model} (epoch {done.epoch}) into {done.run}\n"
@@ -34,32 +37,20 @@ def run(args: argparse.Namespace) -> int:
           f"  test split: {split}\n"
           + (f"  licence: {done.licence}\n" if done.licence else "")
           + f"evaluate it as {PROTOCOL_SOURCES.get(done.protocol, done.protocol)} did: atloc eval {done.run}")
-    if done.model == "atloc-basic" and args.model is None:
+    if done.model == "atloc-basic" and model is None:
         print("  (these keys are also geomapnet's PoseNet's: --model posenet imports it with geomapnet's statistics "
               "and protocol)")
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    from atloc.runs.importers import IMPORTERS  # not atloc.models: the parsers are built without torch
-
-    p = subparsers.add_parser("import", help="a run folder from a checkpoint of the original AtLoc release or of "
-                                             "geomapnet (PoseNet, MapNet) or MS-Transformer",
-                              description="Write a run folder for a checkpoint the original AtLoc release's "
-                                          "train.py saved (epoch_*.pth.tar), or with --model posenet|mapnet one "
-                                          "NVlabs/geomapnet's train.py saved (PoseNet, MapNet, MapNet++; "
-                                          "CC BY-NC-SA 4.0, the weights keep their licence), or with --model "
-                                          "ms-transformer the state dict yolish/multi-scene-pose-transformer's "
-                                          "main.py saved (no licence file: the weights' terms are the authors'), "
-                                          "with its source's "
-                                          "normalisation and test-time preprocessing, so that atloc eval, "
-                                          "explain, view and app open it.")
+def add_flags(p: argparse.ArgumentParser) -> None:
+    """The flags of ``import_run``, one to one."""
     p.add_argument("checkpoint", type=Path, help="the checkpoint (.pth.tar)")
     p.add_argument("--dataset", required=True, choices=FORMAT_NAMES,
                    help="the dataset format (the importers read robotcar and 7scenes scenes)")
     p.add_argument("--root", required=True, type=Path, help="folder holding the scene folders")
     p.add_argument("--scene", required=True, help="scene folder (loop, full, chess, ...)")
-    p.add_argument("--out", required=True, type=Path, help="the run folder to write (must not hold a run)")
+    add_out_argument(p, required=True, what="the run folder to write (must not hold a run)")
     p.add_argument("--stats", type=Path, default=None, metavar="DIR",
                    help="the source's data/<Dataset>/<scene>/ folder (stats.txt; pose_stats.txt: RobotCar, and "
                         "7-Scenes for geomapnet; train_split.txt and test_split.txt when it holds them); default: "
@@ -75,4 +66,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ms-scene", default=None, metavar="NAME",
                    help="ms-transformer: the scene of the multi-scene checkpoint to predict for (default: "
                         "--scene; 7-Scenes: chess, fire, heads, office, pumpkin, redkitchen, stairs)")
-    p.set_defaults(func=run)
+
+
+COMMAND = Command(import_run, add_flags,
+                  description="Write a run folder for a checkpoint the original AtLoc release's "
+                  "train.py saved (epoch_*.pth.tar), or with --model posenet|mapnet one "
+                  "NVlabs/geomapnet's train.py saved (PoseNet, MapNet, MapNet++; "
+                  "CC BY-NC-SA 4.0, the weights keep their licence), or with --model "
+                  "ms-transformer the state dict yolish/multi-scene-pose-transformer's "
+                  "main.py saved (no licence file: the weights' terms are the authors'), "
+                  "with its source's normalisation and test-time preprocessing, so that atloc eval, "
+                  "explain, view and app open it.")

@@ -89,3 +89,16 @@ def sequence_stem(folder: str, aliases: Mapping[str, str] | None = None) -> str:
     """``LOOP1_2014-06-23-15-41-25`` for a sequence with an alias, else the folder name: for file names."""
     alias = alias_of(folder, aliases)
     return f"{alias}_{folder}" if alias and alias != folder else folder
+
+
+def sequence_of_stem(stem: str, aliases: Mapping[str, str] | None = None) -> str:
+    """The sequence folder a file stem of ``sequence_stem`` names: ``LOOP1_2014-06-23-15-41-25`` ->
+    ``2014-06-23-15-41-25`` (when LOOP1 is that folder's alias), else the stem itself.
+
+    >>> sequence_of_stem(sequence_stem("2014-06-23", {"LOOP1": "2014-06-23"}), {"LOOP1": "2014-06-23"})
+    '2014-06-23'
+    >>> sequence_of_stem("seq-03", {"LOOP1": "2014-06-23"})
+    'seq-03'
+    """
+    alias, _, rest = stem.partition("_")
+    return rest if rest and (aliases or {}).get(alias) == rest else stem

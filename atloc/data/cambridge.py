@@ -64,7 +64,7 @@ from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.rigid import make_pose, quat_to_matrix
 from atloc.data.scene import check_scene_folder, read_text
 from atloc.data.sevenscenes import load_image as load_rgb
-from atloc.errors import DatasetError
+from atloc.errors import DatasetError, NoSuchSequence
 from atloc.standard_tables import HLOC_OUTDOOR, StandardTables
 
 log = logging.getLogger(__name__)
@@ -222,7 +222,7 @@ def read_cambridge(
                 other = next(others, None)
                 if other is None:
                     there = ", ".join(dict.fromkeys(s for seqs in files.values() for s in seqs)) or "none"
-                    raise DatasetError(f"sequence {name!r} is not listed in {', '.join(p.name for p in files)} "
+                    raise NoSuchSequence(f"sequence {name!r} is not listed in {', '.join(p.name for p in files)} "
                                        f"(sequences there: {there})", scene_dir)
                 entries_there = read_pose_file(other)
                 files[other] = _group(entries_there, far_frames(other, entries_there, max_distance_m))

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from atloc.data.aliases import SPLITS
 from atloc.data.index import METADATA_FILE, DatasetMetadata
-from atloc.errors import DatasetError
+from atloc.errors import DatasetError, NoSuchSequence
 
 #: A sequence to read and where it was named: (name, split file, line), or (name, None, None) for
 #: a name from ``--seq`` or a published split.
@@ -118,5 +118,5 @@ def sequence_dirs(
             if src is not None and line is not None:
                 raise DatasetError(named_missing.format(shown=shown, scene_dir=scene_dir), src, line)
             why = f" (there is no {src.name}, so the published split was read, and it names it)" if src else ""
-            raise DatasetError(missing.format(shown=shown, scene_dir=scene_dir) + why, scene_dir / folder)
+            raise NoSuchSequence(missing.format(shown=shown, scene_dir=scene_dir) + why, scene_dir / folder)
         yield scene_dir / folder

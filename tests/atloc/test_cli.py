@@ -22,10 +22,13 @@ def test_help_lists_subcommands(capsys):
 def test_a_command_builds_only_its_own_parser():
     """``atloc eval`` does not import the scene generators (``atloc synth`` reads its defaults from them) nor any
     other command's module; ``-v`` before the command and ``import`` (module ``release_import``) find theirs."""
-    code = ("import sys\nfrom atloc.cli import build_parser, command_word\n"
+    code = ("import sys\nfrom atloc.cli import build_parser, command_for, split_command_words\n"
             "for argv in (['eval', 'RUN'], ['-v', 'eval', 'RUN', '--seq', 'LOOP1']):\n"
-            "    assert build_parser(command_word(argv)).parse_args(argv).func.__module__ == 'atloc.cli.eval'\n"
-            "assert 'import' in build_parser(command_word(['import', 'CK']))._subparsers._group_actions[0].choices\n"
+            "    ours, rest = split_command_words(argv)\n"
+            "    assert ours[-1] == 'eval' and rest[0] == 'RUN'\n"
+            "    assert build_parser().parse_args(ours).command == 'eval'\n"
+            "    assert command_for(['eval']).parser().parse_args(rest).run.name == 'RUN'\n"
+            "assert command_for(['import']).main.__module__ == 'atloc.cli.release_import'\n"
             "print(sorted(m for m in sys.modules if m.startswith(('atloc.cli.', 'atloc.data.synth'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert eval(out.stdout) == ["atloc.cli.data", "atloc.cli.dataclass_args", "atloc.cli.eval",
@@ -91,13 +94,8 @@ def test_atloc_error_is_one_line_without_traceback(monkeypatch, capsys):
 
 def test_the_eval_command_offers_every_protocol():
     """atloc eval's --protocol choices (written out: the parser is built without torch) are atloc.evaluate's."""
-    import argparse
-
-    from atloc.cli import eval as eval_cli
+    from atloc.cli import command_for
     from atloc.evaluate import PROTOCOLS
 
-    parser = argparse.ArgumentParser()
-    eval_cli.register(parser.add_subparsers())
-    action = next(a for a in parser._subparsers._group_actions[0].choices["eval"]._actions
-                  if "--protocol" in a.option_strings)
+    action = next(a for a in command_for(["eval"]).parser()._actions if "--protocol" in a.option_strings)
     assert tuple(action.choices) == PROTOCOLS

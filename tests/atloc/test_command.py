@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import inspect
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from atloc.cli import main as atloc_main
-from atloc.cli.explain import ANALYSES, command_name
+from atloc.cli import ANALYSES, command_for, command_name, leaves
 from atloc.command import (
+    Command,
     OneLineErrorParser,
+    UsageError,
+    add_out_argument,
+    add_seq_argument,
     add_progress_argument,
     add_run_arguments,
     call_main,
@@ -27,7 +33,7 @@ VIEWERS = ("views.rerun_view", "views.viser_view")
 
 
 def _dests(parser: argparse.ArgumentParser) -> set[str]:
-    return {a.dest for a in parser._actions if a.dest != "help"}
+    return {a.dest for a in parser._actions if a.dest not in ("help", argparse.SUPPRESS)}
 
 
 def test_call_main_passes_each_flag_to_its_namesake_whatever_the_order():
@@ -47,12 +53,27 @@ def test_call_main_refuses_a_flag_main_does_not_take():
     assert call_main(main, argparse.Namespace(run="r", func=print), ignore=("func",)) == "r"
 
 
+@pytest.mark.parametrize("words", sorted(leaves()), ids=" ".join)
+def test_every_flag_of_every_atloc_command_names_a_parameter_of_its_main(words):
+    """Every command of ``atloc`` is a Command whose parser and ``main`` cannot drift: each destination is a
+    parameter, each required parameter a flag (``atloc train`` and ``demo`` take their dataclass's fields)."""
+    command = command_for(words)
+    params = inspect.signature(command.main).parameters
+    dests = _dests(command.parser())
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        assert dests and all("." in d or d.isidentifier() for d in dests)
+        return
+    assert dests <= set(params), dests - set(params)
+    required = {n for n, p in params.items() if p.default is inspect.Parameter.empty}
+    assert required <= dests, required - dests
+
+
 @pytest.mark.parametrize("module", [f"explain.{m}" for m in ANALYSES] + list(VIEWERS))
 def test_every_flag_of_every_command_names_a_parameter_of_its_main(module):
     """The parser and ``main`` cannot drift: each destination is a parameter, each required parameter a flag."""
     mod = importlib.import_module(module)
     params = inspect.signature(mod.main).parameters
-    dests = _dests(mod.build_parser())
+    dests = _dests(mod.COMMAND.parser())
     assert dests <= set(params), dests - set(params)
     required = {n for n, p in params.items() if p.default is inspect.Parameter.empty}
     assert required <= dests, required - dests
@@ -62,7 +83,7 @@ def test_every_flag_of_every_command_names_a_parameter_of_its_main(module):
 def test_atloc_explain_has_exactly_the_flags_of_python_m_explain(name, capsys, monkeypatch):
     monkeypatch.setenv("COLUMNS", "1000")  # no wrapping: the two program names differ in length
     with pytest.raises(SystemExit):
-        importlib.import_module(f"explain.{name}").cli(["--help"])
+        importlib.import_module(f"explain.{name}").COMMAND.cli(["--help"])
     module_help = capsys.readouterr().out
     with pytest.raises(SystemExit) as done:
         atloc_main(["explain", command_name(name), "--help"])
@@ -77,12 +98,12 @@ def test_atloc_explain_calls_main_with_the_module_parsers_values(monkeypatch, tm
     import explain.feature_distance as fd
 
     seen = []
-    monkeypatch.setattr(fd, "main", lambda **kw: seen.append(kw))
+    monkeypatch.setattr(fd, "COMMAND", dataclasses.replace(fd.COMMAND, main=lambda **kw: seen.append(kw)))
     argv = ["--seq", "LOOP1", "--run", str(tmp_path / "a"), "--run", str(tmp_path / "b"), "--start", "7",
             "--normalise", "none", "--no-progress"]
     assert atloc_main(["explain", "feature-distance", *argv]) == 0
     assert atloc_main(["-v", "explain", "feature_distance", *argv]) == 0  # atloc's own flag before, the alias
-    assert fd.cli(argv) == 0
+    assert fd.COMMAND.cli(argv) == 0
     assert seen[0] == seen[1] == seen[2]
     assert seen[0]["runs"] == [tmp_path / "a", tmp_path / "b"] and seen[0]["start"] == 7
     assert seen[0]["progress"] is False and seen[0]["normalise"] == "none"
@@ -100,15 +121,41 @@ def test_atloc_explain_errors_are_one_line_with_its_own_name(capsys):
 
 @pytest.mark.parametrize("module", [f"explain.{m}" for m in ANALYSES] + ["views.rerun_view"])
 def test_every_long_running_command_has_the_same_progress_switch(module):
-    parser = importlib.import_module(module).build_parser()
+    parser = importlib.import_module(module).COMMAND.parser()
     action = next(a for a in parser._actions if a.dest == "progress")
     assert action.option_strings == ["--progress", "--no-progress"] and action.default is True
+
+
+def test_a_command_exits_with_its_mains_status_or_zero_and_parses_with_its_own_parser(capsys):
+    def main(code: int = 0, flag: bool = False):
+        return code if not flag else {"a": "dict"}
+
+    def add_flags(parser):
+        parser.add_argument("--code", type=int, default=0)
+        parser.add_argument("--flag", action="store_true")
+
+    command = Command(main, add_flags)
+    assert command.prog == f"python -m {__name__}" and command.parser("x y").prog == "x y"
+    assert command.cli(["--code", "3"]) == 3 and command.cli(["--flag"]) == 0 and command.cli([]) == 0
+    assert command.cli(["--code", "x"], prog="atloc t") == 2
+    assert capsys.readouterr().err.startswith("atloc t: error: argument --code: invalid int value")
 
 
 def test_the_shared_flags_and_validators():
     parser = OneLineErrorParser(prog="p")
     add_run_arguments(parser, many=True)
     add_progress_argument(parser)
+    add_seq_argument(parser, many=True)
+    add_out_argument(parser, "RUN/explain/x")
+    args = parser.parse_args(["--seq", "A", "B", "--out", "o"])
+    assert args.seq == ["A", "B"] and str(args.out) == "o"
+    one = OneLineErrorParser(prog="q")
+    add_seq_argument(one, required=True)
+    add_out_argument(one, Path("runs/demo"))
+    args = one.parse_args(["--seq", "A"])
+    assert args.seq == "A" and args.out == Path("runs/demo")
+    with pytest.raises(UsageError):
+        one.parse_args(["--seq", "A", "B"])
     args = parser.parse_args(["--run", "a", "--run", "b", "--no-progress"])
     assert [str(p) for p in args.runs] == ["a", "b"] and args.progress is False and args.checkpoint == "auto"
     assert parser.parse_args([]).runs is None  # the demo's runs are the analysis's default, not the parser's

@@ -12,7 +12,8 @@ import pytest
 
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.stats import PoseStats
-from atloc.evaluate import FramePoses, format_table, read_predictions_csv, sequence_metrics, write_predictions_csv
+from atloc.evaluate import FramePoses, format_table, sequence_metrics
+from atloc.runs.predictions import read_predictions_csv, write_predictions_csv
 from atloc.geometry import qlog
 
 STATS = PoseStats(t_mean=np.array([1000.0, -500.0, 20.0]), t_std=np.array([10.0, 5.0, 2.0]))

@@ -12,7 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import atloc.cli
-from atloc.evaluate import read_predictions_csv
+from atloc.runs.predictions import read_predictions_csv
 from atloc.ground_truths import format_side_by_side
 from atloc.runs.config import TrainConfig
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import explain.cache as cache
-from atloc.errors import AtLocError
+from atloc.errors import AtLocError, DatasetError, NoSuchSequence
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
 from atloc.runs import open_run
@@ -36,7 +36,7 @@ def test_features_match_a_forward_pass_and_the_evaluation(atloc_run):
         np.testing.assert_allclose(feats.arrays[k], stats[k].numpy(), rtol=1e-2, atol=1e-3)
     assert (feats.branch_ratio > 0).all()
     # the errors are those `atloc eval` writes
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     csv = read_predictions_csv(run.dir.predictions_csv(ref.stem)) if run.dir.predictions_csv(ref.stem).is_file() else None
     if csv is not None:
@@ -104,8 +104,21 @@ def test_unknown_sequence_and_frames_name_what_exists(atloc_run):
         cache.sequence_features(run, ref).feature("pooled")
 
 
+def test_only_a_missing_sequence_becomes_the_listing_other_dataset_errors_stay_as_they_are(atloc_run, monkeypatch):
+    """A sequence the scene lacks is a typed error (``NoSuchSequence``), not a message that says "not found": a
+    damaged file whose message happens to say so keeps its own message, naming the file."""
+    run = open_run(atloc_run)
+    broken = DatasetError("pose file not found", run.scene_dir / "LOOP1" / "gps" / "ins.csv")
+    monkeypatch.setattr(type(run), "index", lambda self, *a, **k: (_ for _ in ()).throw(broken))
+    with pytest.raises(DatasetError, match="ins.csv: pose file not found"):
+        cache.open_sequence(run, "LOOP1")
+    monkeypatch.setattr(type(run), "index", lambda self, *a, **k: (_ for _ in ()).throw(NoSuchSequence("gone")))
+    with pytest.raises(AtLocError, match=r"sequence 'LOOP1' is not in .*LOOP2"):
+        cache.open_sequence(run, "LOOP1")
+
+
 def test_cli_caches_the_test_split(atloc_run, capsys):
-    assert cache.cli(["--run", str(atloc_run), "--no-progress"]) == 0
+    assert cache.COMMAND.cli(["--run", str(atloc_run), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "LOOP1" in out and "LOOP2" in out and out.count("features.npz") == 2
 
@@ -113,7 +126,7 @@ def test_cli_caches_the_test_split(atloc_run, capsys):
 def test_a_run_without_checkpoint_is_one_line(atloc_run, capsys):
     for ck in (atloc_run / "checkpoints").iterdir():
         ck.unlink()
-    code = cache.cli(["--run", str(atloc_run)])
+    code = cache.COMMAND.cli(["--run", str(atloc_run)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "no such checkpoint" in err
 

@@ -35,5 +35,5 @@ def test_build_writes_every_analysis_and_reuses_its_caches(trained_run, trained_
 def test_build_without_the_runs_says_how_to_make_them(tmp_path, capsys):
     with pytest.raises(AtLocError, match="run `atloc demo --out"):
         demo.build(tmp_path / "nothing")
-    assert demo.cli(["--out", str(tmp_path)]) == 2
+    assert demo.COMMAND.cli(["--out", str(tmp_path)]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1

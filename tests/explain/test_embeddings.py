@@ -156,7 +156,7 @@ def test_train_split_matches_other_sequences_only(runs, counting):
 
 
 def test_cli_with_only_runs_writes_figure_table_and_metrics(runs, capsys):
-    rc = emb.cli(["--run", str(runs[0]), "--run", str(runs[1]), "--method", "tsne", "--no-progress"])
+    rc = emb.COMMAND.cli(["--run", str(runs[0]), "--run", str(runs[1]), "--method", "tsne", "--no-progress"])
     assert rc == 0
     out_dir = runs[0] / "explain" / "embeddings"
     files = emb.output_paths(out_dir, "test", "attended")
@@ -220,14 +220,14 @@ def test_cli_with_only_runs_writes_figure_table_and_metrics(runs, capsys):
     (["--split", "val"], "split 'val' does not exist; splits: test, train"),
 ])
 def test_bad_names_exit_2_with_one_line(runs, capsys, args, says):
-    assert emb.cli(["--run", str(runs[0]), *args]) == 2
+    assert emb.COMMAND.cli(["--run", str(runs[0]), *args]) == 2
     err = capsys.readouterr().err
     assert err.strip().splitlines() == [f"python -m explain.embeddings: error: {says}"]
 
 
 def test_no_run_and_no_demo_is_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert emb.cli(["--method", "tsne"]) == 2
+    assert emb.COMMAND.cli(["--method", "tsne"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "runs/demo/atloc" in err[0]
 

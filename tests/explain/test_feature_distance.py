@@ -21,7 +21,7 @@ from atloc.data.index import ANNOTATIONS_FILE
 from atloc.data.synth.annotations import load_annotations
 from atloc.errors import AtLocError
 from explain.cache import open_runs, sequence_features, split_sequences
-from explain.feature_distance import (NORM_SUFFIX, RAW_SUFFIX, cli, feature_distance_profile, feature_scale,
+from explain.feature_distance import (COMMAND, NORM_SUFFIX, RAW_SUFFIX, feature_distance_profile, feature_scale,
                                       main, profile_figure, strided_rows)
 
 LABELS = ("atloc", "atloc-basic")
@@ -137,7 +137,7 @@ def test_camera_motion_and_annotations_follow_the_generators_poses(runs):
 
 def test_cli_with_only_seq_opens_the_demo_runs_and_writes_csv_and_png(demo_cwd, monkeypatch, capsys):
     monkeypatch.chdir(demo_cwd)
-    assert cli(["--seq", "PROBE_STATIC", "--no-progress"]) == 0
+    assert COMMAND.cli(["--seq", "PROBE_STATIC", "--no-progress"]) == 0
     out = capsys.readouterr().out
     folder = demo_cwd / "runs" / "demo" / "atloc" / "explain" / "feature_distance"
     csvs, pngs = list(folder.glob("PROBE_STATIC*.csv")), list(folder.glob("PROBE_STATIC*.png"))
@@ -154,7 +154,7 @@ def test_cli_with_only_seq_opens_the_demo_runs_and_writes_csv_and_png(demo_cwd, 
 
 def test_no_runs_found_is_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert cli(["--seq", "LOOP1"]) == 2
+    assert COMMAND.cli(["--seq", "LOOP1"]) == 2
     assert "runs/demo/atloc" in error_line(capsys)
 
 

@@ -106,7 +106,7 @@ def test_explain_and_the_viewers_refuse_it_as_a_run_checkpoint(evaluated_run, cr
     import importlib
 
     path, marker = crafted
-    code = importlib.import_module(entry).cli(["--run", str(evaluated_run), "--seq", "LOOP1", "--checkpoint",
+    code = importlib.import_module(entry).COMMAND.cli(["--run", str(evaluated_run), "--seq", "LOOP1", "--checkpoint",
                                                str(path)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and str(path) in err and "beyond tensors" in err, err

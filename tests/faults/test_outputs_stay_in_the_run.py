@@ -35,7 +35,7 @@ def test_every_analysis_and_view_writes_inside_its_run_only(world, tmp_path_fact
     for module, extra in COMMANDS.items():
         mark = snapshot(world.root)
         progress = [] if module in NO_PROGRESS else ["--no-progress"]
-        code = importlib.import_module(module).cli(["--run", str(world.run), *extra, *progress])
+        code = importlib.import_module(module).COMMAND.cli(["--run", str(world.run), *extra, *progress])
         assert code == 0, (module, capsys.readouterr().err)
         wrote[module] = sorted(set(snapshot(world.root)) - set(mark))
     assert list(elsewhere.iterdir()) == [], "something was written into the working directory"

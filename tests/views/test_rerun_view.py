@@ -40,7 +40,7 @@ def test_the_file_verifies_and_lists_the_expected_entities(loop1_rrd):
 
 def test_paths_and_series_hold_the_truth_and_the_prediction_where_they_belong(loop1_rrd, views_runs):
     view, path = loop1_rrd
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     cols = read_predictions_csv(next((views_runs["atloc"] / "predictions").glob("LOOP1_*.csv")))
     truth = np.stack([cols["ty"], cols["tx"], cols["tz"]], 1)  # east, north, up

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from atloc.errors import AtLocError
-from atloc.evaluate import read_predictions_csv
+from atloc.runs.predictions import read_predictions_csv
 from atloc.runs import open_run
 from views import frames as fr
 from views.trajectory import (ErrorScale, nice_ceiling, open_dataset_view, open_run_view, predicted_sequences,

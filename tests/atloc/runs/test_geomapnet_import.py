@@ -225,7 +225,7 @@ def run_cli(args: list[str]) -> tuple[int, str]:
 
 def our_predictions(run: Path) -> dict[str, np.ndarray]:
     """The predictions CSVs of the test split (seq-02 then seq-03), concatenated: t, q (w first), both errors."""
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     parts = [read_predictions_csv(run / "predictions" / f"{seq}.csv") for seq in ("seq-02", "seq-03")]
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -418,7 +418,7 @@ def test_an_imported_robotcar_run_is_scored_as_geomapnet(posenet, tmp_path, caps
     test split, LOOP1 alone, not the scene's LOOP2 then LOOP1). Its loader is the release's, so the protocol
     scores the release's ground truth with the release's pairing: LOOP1 is the split's first sequence, so pose j
     on the image of frame j - 1 (pose 0 on its own first image), on the whole resized image."""
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     root = tmp_path / "rc"
     loop1, loop2 = LOOP1_FOLDER, LOOP2_FOLDER

@@ -13,7 +13,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from atloc.cli import main as atloc_main
-from atloc.evaluate import read_predictions_csv
+from atloc.runs.predictions import read_predictions_csv
 from tests.atloc.models.test_ms_transformer import build_ref, ref_config
 from tests.helpers import textured_sevenscenes_scene
 

@@ -147,7 +147,7 @@ def imported(scene, release_files, tmp_path_factory) -> tuple[Path, str]:
 
 
 def test_eval_of_an_imported_checkpoint_equals_the_release_eval_loop(scene, model, imported):
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     run, printed = imported
     assert "sax -0.2500" in printed and "saq -3.5000" in printed  # the learned loss weights are shown
@@ -355,7 +355,7 @@ def test_an_imported_robotcar_run_is_scored_with_the_release_protocol(tmp_path, 
     frames behind and its first pose on LOOP1's last image). ``--pairing release-processed`` scores it on the
     images as process_robotcar.py stored them, frame j - 2; ``--protocol own`` pairs each pose with its own
     image over the scene's split. Each frame has its own image here, so the predictions show the shifts."""
-    from atloc.evaluate import read_predictions_csv
+    from atloc.runs.predictions import read_predictions_csv
 
     root = tmp_path / "rc"
     loop1, loop2 = LOOP1_FOLDER, LOOP2_FOLDER

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from atloc.cli import main
-from atloc.evaluate import read_predictions_csv
+from atloc.runs.predictions import read_predictions_csv
 from atloc.runs import RunDir, TrainConfig
 from atloc.runs.checkpoint import save_checkpoint
 from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
