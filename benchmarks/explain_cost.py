@@ -155,7 +155,8 @@ def forward_backward(model, x):
     """One forward and backward pass of the saliency target, weights frozen: what every method is made of."""
     import torch
 
-    from explain.saliency import frozen_weights, target_values
+    from explain.saliency_methods import frozen_weights
+    from explain.saliency_targets import target_values
 
     x = x.detach().clone().requires_grad_(True)
     with torch.enable_grad(), frozen_weights(model):
@@ -195,8 +196,10 @@ def worker_ig(args) -> dict:
     import torch
     from captum.attr import IntegratedGradients
 
-    from explain.saliency import (MethodOptions, attributions, frozen_weights, normalise_maps, pass_images,
-                                  target_values)
+    from explain.map_normalisation import normalise_maps
+    from explain.method_options import MethodOptions, pass_images
+    from explain.saliency_methods import attributions, frozen_weights
+    from explain.saliency_targets import target_values
 
     opened, _, _, images = open_frames(args.run, args.seq, args.ig_frames)
     model = opened.model.eval()
@@ -302,7 +305,7 @@ def time_faithfulness(args, scratch: Path) -> float:
 
 
 def report_ig(args) -> dict:
-    from explain.saliency import MethodOptions, pass_images
+    from explain.method_options import MethodOptions, pass_images
 
     crop = args.crop
     default = pass_images(MethodOptions(), crop, crop)

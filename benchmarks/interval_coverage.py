@@ -45,7 +45,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 from scipy import signal
 
-from explain import distractors as dis
+from explain import distractor_stats as dis
 from explain import intervals as iv
 
 KINDS = ("iid", "loop1", "ar95")

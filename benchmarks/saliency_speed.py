@@ -23,7 +23,10 @@ import torch
 from atloc.cpu import cpu_model, cpu_speed_flags
 from atloc.runs import open_run
 from explain.cache import frame_batches, open_sequence
-from explain.saliency import MethodOptions, normalise_maps, saliency_maps, target_values
+from explain.map_normalisation import normalise_maps
+from explain.method_options import MethodOptions
+from explain.saliency_methods import saliency_maps
+from explain.saliency_targets import target_values
 
 
 def baseline_maps(model: torch.nn.Module, images: torch.Tensor, target: str) -> torch.Tensor:

@@ -64,14 +64,18 @@ PRECISION = "fp32"
 #: (a package stands for its modules, not its subpackages: ``atloc.data`` without the scene generator).
 FORWARD_PASS = ("explain.cache", "explain.cache_key", "atloc.models", "atloc.data", "atloc.geometry",
                 "atloc.evaluate", "atloc.runs.checkpoint", "atloc.runs.data", "atloc.runs.run_dir", "atloc.runs.open")
+#: The modules of the saliency methods: the classes and their registry, the targets, the options, Grad-CAM's layer
+#: and the maps' scaling.
+SALIENCY_METHOD_MODULES = ("explain.saliency_methods", "explain.saliency_targets", "explain.method_options",
+                           "explain.gradcam_layer", "explain.map_normalisation")
 #: The modules each kind of result is computed by, whose source is its ``code`` version. None: the frames of a
 #: sequence as the forward pass sees them (``SplitFeatures.key``). A new kind of cached result is added here.
 COMPUTED_BY: dict[str | None, tuple[str, ...]] = {
     None: FORWARD_PASS,
     "features": FORWARD_PASS,
-    "saliency": FORWARD_PASS + ("explain.saliency",),
+    "saliency": FORWARD_PASS + ("explain.saliency",) + SALIENCY_METHOD_MODULES,
     "attention": FORWARD_PASS + ("explain.attention",),
-    "sanity": FORWARD_PASS + ("explain.saliency", "explain.randomise", "explain.controls"),
+    "sanity": FORWARD_PASS + SALIENCY_METHOD_MODULES + ("explain.randomise", "explain.controls"),
     "embedding": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics"),
     "embedding-metrics": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics",
                                          "explain.knn"),

@@ -23,7 +23,9 @@ from torch import nn
 from explain.cache import SequenceRef, frame_batches, read_cached, sequence_dir, write_cached
 from explain.cache_key import cache_key
 from explain.randomise import Randomisation, model_stages, randomised_copy
-from explain.saliency import MethodOptions, key_options, normalise_maps, saliency_maps_with_sign, signed_maps
+from explain.map_normalisation import normalise_maps, signed_maps
+from explain.method_options import MethodOptions
+from explain.saliency_methods import SaliencyMethod, saliency_method
 
 
 @dataclass(frozen=True)
@@ -48,25 +50,28 @@ def variant_name(randomisation: Randomisation | None) -> str:
     return f"{randomisation.mode}{randomisation.depth}_seed{randomisation.seed}"
 
 
-def sanity_key(ref: SequenceRef, method: str, target: str, rows: np.ndarray, randomisation: Randomisation | None,
-               options: MethodOptions = MethodOptions()) -> dict:
+def sanity_key(ref: SequenceRef, method: str | SaliencyMethod, target: str, rows: np.ndarray,
+               randomisation: Randomisation | None, options: MethodOptions = MethodOptions()) -> dict:
     """The cache key of one model's maps: the sequence's, the method's, the frames and the randomisation
     (mode, depth, seed and the stages it re-initialises), so another stage or seed is never read for this one."""
+    method = saliency_method(method)
     model = ref.run.model
     where = None if randomisation is None else {**asdict(randomisation),
                                                 "stages": randomisation.stages(model_stages(model))}
-    return cache_key(ref, kind="sanity", method=method, target=target, rows=[int(r) for r in rows],
-                     options=key_options(method, options, ref.run, ref.run.config.data.crop_size), randomisation=where)
+    return cache_key(ref, kind="sanity", method=method.name, target=target, rows=[int(r) for r in rows],
+                     options=method.key_options(options, ref.run, ref.run.config.data.crop_size), randomisation=where)
 
 
-def compute_maps(ref: SequenceRef, model: nn.Module, method: str, target: str, rows: np.ndarray,
+def compute_maps(ref: SequenceRef, model: nn.Module, method: SaliencyMethod, target: str, rows: np.ndarray,
                  options: MethodOptions, batch_size: int) -> dict[str, np.ndarray]:
-    """One model's absolute and signed maps of ``rows`` (signed only for ``SIGNED_METHODS``), fp16 to store."""
+    """One model's absolute and signed maps of ``rows`` (signed only for a method with a sign:
+    ``SaliencyMethod.signed``), from one ``attribute`` call per batch, fp16 to store."""
     truth = ref.dataset.targets
     absolute, signed = [], []
     for chunk, _, x in frame_batches(ref, batch_size, rows):
-        a, s = saliency_maps_with_sign(model, x, method, target, truth[chunk], options, rows=chunk)
-        absolute.append(a.half().numpy())
+        attr = method.attribute(model, x, target, truth[chunk], options, rows=chunk)
+        absolute.append(method.absolute_maps(attr).half().numpy())
+        s = method.signed_maps(attr)
         if s is not None:
             signed.append(s.half().numpy())
     out = {"absolute": np.concatenate(absolute)}
@@ -75,11 +80,12 @@ def compute_maps(ref: SequenceRef, model: nn.Module, method: str, target: str, r
     return out
 
 
-def model_maps(ref: SequenceRef, method: str, target: str, rows: np.ndarray,
+def model_maps(ref: SequenceRef, method: str | SaliencyMethod, target: str, rows: np.ndarray,
                randomisation: Randomisation | None = None, options: MethodOptions = MethodOptions(),
                batch_size: int = 16, overwrite: bool = False) -> Maps:
     """The maps of the run's model, or of its randomised copy, cached per frames, method, target and randomisation."""
-    path = sequence_dir(ref) / "sanity" / f"{method}_{target}_{variant_name(randomisation)}.npz"
+    method = saliency_method(method)
+    path = sequence_dir(ref) / "sanity" / f"{method.name}_{target}_{variant_name(randomisation)}.npz"
     key = sanity_key(ref, method, target, rows, randomisation, options)
     held = None if overwrite else read_cached(path, key)
     if held is None:

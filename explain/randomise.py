@@ -27,6 +27,24 @@ from torch import nn
 from atloc.errors import AtLocError
 
 MODES = ("cascade", "independent")
+#: The randomisations made by default: the cascade, which the sanity verdict reads (its last step is the network
+#: that learnt nothing); ``--modes cascade independent`` adds one stage at a time, doubling the maps to make.
+DEFAULT_MODES = ("cascade",)
+
+
+def check_modes(modes: tuple[str, ...] | list[str] | None) -> tuple[str, ...]:
+    """The randomisation modes asked for, in ``MODES`` order (default: the cascade), or a one-line error.
+
+    Examples:
+        >>> check_modes(None), check_modes(["independent", "cascade"])
+        (('cascade',), ('cascade', 'independent'))
+    """
+    chosen = tuple(modes or DEFAULT_MODES)
+    unknown = [m for m in chosen if m not in MODES]
+    if unknown or not chosen:
+        raise AtLocError(f"randomisation mode {unknown[0] if unknown else chosen!r}: must be one or more of "
+                         f"{', '.join(MODES)}")
+    return tuple(m for m in MODES if m in chosen)
 
 
 @dataclass(frozen=True)

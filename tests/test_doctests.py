@@ -25,6 +25,15 @@ DOCTEST_MODULES = (
     "explain.curves",
     "explain.similarity",
     "explain.embedding_metrics",
+    "explain.saliency_targets",
+    "explain.map_normalisation",
+    "explain.method_options",
+    "explain.deletion_orders",
+    "explain.imputation",
+    "explain.faithfulness_curves",
+    "explain.faithfulness_metrics",
+    "explain.sanity_verdict",
+    "explain.distractor_stats",
 )
 
 OPTIONS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE

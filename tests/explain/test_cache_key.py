@@ -379,8 +379,9 @@ def test_code_version_covers_the_modules_that_compute(fresh_code_version):
                                                                   "explain.embedding_metrics"}
     assert set(dict(ck.source_files("embedding-metrics"))) - forward == {
         "explain.split_features", "explain.embeddings", "explain.embedding_metrics", "explain.knn"}
-    assert set(dict(ck.source_files("sanity"))) - forward == {"explain.saliency", "explain.randomise",
-                                                               "explain.controls"}
+    methods = set(ck.SALIENCY_METHOD_MODULES)
+    assert set(dict(ck.source_files("saliency"))) - forward == {"explain.saliency"} | methods
+    assert set(dict(ck.source_files("sanity"))) - forward == {"explain.randomise", "explain.controls"} | methods
     with pytest.raises(Exception, match="add the modules that compute it"):
         ck.source_files("no-such-kind")
 

@@ -16,6 +16,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+import explain.distractor_stats as dstats
+import explain.distractor_tables as tables
 import explain.distractors as dis
 import explain.intervals as iv
 from atloc.data.image_store import resized_shape
@@ -23,8 +25,8 @@ from atloc.data.synth.light import add_flare
 from explain.annotations import SequenceAnnotations
 
 
-def _table(maps: np.ndarray, masks: np.ndarray, min_area: float = dis.MIN_AREA) -> pd.DataFrame:
-    return dis.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks}, min_area)
+def _table(maps: np.ndarray, masks: np.ndarray, min_area: float = dstats.MIN_AREA) -> pd.DataFrame:
+    return tables.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks}, min_area)
 
 
 def _nulls_by_loops(maps: np.ndarray, masks: np.ndarray, gap: int,
@@ -47,11 +49,11 @@ def test_nulls_agree_with_their_definitions_computed_frame_by_frame():
     rng = np.random.default_rng(1)
     maps = rng.random((9, 6, 7)) ** 3
     masks = (rng.random((9, 6, 7)) < 0.3) * rng.random((9, 6, 7))
-    cross = dis.cross_shares(maps, masks)
-    share, area = dis.distractor_share(maps, masks)
+    cross = dstats.cross_shares(maps, masks)
+    share, area = dstats.distractor_share(maps, masks)
     np.testing.assert_allclose(np.diag(cross), share)
     for gap in (1, 3):
-        perm, mean_map = dis.location_nulls(cross, area, gap)
+        perm, mean_map = dstats.location_nulls(cross, area, gap)
         want_perm, want_mean = _nulls_by_loops(maps, masks, gap)
         np.testing.assert_allclose(perm, want_perm)
         np.testing.assert_allclose(mean_map, want_mean)
@@ -69,9 +71,9 @@ def test_saliency_away_from_where_distractors_ever_are_has_no_ratio():
         np.testing.assert_array_equal(table[col], 0.0)
     assert table["ratio_permutation_m"].isna().all() and table["ratio_mean_map_m"].isna().all()
     assert (table["ratio_uniform_m"] == 0).all()  # the uniform null would call this "looks away"
-    row = dis.summarise(table, ["m"]).iloc[0]
+    row = tables.summarise(table, ["m"]).iloc[0]
     assert math.isnan(row["ratio_permutation"]) and math.isnan(row["ratio_mean_map"])
-    assert math.isnan(row["ratio_permutation_lo"]) and row["verdict"] == dis.NO_EVIDENCE
+    assert math.isnan(row["ratio_permutation_lo"]) and row["verdict"] == dstats.NO_EVIDENCE
     assert row["ratio_uniform"] == 0 and row["ratio_uniform_hi"] == 0
 
 
@@ -81,11 +83,11 @@ def test_uniform_saliency_matches_every_null_and_the_area():
     table = _table(np.ones_like(masks), masks)
     for col in ("share_m", "null_permutation_m", "null_mean_map_m"):
         np.testing.assert_allclose(table[col], table["distractor_area"])
-    row = dis.summarise(table, ["m"]).iloc[0]
-    for name in dis.NULLS:
+    row = tables.summarise(table, ["m"]).iloc[0]
+    for name in dstats.NULLS:
         assert row[f"ratio_{name}"] == pytest.approx(1.0)
         assert row[f"ratio_{name}_lo"] == pytest.approx(1.0) and row[f"ratio_{name}_hi"] == pytest.approx(1.0)
-    assert row["verdict"] == dis.NO_EVIDENCE
+    assert row["verdict"] == dstats.NO_EVIDENCE
 
 
 def test_saliency_on_its_own_distractors_in_places_that_move():
@@ -94,8 +96,8 @@ def test_saliency_on_its_own_distractors_in_places_that_move():
     n, q = 8, np.zeros((4, 8, 8))
     q[0, :4, :4], q[1, :4, 4:], q[2, 4:, :4], q[3, 4:, 4:] = 1, 1, 1, 1
     masks = q[np.arange(n) % 4]
-    cross = dis.cross_shares(masks.copy(), masks)
-    perm, mean_map = dis.location_nulls(cross, masks.mean(axis=(1, 2)), gap=1)
+    cross = dstats.cross_shares(masks.copy(), masks)
+    perm, mean_map = dstats.location_nulls(cross, masks.mean(axis=(1, 2)), gap=1)
     np.testing.assert_allclose(perm, 1 / 7)
     np.testing.assert_allclose(mean_map, 1 / 7)
     # the frame's own mask as its null would give 1 (nothing learned)
@@ -111,8 +113,8 @@ def test_saliency_following_the_mask_in_one_frame_only():
     masks = np.repeat(mask[None], n, axis=0)
     maps = np.ones((n, 4, 4))
     maps[k] = mask
-    cross = dis.cross_shares(maps, masks)
-    perm, mean_map = dis.location_nulls(cross, masks.mean(axis=(1, 2)), gap)
+    cross = dstats.cross_shares(maps, masks)
+    perm, mean_map = dstats.location_nulls(cross, masks.mean(axis=(1, 2)), gap)
     share = np.diag(cross)
     assert share[k] == 1 and np.allclose(np.delete(share, k), a)
     # masks alike everywhere: the permutation null is the observed share, frame k included
@@ -131,23 +133,23 @@ def _summary_of(observed: np.ndarray, perm: np.ndarray, mean_map: np.ndarray, bl
     table = pd.DataFrame({"sequence": "S", "frame": np.arange(n), "distractor_area": 0.1, "block_length": block,
                           "share_m": observed, "null_permutation_m": perm, "null_mean_map_m": mean_map,
                           "ratio_uniform_m": observed / 0.1})
-    return dis.summarise(table, ["m"]).iloc[0]
+    return tables.summarise(table, ["m"]).iloc[0]
 
 
 def test_verdict_needs_both_location_matched_intervals_on_one_side_of_one():
     rng = np.random.default_rng(4)
     null = 0.1 + 0.02 * rng.random(300)
     noise = 1 + 0.1 * rng.standard_normal(300)
-    assert _summary_of(0.5 * null * noise, null, null)["verdict"] == dis.LOOKS_AWAY
-    assert _summary_of(2.0 * null * noise, null, null)["verdict"] == dis.LOOKS_AT
-    assert _summary_of(null * noise, null, null)["verdict"] == dis.NO_EVIDENCE
+    assert _summary_of(0.5 * null * noise, null, null)["verdict"] == dstats.LOOKS_AWAY
+    assert _summary_of(2.0 * null * noise, null, null)["verdict"] == dstats.LOOKS_AT
+    assert _summary_of(null * noise, null, null)["verdict"] == dstats.NO_EVIDENCE
     split = _summary_of(0.5 * null * noise, null, 0.5 * null)  # away from one null, as the other
-    assert split["verdict_permutation"] == dis.LOOKS_AWAY and split["verdict_mean_map"] == dis.NO_EVIDENCE
-    assert split["verdict"] == dis.NO_EVIDENCE
+    assert split["verdict_permutation"] == dstats.LOOKS_AWAY and split["verdict_mean_map"] == dstats.NO_EVIDENCE
+    assert split["verdict"] == dstats.NO_EVIDENCE
     assert "as given" in split["interval_method"]
-    assert dis.verdict(math.nan, math.nan) == dis.NO_EVIDENCE
-    assert dis.verdict(math.nan, math.nan, f"{dis.TOO_SHORT}: about 2 independent frames in 40") == dis.TOO_SHORT
-    assert dis.verdict(0.5, 0.9, "") == dis.LOOKS_AWAY
+    assert dstats.verdict(math.nan, math.nan) == dstats.NO_EVIDENCE
+    assert dstats.verdict(math.nan, math.nan, f"{iv.TOO_SHORT}: about 2 independent frames in 40") == iv.TOO_SHORT
+    assert dstats.verdict(0.5, 0.9, "") == dstats.LOOKS_AWAY
 
 
 def test_frames_with_few_distractors_are_not_counted():
@@ -158,8 +160,8 @@ def test_frames_with_few_distractors_are_not_counted():
     maps = rng.random((10, 8, 8))
     table = _table(maps, masks)
     assert table.loc[[3, 4], ["ratio_uniform_m", "ratio_permutation_m", "ratio_mean_map_m"]].isna().all().all()
-    row = dis.summarise(table, ["m"]).iloc[0]
-    keep = table["distractor_area"] >= dis.MIN_AREA
+    row = tables.summarise(table, ["m"]).iloc[0]
+    keep = table["distractor_area"] >= dstats.MIN_AREA
     assert row["frames"] == 8
     assert row["ratio_permutation"] == pytest.approx(table.loc[keep, "share_m"].sum()
                                                      / table.loc[keep, "null_permutation_m"].sum())
@@ -184,11 +186,11 @@ def test_summary_recomputes_the_nulls_without_each_group():
     n = 60
     maps, masks = _moving_scene(n, rng)
     table = _table(maps, masks)
-    row = dis.summarise(table, ["m"]).iloc[0]
+    row = tables.summarise(table, ["m"]).iloc[0]
     gap, q = int(table["block_length"].iloc[0]), int(row["interval_groups"])
     assert q >= 2 and row["interval_reason"] == "" and "recomputed" in row["interval_method"]
-    share, area = dis.distractor_share(maps, masks)
-    counted = area >= dis.MIN_AREA
+    share, area = dstats.distractor_share(maps, masks)
+    counted = area >= dstats.MIN_AREA
     labels = iv.group_labels(counted, q)
     for k, name in enumerate(("permutation", "mean_map")):
         left_out = []
@@ -204,7 +206,7 @@ def test_summary_recomputes_the_nulls_without_each_group():
     # with the per-frame nulls held fixed (a table read back without its NullInputs) the interval differs
     fixed = table.copy()
     fixed.attrs = {}
-    held = dis.summarise(fixed, ["m"]).iloc[0]
+    held = tables.summarise(fixed, ["m"]).iloc[0]
     assert held["ratio_mean_map"] == pytest.approx(row["ratio_mean_map"])
     assert held["ratio_mean_map_hi"] != pytest.approx(row["ratio_mean_map_hi"], rel=1e-6)
 
@@ -213,18 +215,18 @@ def test_influences_are_the_changes_of_the_ratios_without_one_frame():
     rng = np.random.default_rng(7)
     n, gap = 40, 3
     maps, masks = _moving_scene(n, rng)
-    cross = dis.cross_shares(maps, masks)
+    cross = dstats.cross_shares(maps, masks)
     area = masks.mean(axis=(1, 2))
-    counted = area >= dis.MIN_AREA
-    influences = dis.null_influences(cross, area, counted, gap)
+    counted = area >= dstats.MIN_AREA
+    influences = dstats.null_influences(cross, area, counted, gap)
     share = np.diag(cross)
-    full = dict(zip(("permutation", "mean_map"), dis.location_nulls(cross, area, gap)), uniform=area)
-    for name in dis.NULLS:
+    full = dict(zip(("permutation", "mean_map"), dstats.location_nulls(cross, area, gap)), uniform=area)
+    for name in dstats.NULLS:
         ratio = share[counted].sum() / full[name][counted].sum()
         change = []
         for j in range(n):
             keep = np.delete(np.arange(n), j)
-            nulls = dict(zip(("permutation", "mean_map"), dis.location_nulls(
+            nulls = dict(zip(("permutation", "mean_map"), dstats.location_nulls(
                 cross[np.ix_(keep, keep)], area[keep], gap, frames=keep)), uniform=area[keep])[name]
             kept = counted[keep]
             change.append(share[keep][kept].sum() / nulls[kept].sum() - ratio)
@@ -237,8 +239,8 @@ def test_location_nulls_of_a_subset_keep_the_gap_in_frame_numbers():
     rng = np.random.default_rng(8)
     maps, masks = _moving_scene(16, rng)
     keep = np.array([0, 1, 2, 5, 6, 9, 12, 13, 15])
-    cross = dis.cross_shares(maps, masks)[np.ix_(keep, keep)]
-    perm, mean_map = dis.location_nulls(cross, masks[keep].mean(axis=(1, 2)), 3, frames=keep)
+    cross = dstats.cross_shares(maps, masks)[np.ix_(keep, keep)]
+    perm, mean_map = dstats.location_nulls(cross, masks[keep].mean(axis=(1, 2)), 3, frames=keep)
     want_perm, want_mean = _nulls_by_loops(maps[keep], masks[keep], 3, frames=keep)
     np.testing.assert_allclose(perm, want_perm)
     np.testing.assert_allclose(mean_map, want_mean)
@@ -249,12 +251,12 @@ def test_a_sequence_too_short_for_an_interval_says_so_instead_of_a_verdict():
     rng = np.random.default_rng(9)
     maps, masks = _moving_scene(8, rng)
     table = _table(maps, masks)
-    row = dis.summarise(table, ["m"]).iloc[0]
-    assert row["verdict"] == dis.TOO_SHORT == "too short for an honest interval"
+    row = tables.summarise(table, ["m"]).iloc[0]
+    assert row["verdict"] == iv.TOO_SHORT == "too short for an honest interval"
     assert math.isnan(row["ratio_permutation_lo"]) and math.isfinite(row["ratio_permutation"])
-    assert row["interval_reason"].startswith(f"permutation null: {dis.TOO_SHORT}: 8 frames")
-    line = dis.verdict_lines(dis.summarise(table, ["m"]))[0]
-    assert "(no interval)" in line and line.endswith(f"{dis.TOO_SHORT} ({row['interval_reason']})")
+    assert row["interval_reason"].startswith(f"permutation null: {iv.TOO_SHORT}: 8 frames")
+    line = dis.verdict_lines(tables.summarise(table, ["m"]))[0]
+    assert "(no interval)" in line and line.endswith(f"{iv.TOO_SHORT} ({row['interval_reason']})")
 
 
 def test_null_inputs_stay_with_the_table_without_copies():
@@ -291,13 +293,13 @@ def test_block_length_follows_the_correlation():
     rng = np.random.default_rng(10)
     white, ar = rng.standard_normal(400), _ar1(400, 0.9, rng)
     for series in (white, ar, _ar1(400, 0.5, rng)):
-        assert dis.first_uncorrelated_lag(series) == _first_lag_below_band(series)
-    assert dis.first_uncorrelated_lag(ar) > 10  # 0.9^k falls below 2 / sqrt(400) = 0.1 near k = 22
-    assert dis.first_uncorrelated_lag(np.ones(50)) == 1
-    assert dis.block_length(np.linspace(0, 1, 40)) == 10  # a trend stays correlated: at most N // 4
+        assert dstats.first_uncorrelated_lag(series) == _first_lag_below_band(series)
+    assert dstats.first_uncorrelated_lag(ar) > 10  # 0.9^k falls below 2 / sqrt(400) = 0.1 near k = 22
+    assert dstats.first_uncorrelated_lag(np.ones(50)) == 1
+    assert dstats.block_length(np.linspace(0, 1, 40)) == 10  # a trend stays correlated: at most N // 4
     short_white, short_ar = rng.standard_normal(100), _ar1(100, 0.9, rng)
     want = min(max(_first_lag_below_band(short_white), _first_lag_below_band(short_ar)), 100 // 4)
-    assert dis.block_length(short_white, short_ar) == want  # the longer of the two, capped
+    assert dstats.block_length(short_white, short_ar) == want  # the longer of the two, capped
 
 
 # ------------------------------------------------------------------------ masks on the crop at the demo's sizes
@@ -371,32 +373,32 @@ def _avoiding_scene(n: int = 60, side: int = 16, seed: int = 0) -> tuple[np.ndar
 def test_a_claim_stands_only_beyond_both_controls():
     maps, masks = _avoiding_scene()
     uniform = np.ones_like(maps)
-    labels = ["m", dis.control_label("m", "random"), dis.control_label("m", "input")]
+    labels = ["m", tables.control_label("m", "random"), tables.control_label("m", "input")]
     # the controls spread evenly: the map's avoidance of its own distractors is its own
-    table = dis.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, uniform, uniform])),
-                            dict.fromkeys(labels, masks))
-    row = dis.summarise(table, labels).set_index("run").loc["m"]
-    assert row["verdict_nulls"] == dis.LOOKS_AWAY and row["verdict"] == dis.LOOKS_AWAY
-    for control in dis.CONTROLS:
+    table = tables.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, uniform, uniform])),
+                               dict.fromkeys(labels, masks))
+    row = tables.summarise(table, labels).set_index("run").loc["m"]
+    assert row["verdict_nulls"] == dstats.LOOKS_AWAY and row["verdict"] == dstats.LOOKS_AWAY
+    for control in tables.CONTROLS:
         for null in ("permutation", "mean_map"):
             key = f"diff_{control}_{null}"
             # the difference is the run's ratio minus the control's (the control's is 1: a uniform map)
             assert row[key] == pytest.approx(row[f"ratio_{null}"] - 1.0, abs=1e-9)
             assert row[f"{key}_hi"] < 0
     # the same avoidance in the randomised network's map: the claim is not the model's
-    table = dis.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, maps, uniform])),
-                            dict.fromkeys(labels, masks))
-    summary = dis.summarise(table, labels).set_index("run")
-    assert summary.loc["m", "verdict_nulls"] == dis.LOOKS_AWAY and summary.loc["m", "verdict"] == dis.NOT_SPECIFIC
+    table = tables.share_table("S", np.arange(len(maps)), dict(zip(labels, [maps, maps, uniform])),
+                               dict.fromkeys(labels, masks))
+    summary = tables.summarise(table, labels).set_index("run")
+    assert summary.loc["m", "verdict_nulls"] == dstats.LOOKS_AWAY and summary.loc["m", "verdict"] == tables.NOT_SPECIFIC
     assert "randomised control's" in summary.loc["m", "verdict_reason"]
-    assert summary.loc[dis.control_label("m", "random"), "verdict"] == dis.LOOKS_AWAY  # the control's own row
+    assert summary.loc[tables.control_label("m", "random"), "verdict"] == dstats.LOOKS_AWAY  # the control's own row
     # without controls in the table there is nothing to set the claim beside: the verdict is the nulls' one
-    alone = dis.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks})
-    assert dis.summarise(alone, ["m"]).iloc[0]["verdict"] == dis.LOOKS_AWAY
+    alone = tables.share_table("S", np.arange(len(maps)), {"m": maps}, {"m": masks})
+    assert tables.summarise(alone, ["m"]).iloc[0]["verdict"] == dstats.LOOKS_AWAY
 
 
 def test_summary_labels_list_each_run_then_its_controls():
     maps, masks = _avoiding_scene(n=12)
-    labels = {"a": maps, dis.control_label("a", "input"): maps, "b": maps}
-    table = dis.share_table("S", np.arange(12), labels, dict.fromkeys(labels, masks))
-    assert dis.summary_labels(table, ["a", "b"]) == ["a", "a (input alone)", "b"]
+    labels = {"a": maps, tables.control_label("a", "input"): maps, "b": maps}
+    table = tables.share_table("S", np.arange(12), labels, dict.fromkeys(labels, masks))
+    assert tables.summary_labels(table, ["a", "b"]) == ["a", "a (input alone)", "b"]

@@ -13,7 +13,10 @@ import torch
 from scipy import stats
 
 import explain.attention as att
+import explain.distractor_stats as dstats
+import explain.distractor_tables as tables
 import explain.distractors as dis
+import explain.intervals as intervals
 from atloc.data.synth.annotations import load_annotations
 from atloc.errors import AtLocError
 from atloc.runs import open_run
@@ -25,18 +28,18 @@ def test_share_of_a_map_on_the_mask_is_one_and_of_a_uniform_map_the_area():
     rng = np.random.default_rng(0)
     masks = (rng.random((4, 16, 16)) < 0.3).astype(np.float32)
     on_mask = masks * rng.random((4, 16, 16))
-    share, area = dis.distractor_share(on_mask, masks)
+    share, area = dstats.distractor_share(on_mask, masks)
     np.testing.assert_allclose(share, 1.0)
-    share, area = dis.distractor_share(np.ones_like(masks), masks)
+    share, area = dstats.distractor_share(np.ones_like(masks), masks)
     np.testing.assert_allclose(share, masks.mean(axis=(1, 2)))
-    np.testing.assert_allclose(dis.share_ratio(share, area), 1.0)
+    np.testing.assert_allclose(dstats.share_ratio(share, area), 1.0)
     off = (1 - masks) * rng.random((4, 16, 16))
-    assert (dis.distractor_share(off, masks)[0] == 0).all()
+    assert (dstats.distractor_share(off, masks)[0] == 0).all()
     # fractional coverage counts in proportion, an empty map has no share, small areas are left out
-    share, _ = dis.distractor_share(np.ones((1, 2, 2)), np.array([[[0.5, 0.0], [0.0, 0.0]]]))
+    share, _ = dstats.distractor_share(np.ones((1, 2, 2)), np.array([[[0.5, 0.0], [0.0, 0.0]]]))
     assert share[0] == pytest.approx(0.125)
-    assert np.isnan(dis.distractor_share(np.zeros((1, 2, 2)), np.ones((1, 2, 2)))[0][0])
-    assert np.isnan(dis.share_ratio(np.array([0.5]), np.array([0.001]))[0])
+    assert np.isnan(dstats.distractor_share(np.zeros((1, 2, 2)), np.ones((1, 2, 2)))[0][0])
+    assert np.isnan(dstats.share_ratio(np.array([0.5]), np.array([0.001]))[0])
 
 
 def test_crop_masks_follow_the_test_time_geometry(atloc_run):
@@ -84,11 +87,12 @@ def test_cli_compares_two_runs_of_other_crops_with_each_runs_own_masks(atloc_run
     # not the first run's
     _edit_data_config(basic_run, crop_size=40)
     min_area = 0.05  # where the two crops count other frames of LOOP1 (11 and 9 of 12)
-    code = dis.cli(["--run", str(atloc_run), "--run", str(basic_run), "--min-area", str(min_area), "--no-progress"])
+    code = dis.COMMAND.cli(["--run", str(atloc_run), "--run", str(basic_run), "--min-area", str(min_area),
+                            "--no-progress"])
     assert code == 0, capsys.readouterr().err
     folder = atloc_run / "explain" / "distractors"
     summary = pd.read_csv(folder / "summary_gradxinput_t_norm.csv")
-    controls = [dis.control_label(r, c) for r in ("atloc", "atloc-basic") for c in dis.CONTROLS]
+    controls = [tables.control_label(r, c) for r in ("atloc", "atloc-basic") for c in tables.CONTROLS]
     assert set(summary["run"]) == {"atloc", "atloc-basic", *controls} and len(summary) == 12  # 2 seqs x 2 runs x 3
     # the answer, computed another way: the masks cut from the raw annotations by hand (48x64 store: the 32x32
     # centre crop at row 8, column 16; the 40x40 one at row 4, column 12), the maps from torch autograd
@@ -123,15 +127,15 @@ def test_cli_compares_two_runs_of_other_crops_with_each_runs_own_masks(atloc_run
                       "ratio_permutation", "ratio_mean_map")} <= set(frames.columns)
     # beside each run, its controls: the difference of its ratio and each control's, as their own rows give them
     row = summary[(summary["run"] == "atloc") & summary["sequence"].str.startswith("LOOP1")].iloc[0]
-    for control in dis.CONTROLS:
-        theirs = summary[(summary["run"] == dis.control_label("atloc", control))
+    for control in tables.CONTROLS:
+        theirs = summary[(summary["run"] == tables.control_label("atloc", control))
                          & summary["sequence"].str.startswith("LOOP1")].iloc[0]
         for name in ("permutation", "mean_map"):
             key = f"diff_{control}_{name}"
             assert row[key] == pytest.approx(row[f"ratio_{name}"] - theirs[f"ratio_{name}"])
             assert row[f"{key}_lo"] <= row[key] <= row[f"{key}_hi"]
     found = json.loads((folder / "summary_gradxinput_t_norm.json").read_text())
-    assert len(found["summary"]) == 12 and found["level"] == dis.LEVEL
+    assert len(found["summary"]) == 12 and found["level"] == intervals.LEVEL
     assert "recomputed" in row["interval_method"] and row["interval_groups"] >= 2  # explain.intervals, nulls rebuilt
     assert found["summary"][0]["ratio_permutation_lo"] == pytest.approx(summary.iloc[0]["ratio_permutation_lo"])
     out = capsys.readouterr().out
@@ -158,7 +162,7 @@ def _ratios_by_hand(maps: np.ndarray, masks: np.ndarray, frames: np.ndarray, gap
 def test_summary_values_equal_a_computation_by_hand_and_do_not_move(atloc_run):
     run = open_run(atloc_run)
     table = dis.sequence_table([run], "LOOP1", with_controls=False)
-    a, b = dis.summarise(table, ["atloc"]), dis.summarise(table, ["atloc"])
+    a, b = tables.summarise(table, ["atloc"]), tables.summarise(table, ["atloc"])
     pd.testing.assert_frame_equal(a, b)  # the block jackknife draws nothing at random
     row = a.iloc[0]
     assert "recomputed" in row["interval_method"]  # sequence_table keeps the cross shares for it
@@ -166,10 +170,10 @@ def test_summary_values_equal_a_computation_by_hand_and_do_not_move(atloc_run):
     ref = open_sequence(run, "LOOP1")
     masks = load_annotations(ref.index.scene_dir / ref.name)["distractor_mask"][:, 8:40, 16:48].astype(np.float64)
     maps = _gradxinput_maps(run, "LOOP1").astype(np.float64)
-    counted = np.flatnonzero(masks.mean(axis=(1, 2)) >= dis.MIN_AREA)
+    counted = np.flatnonzero(masks.mean(axis=(1, 2)) >= dstats.MIN_AREA)
     assert row["frames"] == len(counted) == len(ref)  # every frame of this tiny LOOP1 has distractors
     gap = int(row["block_length"])
-    assert gap == dis.block_length(masks.mean(axis=(1, 2)), (maps * masks).sum(axis=(1, 2)) / maps.sum(axis=(1, 2)))
+    assert gap == dstats.block_length(masks.mean(axis=(1, 2)), (maps * masks).sum(axis=(1, 2)) / maps.sum(axis=(1, 2)))
     whole = _ratios_by_hand(maps, masks, counted, gap)
     # the block jackknife by hand: the counted frames in interval_groups consecutive groups of (nearly) equal size,
     # each left out in turn with the nulls recomputed from the rest, Student's t with groups - 1 degrees of freedom
@@ -177,8 +181,8 @@ def test_summary_values_equal_a_computation_by_hand_and_do_not_move(atloc_run):
     assert groups >= 2
     left_out = [_ratios_by_hand(maps, masks, np.setdiff1d(counted, part), gap)
                 for part in np.array_split(counted, groups)]
-    t = float(stats.t.ppf((1 + dis.LEVEL) / 2, groups - 1))
-    for name in dis.NULLS:
+    t = float(stats.t.ppf((1 + intervals.LEVEL) / 2, groups - 1))
+    for name in dstats.NULLS:
         values = np.array([r[name] for r in left_out])
         half = t * np.sqrt((groups - 1) / groups * ((values - values.mean()) ** 2).sum())
         assert row[f"ratio_{name}"] == pytest.approx(whole[name], rel=2e-3), name
@@ -230,7 +234,7 @@ def test_statistics_of_known_matrices():
 
 
 def test_attention_of_a_model_without_it_is_one_line(basic_run, capsys):
-    code = att.cli(["--run", str(basic_run)])
+    code = att.COMMAND.cli(["--run", str(basic_run)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "has no attention" in err
 

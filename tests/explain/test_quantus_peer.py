@@ -32,9 +32,12 @@ import pytest
 import torch
 from torch import nn
 
-import explain.faithfulness as fa
-from explain.distractors import distractor_share
-from explain.saliency import saliency_maps, target_values
+import explain.deletion_orders as orders
+import explain.faithfulness_curves as fc
+import explain.imputation as imputation
+from explain.distractor_stats import distractor_share
+from explain.saliency_methods import saliency_maps
+from explain.saliency_targets import target_values
 
 quantus = pytest.importorskip("quantus", reason="quantus is not installed (pip install --no-deps quantus==0.6.0)")
 
@@ -87,8 +90,8 @@ def quantus_kwargs(model: nn.Module, x: torch.Tensor, a: np.ndarray) -> dict:
 def test_pixel_flipping_equals_our_deletion_curve_with_the_mean_imputation():
     pose, x, scores, a = setup(channels=1)
     steps = 8  # 8 blocks of 16 pixels a step
-    ours = fa.faithfulness_curves(pose, x, {"map": scores}, "x",
-                                  fa.Settings(steps=steps, block=BLOCK, imputations=("mean",)))
+    ours = fc.faithfulness_curves(pose, x, {"map": scores}, "x",
+                                  fc.Settings(steps=steps, block=BLOCK, imputations=("mean",)))
     metric = quantus.PixelFlipping(features_in_step=BLOCKS // steps * BLOCK * BLOCK, perturb_baseline=0.0,
                                    normalise=False, disable_warnings=True)
     flipped = np.array(metric(**quantus_kwargs(TargetColumn(pose, "x"), x, a)))  # (B, steps): the column after each
@@ -101,8 +104,8 @@ def test_pixel_flipping_equals_our_deletion_curve_with_the_mean_imputation():
 def test_region_perturbation_equals_our_deletion_curve_one_block_a_step():
     block = 8  # 16 blocks, 16 steps
     pose, x, scores, a = setup(channels=3, block=block)
-    ours = fa.faithfulness_curves(pose, x, {"map": scores}, "wy",
-                                  fa.Settings(steps=16, block=block, imputations=("mean",)))
+    ours = fc.faithfulness_curves(pose, x, {"map": scores}, "wy",
+                                  fc.Settings(steps=16, block=block, imputations=("mean",)))
     metric = quantus.RegionPerturbation(patch_size=block, regions_evaluation=16, perturb_baseline=0.0,
                                         normalise=False, disable_warnings=True)
     drop = np.array(metric(**quantus_kwargs(TargetColumn(pose, "wy"), x, a)))  # (B, blocks): before - after
@@ -114,19 +117,19 @@ def test_our_road_imputation_is_quantus_noisy_linear_imputation():
 
     rng = np.random.default_rng(3)
     image = rng.standard_normal((3, SIDE, SIDE))
-    order = fa.block_order(rng.random((1, BLOCKS)))
+    order = orders.block_order(rng.random((1, BLOCKS)))
     for taken in (1, 13, 40, 63):  # from one block to all but one, border blocks among them
-        for curve in fa.CURVES:
-            removed = fa.removed_pixels(order, taken, BLOCK, curve)[0]
+        for curve in fc.CURVES:
+            removed = orders.removed_pixels(order, taken, BLOCK, curve)[0]
             theirs = noisy_linear_imputation(image, np.flatnonzero(removed), noise=0.0)
-            np.testing.assert_allclose(fa.road_fill(image, removed), theirs, atol=1e-10)
+            np.testing.assert_allclose(imputation.road_fill(image, removed), theirs, atol=1e-10)
 
 
 def test_road_equals_our_road_deletion_curve_thresholded():
     pose, x, scores, a = setup(channels=1)
     steps = 8
-    ours = fa.faithfulness_curves(pose, x, {"map": scores}, "x",
-                                  fa.Settings(steps=steps, block=BLOCK, imputations=("road",), road_noise=0.0))
+    ours = fc.faithfulness_curves(pose, x, {"map": scores}, "x",
+                                  fc.Settings(steps=steps, block=BLOCK, imputations=("road",), road_noise=0.0))
     inner = ours.values["target"][0, 0, 0][:, 1:steps]  # ROAD cannot impute 100% (its system is singular there)
     percentages = [100 * k / steps for k in range(1, steps)]  # 12.5, 25, ...: whole blocks, exact in binary
     for b in range(len(x)):

@@ -14,10 +14,14 @@ from torch import nn
 
 import explain.render as render
 import explain.saliency as sal
+import explain.saliency_methods as methods
 from atloc.models.protocol import PoseRegressor
 from atloc.models.resnet import RESNET_STAGES, resnet_map_size
 from atloc.runs import open_run
 from explain.cache import frame_batches, open_sequence, sequence_dir
+from explain.gradcam_layer import GRADCAM_MIN_SIDE, CamLayer, gradcam_layer
+from explain.method_options import SMOOTHGRAD_STREAM, MethodOptions, pass_images, seeded, torch_seed
+from explain.saliency_targets import TARGETS, target_values
 from tests.helpers import record_saliency_computations
 
 
@@ -66,15 +70,15 @@ def analytic_gradient(model: LinearPose, x: torch.Tensor, target: str, truth: to
     return g.reshape(-1, 3, 8, 8)
 
 
-@pytest.mark.parametrize("target", sal.TARGETS)
+@pytest.mark.parametrize("target", TARGETS)
 def test_gradient_maps_are_exact_on_a_linear_model_for_every_target(toy, target):
     model, x = toy
     with torch.no_grad():
         truth = model(x) + torch.randn(len(x), 6, generator=torch.Generator().manual_seed(5))
     g = analytic_gradient(model, x, target, truth)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "gradxinput", target, truth), expected(g, x, True),
+    np.testing.assert_allclose(methods.saliency_maps(model, x, "gradxinput", target, truth), expected(g, x, True),
                                atol=1e-5)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "saliency", target, truth), expected(g, x, False),
+    np.testing.assert_allclose(methods.saliency_maps(model, x, "saliency", target, truth), expected(g, x, False),
                                atol=1e-5)
 
 
@@ -83,12 +87,12 @@ def test_integrated_gradients_and_smoothgrad_are_exact_on_a_linear_model(toy, ta
     model, x = toy
     w = model.W[COMPONENT[target]].detach().reshape(1, 3, 8, 8)
     # IntegratedGradients from a zero baseline on a linear model: exactly w * x (gradient x input)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "integrated_gradients", target), expected(w, x, True),
+    np.testing.assert_allclose(methods.saliency_maps(model, x, "integrated_gradients", target), expected(w, x, True),
                                atol=1e-5)
     # SmoothGrad on a linear model: |w| whatever the noise (every noisy sample has the same gradient)
     for seed in (0, 7):
-        options = sal.MethodOptions(smoothgrad_samples=3, smoothgrad_stdev=3.0, seed=seed)
-        np.testing.assert_allclose(sal.saliency_maps(model, x, "smoothgrad", target, options=options),
+        options = MethodOptions(smoothgrad_samples=3, smoothgrad_stdev=3.0, seed=seed)
+        np.testing.assert_allclose(methods.saliency_maps(model, x, "smoothgrad", target, options=options),
                                    expected(w, x, False), atol=1e-5)
 
 
@@ -119,13 +123,13 @@ class PooledPose(PoseRegressor):
 @pytest.mark.parametrize("target", ["x", "wz"])
 def test_gradcam_is_exact_on_the_layer_the_rule_picks(size, layer, stride, target):
     model = PooledPose()
-    assert sal.gradcam_layer(model, size, size).name == layer
+    assert gradcam_layer(model, size, size).name == layer
     x = torch.randn(3, 3, size, size, generator=torch.Generator().manual_seed(2))
     A = torch.nn.functional.avg_pool2d(x, stride)  # the chosen stage's output, (3, 3, size/stride, size/stride)
     cam = torch.einsum("c,bchw->bhw", model.W[COMPONENT[target]].detach(), A).clamp_min(0)
     up = torch.nn.functional.interpolate(cam[:, None], size=(size, size), mode="bilinear", align_corners=False)[:, 0]
     want = up.clamp_min(0) / up.flatten(1).amax(1)[:, None, None]
-    got = sal.saliency_maps(model, x, "gradcam", target)
+    got = methods.saliency_maps(model, x, "gradcam", target)
     np.testing.assert_allclose(got, want, atol=1e-5)
     assert float(got.flatten(1).std(1).min()) > 0.05  # a map that varies (layer4 at these sizes: 1x1 or 2x2)
 
@@ -144,17 +148,17 @@ def test_gradcam_layer_rule_against_the_real_encoder_at_several_crops(caplog):
         with torch.no_grad():
             model(torch.zeros(1, 3, size, size))
         assert seen == {n: resnet_map_size(size, size, n) for n in RESNET_STAGES} == model.layer_sizes(size, size)
-        layer = sal.gradcam_layer(model, size, size)
+        layer = gradcam_layer(model, size, size)
         assert (layer.name, layer.size, layer.fallback) == (name, (side, side), False), size
         deeper = RESNET_STAGES[RESNET_STAGES.index(name) + 1:]
-        assert all(min(seen[d]) < sal.GRADCAM_MIN_SIDE for d in deeper), (size, seen)
+        assert all(min(seen[d]) < GRADCAM_MIN_SIDE for d in deeper), (size, seen)
     assert seen["layer3"] == (16, 16) and resnet_map_size(64, 64, "layer3") == (4, 4)  # not layer3 at 64
-    assert sal.gradcam_layer(model, 64, 128).name == "layer2"  # both sides count: layer3 would be 4x8
+    assert gradcam_layer(model, 64, 128).name == "layer2"  # both sides count: layer3 would be 4x8
     with caplog.at_level("WARNING"):
-        small = sal.gradcam_layer(model, 20, 20)
+        small = gradcam_layer(model, 20, 20)
     assert (small.name, small.size, small.fallback) == ("layer1", (5, 5), True)
     assert "below 7x7" in small.describe() and "using layer1" in caplog.text
-    assert sal.method_caption("gradcam", "x", model, 64) == "gradcam of x on layer2 (8x8)"
+    assert methods.method_caption("gradcam", "x", model, 64) == "gradcam of x on layer2 (8x8)"
 
 
 class HalfSquare(nn.Module):
@@ -167,37 +171,37 @@ class HalfSquare(nn.Module):
 
 def test_smoothgrad_is_seeded_frame_by_frame(toy):
     model, x = toy  # t_norm is not linear in x: the noise changes the gradient
-    options = sal.MethodOptions(smoothgrad_samples=4, smoothgrad_stdev=1.0)
+    options = MethodOptions(smoothgrad_samples=4, smoothgrad_stdev=1.0)
     rows = np.array([4, 9, 2, 7, 3])
     state = torch.random.get_rng_state()
-    first = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=options, rows=rows)
+    first = methods.saliency_maps(model, x, "smoothgrad", "t_norm", options=options, rows=rows)
     assert torch.equal(torch.random.get_rng_state(), state)  # torch's own random state left alone
-    other = sal.saliency_maps(model, x, "smoothgrad", "t_norm", options=sal.MethodOptions(
+    other = methods.saliency_maps(model, x, "smoothgrad", "t_norm", options=MethodOptions(
         smoothgrad_samples=4, smoothgrad_stdev=1.0, seed=1), rows=rows)
     assert (other - first).abs().amax(dim=(1, 2)).min() > 1e-3  # another seed, other maps (every frame)
-    alone = sal.saliency_maps(model, x[2:3], "smoothgrad", "t_norm", options=options, rows=rows[2:3])
+    alone = methods.saliency_maps(model, x[2:3], "smoothgrad", "t_norm", options=options, rows=rows[2:3])
     torch.testing.assert_close(alone, first[2:3], rtol=0, atol=1e-6)  # a frame's map does not depend on its batch
 
 
 def test_smoothgrad_noise_is_each_frames_own_from_seed_and_row():
     # two identical all-zero images at rows 3 and 7: the maps are each frame's mean |noise|, so they differ only
     # if each frame draws noise of its own; row 3's map alone equals its map beside row 7
-    options = sal.MethodOptions(smoothgrad_samples=8, smoothgrad_stdev=0.5, seed=5)
+    options = MethodOptions(smoothgrad_samples=8, smoothgrad_stdev=0.5, seed=5)
     zeros = torch.zeros(2, 3, 8, 8)
-    pair = sal.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[3, 7])
-    alone = sal.raw_saliency_maps(HalfSquare(), zeros[:1], "smoothgrad", "x", options=options, rows=[3])
+    pair = methods.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[3, 7])
+    alone = methods.raw_saliency_maps(HalfSquare(), zeros[:1], "smoothgrad", "x", options=options, rows=[3])
     torch.testing.assert_close(alone[0], pair[0], rtol=0, atol=1e-6)
     assert (pair[0] - pair[1]).abs().mean() > 0.05  # one noise for both would give 0; their own, about 0.1
     # the value: row r's noise is torch's normal draws (captum's NoiseTunnel: one draw of samples x image) after
     # torch_seed(seed, r, SMOOTHGRAD_STREAM), written out here
     for k, row in enumerate((3, 7)):
-        with sal.seeded(sal.torch_seed(5, row, sal.SMOOTHGRAD_STREAM), torch.device("cpu")):
+        with seeded(torch_seed(5, row, SMOOTHGRAD_STREAM), torch.device("cpu")):
             noise = torch.normal(0.0, torch.full((8, 3, 8, 8), 0.5))
         torch.testing.assert_close(pair[k], noise.abs().mean(dim=0).amax(dim=0), rtol=1e-5, atol=1e-6)
     # the same frames in another order: the same maps
-    swapped = sal.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[7, 3])
+    swapped = methods.raw_saliency_maps(HalfSquare(), zeros, "smoothgrad", "x", options=options, rows=[7, 3])
     torch.testing.assert_close(swapped.flip(0), pair, rtol=0, atol=1e-6)
-    assert sal.torch_seed(5, 3, sal.SMOOTHGRAD_STREAM) != sal.torch_seed(5, 7, sal.SMOOTHGRAD_STREAM)
+    assert torch_seed(5, 3, SMOOTHGRAD_STREAM) != torch_seed(5, 7, SMOOTHGRAD_STREAM)
 
 
 def test_sequence_smoothgrad_maps_are_seeded_by_their_rows(atloc_run, monkeypatch):
@@ -205,22 +209,23 @@ def test_sequence_smoothgrad_maps_are_seeded_by_their_rows(atloc_run, monkeypatc
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
     seen = []
-    real = sal.attributions
+    real = methods.SmoothGrad.attribute
 
-    def spy(*args, **kwargs):
+    def spy(self, *args, **kwargs):
         seen.append(np.asarray(kwargs.get("rows")).tolist())
-        return real(*args, **kwargs)
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(sal, "attributions", spy)
-    options = sal.MethodOptions(smoothgrad_samples=2)
-    sal.compute_sequence_saliency(ref, "smoothgrad", "x", np.array([5, 1, 8]), 2, options, False)
+    monkeypatch.setattr(methods.SmoothGrad, "attribute", spy)
+    options = MethodOptions(smoothgrad_samples=2)
+    sal.compute_sequence_saliency(ref, methods.saliency_method("smoothgrad"), "x", np.array([5, 1, 8]), 2, options,
+                                  False)
     assert seen == [[5, 1], [8]]
 
 
 def test_weights_keep_requiring_gradients_and_stay_unchanged(toy):
     model, x = toy
     before = model.W.detach().clone()
-    sal.saliency_maps(model, x, "gradxinput", "x")
+    methods.saliency_maps(model, x, "gradxinput", "x")
     assert model.W.requires_grad and model.W.grad is None
     torch.testing.assert_close(model.W.detach(), before)
 
@@ -233,10 +238,10 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
 
     x = ImageNormalizer(run.stats.image)(x)
     truth = run.dataset(ref.index, progress=False).targets[:3]
-    options = sal.MethodOptions(ig_steps=4, smoothgrad_samples=3)
-    for method in sal.METHODS:
+    options = MethodOptions(ig_steps=4, smoothgrad_samples=3)
+    for method in methods.METHODS:
         target = None if method == "release" else "pose_error"  # the release's map has a target of its own
-        maps = sal.saliency_maps(run.model, x, method, target, truth, options)
+        maps = methods.saliency_maps(run.model, x, method, target, truth, options)
         assert maps.shape == (3, 32, 32), method
         assert float(maps.min()) >= 0 and torch.allclose(maps.flatten(1).amax(1), torch.ones(3)), method
     # the methods worked out here with autograd alone, on the real network
@@ -265,10 +270,10 @@ def test_every_method_on_the_real_model_gives_maps_in_unit_range(atloc_run):
     want["release"] = (raw - low) / (high - low)
     for method, expected_map in want.items():
         target = None if method == "release" else "pose_error"
-        got = sal.saliency_maps(run.model, x, method, target, truth, options)
+        got = methods.saliency_maps(run.model, x, method, target, truth, options)
         torch.testing.assert_close(got, expected_map.float(), atol=2e-4, rtol=1e-3, msg=method)
-    batched = sal.saliency_maps(run.model, x, "gradxinput", "x")
-    single = torch.cat([sal.saliency_maps(run.model, x[i:i + 1], "gradxinput", "x") for i in range(3)])
+    batched = methods.saliency_maps(run.model, x, "gradxinput", "x")
+    single = torch.cat([methods.saliency_maps(run.model, x[i:i + 1], "gradxinput", "x") for i in range(3)])
     # the same maps, but for ReLU units within rounding of zero that flip with the batch size (a batched
     # convolution rounds differently): a handful of pixels, never the map
     diff = (batched - single).abs()
@@ -284,7 +289,7 @@ def test_sequence_maps_are_cached_per_method_target_and_frames(atloc_run, monkey
     again = sal.sequence_saliency(ref, "gradxinput", "x", frames=[3])
     np.testing.assert_array_equal(again[0], some[1])
     everything = sal.sequence_saliency(ref, "gradxinput", "x")  # only the frames not held are computed
-    assert [c[:3] for c in computed] == [("gradxinput", "x", [1, 3]),
+    assert [(c[0].name, *c[1:3]) for c in computed] == [("gradxinput", "x", [1, 3]),
                                          ("gradxinput", "x", [i for i in range(len(ref)) if i not in (1, 3)])]
     np.testing.assert_allclose(everything[[1, 3]], some)
     sal.sequence_saliency(ref, "gradxinput", "y", frames=[1])
@@ -295,7 +300,7 @@ def test_sequence_maps_are_cached_per_method_target_and_frames(atloc_run, monkey
 
 
 def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, capsys):
-    code = sal.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "3"])
+    code = sal.COMMAND.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "3"])
     out = capsys.readouterr().out
     assert code == 0
     folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/gradxinput_t_norm"))
@@ -309,8 +314,8 @@ def test_cli_writes_pngs_and_a_video_for_the_first_test_sequence(atloc_run, caps
 
 
 def test_cli_names_gradcams_layer_in_the_folder_the_metadata_and_the_printed_line(atloc_run, capsys):
-    assert sal.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "1", "--no-video", "--method", "gradcam",
-                    "--frames", "0", "1", "--blur", "1"]) == 0
+    assert sal.COMMAND.cli(["--run", str(atloc_run), "--no-progress", "--pngs", "1", "--no-video",
+                            "--method", "gradcam", "--frames", "0", "1", "--blur", "1"]) == 0
     out = capsys.readouterr().out
     folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/gradcam@layer1_t_norm"))
     assert "gradcam of t_norm on layer1 (8x8)" in out
@@ -323,17 +328,18 @@ def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
     """A map of another layer (the old rule: layer4, 1x1 at 32x32) is not read back as this rule's."""
     ref = open_sequence(open_run(atloc_run), "LOOP1")
     computed = record_saliency_computations(monkeypatch)
-    rule = sal.gradcam_layer
-    monkeypatch.setattr(sal, "gradcam_layer", lambda src, h, w: sal.CamLayer("layer4", resnet_map_size(h, w, "layer4")))
+    rule = methods.gradcam_layer
+    monkeypatch.setattr(methods, "gradcam_layer",
+                        lambda src, h, w: CamLayer("layer4", resnet_map_size(h, w, "layer4")))
     old = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
-    monkeypatch.setattr(sal, "gradcam_layer", rule)
+    monkeypatch.setattr(methods, "gradcam_layer", rule)
     new = sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
-    assert [c[0] for c in computed] == ["gradcam", "gradcam"]
+    assert [c[0].name for c in computed] == ["gradcam", "gradcam"]
     assert np.ptp(old, axis=(1, 2)).max() < 1e-3  # 1x1 is flat
     # what is served is the rule's own map, computed directly (it can be all zero: Grad-CAM's ReLU of a
     # negative channel combination, depending on how the tiny run trained on this CPU)
     (_, _, x), = frame_batches(ref, 2, np.array([0, 1]))
-    np.testing.assert_allclose(new, sal.saliency_maps(ref.run.model, x, "gradcam", "x").numpy(), atol=2e-3)
+    np.testing.assert_allclose(new, methods.saliency_maps(ref.run.model, x, "gradcam", "x").numpy(), atol=2e-3)
     sal.sequence_saliency(ref, "gradcam", "x", frames=[0, 1])
     assert len(computed) == 2
 
@@ -341,11 +347,11 @@ def test_gradcams_layer_is_in_the_cache_key(atloc_run, monkeypatch):
 def test_smoothgrad_seed_is_in_the_cache_key_and_the_maps_repeat(atloc_run, monkeypatch):
     ref = open_sequence(open_run(atloc_run), "LOOP1")
     computed = record_saliency_computations(monkeypatch)
-    options = sal.MethodOptions(smoothgrad_samples=2)
+    options = MethodOptions(smoothgrad_samples=2)
     first = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options)
     again = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=options, overwrite=True)
     np.testing.assert_array_equal(first, again)
-    other = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=sal.MethodOptions(
+    other = sal.sequence_saliency(ref, "smoothgrad", "x", frames=[0, 1], options=MethodOptions(
         smoothgrad_samples=2, seed=1))
     assert [c[3].seed for c in computed] == [0, 0, 1] and not np.array_equal(first, other)
 
@@ -358,7 +364,7 @@ def test_smoothgrad_seed_is_in_the_cache_key_and_the_maps_repeat(atloc_run, monk
     (["--blur", "-1"], "blur sigma -1"),
 ])
 def test_bad_choices_are_one_line_errors(atloc_run, capsys, args, message):
-    code = sal.cli(["--run", str(atloc_run), "--no-progress", *args])
+    code = sal.COMMAND.cli(["--run", str(atloc_run), "--no-progress", *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and message in err, err
 
@@ -385,7 +391,7 @@ def plain_integrated_gradients(model: nn.Module, x: torch.Tensor, target: str, t
     """captum's IntegratedGradients in one call, every step of every frame in one pass (no internal batching)."""
     from captum.attr import IntegratedGradients
 
-    forward = lambda inp, rows: sal.target_values(model(inp), target, rows)  # noqa: E731
+    forward = lambda inp, rows: target_values(model(inp), target, rows)  # noqa: E731
     with torch.enable_grad():
         return IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=steps,
                                                       additional_forward_args=(truth,)).detach()
@@ -397,8 +403,8 @@ def test_batched_integrated_gradients_equal_captums_plain_call_per_frame(steps, 
     model = CurvedPose()
     x = torch.randn(5, 3, 6, 6, generator=torch.Generator().manual_seed(3))
     truth = torch.randn(5, 6, generator=torch.Generator().manual_seed(4))
-    options = sal.MethodOptions(ig_steps=steps, internal_batch_size=per_pass)
-    batched = sal.attributions(model, x, "integrated_gradients", target, truth, options)
+    options = MethodOptions(ig_steps=steps, internal_batch_size=per_pass)
+    batched = methods.attributions(model, x, "integrated_gradients", target, truth, options)
     passes, model.passes = model.passes, []
     whole = plain_integrated_gradients(model, x, target, truth, steps)
     per_frame = torch.cat([plain_integrated_gradients(model, x[i:i + 1], target, truth[i:i + 1], steps)
@@ -406,9 +412,9 @@ def test_batched_integrated_gradients_equal_captums_plain_call_per_frame(steps, 
     torch.testing.assert_close(batched, whole, rtol=1e-5, atol=1e-7)
     torch.testing.assert_close(batched, per_frame, rtol=1e-5, atol=1e-7)
     # every step of every frame once, no pass above the pass size
-    limit = sal.pass_images(options, 6, 6)
+    limit = pass_images(options, 6, 6)
     assert sum(passes) == len(x) * steps and max(passes) <= limit
-    alone = sal.attributions(model, x[3:4], "integrated_gradients", target, truth[3:4], options)
+    alone = methods.attributions(model, x[3:4], "integrated_gradients", target, truth[3:4], options)
     torch.testing.assert_close(alone, batched[3:4], rtol=1e-5, atol=1e-7)  # whatever the batch the frame came in
 
 
@@ -416,13 +422,13 @@ def test_integrated_gradients_fill_passes_of_the_default_pixels():
     model = CurvedPose()
     for side, frames, expected in ((256, 3, [16] * 6), (64, 10, [256, 64])):
         model.passes = []
-        sal.attributions(model, torch.randn(frames, 3, side, side), "integrated_gradients", "x")
+        methods.attributions(model, torch.randn(frames, 3, side, side), "integrated_gradients", "x")
         assert model.passes == expected, side  # 32 steps: 16 images of 256x256 a pass, 8 frames of 64x64
-    base = sal.MethodOptions()
-    assert sal.key_options("integrated_gradients", base, model, 64) == sal.key_options(
-        "integrated_gradients", sal.MethodOptions(internal_batch_size=3), model, 64)  # the pass size is not in the key
-    assert sal.key_options("integrated_gradients", base, model, 64) != sal.key_options(
-        "integrated_gradients", sal.MethodOptions(ig_steps=8), model, 64)
+    base = MethodOptions()
+    ig = methods.saliency_method("integrated_gradients")
+    assert ig.key_options(base, model, 64) == ig.key_options(
+        MethodOptions(internal_batch_size=3), model, 64)  # the pass size is not in the key
+    assert ig.key_options(base, model, 64) != ig.key_options(MethodOptions(ig_steps=8), model, 64)
 
 
 class SquarePose(nn.Module):
@@ -439,13 +445,13 @@ def test_smoothgrad_takes_the_absolute_gradient_of_each_noisy_sample():
     # mean of 2 n (|.| after averaging) would shrink toward 0 as 1 / sqrt(samples)
     sigma, samples = 0.5, 64
     x = torch.zeros(1, 3, 16, 16)
-    options = sal.MethodOptions(smoothgrad_samples=samples, smoothgrad_stdev=sigma)
-    attr = sal.attributions(SquarePose(), x, "smoothgrad", "x", options=options)
+    options = MethodOptions(smoothgrad_samples=samples, smoothgrad_stdev=sigma)
+    attr = methods.attributions(SquarePose(), x, "smoothgrad", "x", options=options)
     expected = 2 * sigma * math.sqrt(2 / math.pi)
     assert float(attr.mean()) == pytest.approx(expected, rel=0.03)  # 768 values x 64 samples
     assert float(attr.min()) >= 0  # |.| per sample: nothing cancels
     # the plain gradient of the same model at x = 0 is exactly 0: the noise alone makes SmoothGrad's map
-    assert float(sal.attributions(SquarePose(), x, "saliency", "x").abs().max()) == 0
+    assert float(methods.attributions(SquarePose(), x, "saliency", "x").abs().max()) == 0
 
 
 class TanhPose(nn.Module):
@@ -464,17 +470,17 @@ def test_integrated_gradients_completeness_is_captums_convergence_delta(toy):
     from captum.attr import IntegratedGradients
 
     linear, x = toy
-    attr = sal.attributions(linear, x, "integrated_gradients", "y")
-    gap, delta = sal.completeness(linear, x, attr, "y")
+    attr = methods.attributions(linear, x, "integrated_gradients", "y")
+    gap, delta = methods.completeness(linear, x, attr, "y")
     np.testing.assert_allclose(gap, (linear(x) - linear(torch.zeros_like(x)))[:, 1].detach(), rtol=1e-5)
     assert np.abs(delta.numpy()).max() < 1e-4 * np.abs(gap.numpy()).max()  # exact on a linear model
     model = TanhPose()
     worst = {}
     for steps in (2, 8):
-        options = sal.MethodOptions(ig_steps=steps)
-        attr = sal.attributions(model, x, "integrated_gradients", "t_norm", options=options)
-        gap, delta = sal.completeness(model, x, attr, "t_norm")
-        forward = lambda inp: sal.target_values(model(inp), "t_norm")  # noqa: E731
+        options = MethodOptions(ig_steps=steps)
+        attr = methods.attributions(model, x, "integrated_gradients", "t_norm", options=options)
+        gap, delta = methods.completeness(model, x, attr, "t_norm")
+        forward = lambda inp: target_values(model(inp), "t_norm")  # noqa: E731
         _, want = IntegratedGradients(forward).attribute(x, baselines=torch.zeros_like(x), n_steps=steps,
                                                          return_convergence_delta=True)
         np.testing.assert_allclose(delta, want.detach().double(), rtol=1e-3, atol=1e-6 * float(gap.abs().max()))
@@ -493,7 +499,7 @@ def test_the_saliency_command_writes_integrated_gradients_completeness(atloc_run
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
     (_, _, x), = frame_batches(ref, 3, np.array([0, 3, 5]))
-    attr = sal.attributions(run.model, x, "integrated_gradients", "x")
+    attr = methods.attributions(run.model, x, "integrated_gradients", "x")
     np.testing.assert_allclose(table["delta"], attr.double().flatten(1).sum(1) - (
         run.model(x)[:, 0] - run.model(torch.zeros_like(x))[:, 0]).detach().double(), rtol=1e-3, atol=1e-4)
     assert "completeness, 32 steps" in capsys.readouterr().out
@@ -506,8 +512,8 @@ def test_maps_on_one_scale_for_the_sequence_are_the_methods_own_units(atloc_run)
     (_, _, x), = frame_batches(ref, 3, rows)
     for method in ("gradxinput", "release"):
         target = None if method == "release" else "x"
-        raw = sal.sequence_raw_maps(ref, method, sal.check_choice(method, target), rows)
-        want = sal.raw_saliency_maps(run.model, x, method, target).numpy()  # the unnormalised maps, directly
+        raw = sal.sequence_raw_maps(ref, method, methods.check_choice(method, target), rows)
+        want = methods.raw_saliency_maps(run.model, x, method, target).numpy()  # the unnormalised maps, directly
         np.testing.assert_allclose(raw, want, rtol=2e-3, atol=2e-3 * want.max())  # maps stored in float16
 
 
@@ -534,6 +540,6 @@ def test_integrated_gradients_takes_its_steps(toy):
     hook = model.register_forward_pre_hook(lambda module, inputs: seen.append(len(inputs[0])))
     for steps in (3, 7):
         seen.clear()
-        sal.attributions(model, x, "integrated_gradients", "x", options=sal.MethodOptions(ig_steps=steps))
+        methods.attributions(model, x, "integrated_gradients", "x", options=MethodOptions(ig_steps=steps))
         assert sum(seen) == steps * len(x)
     hook.remove()

@@ -12,10 +12,13 @@ import torch
 from torch import nn
 
 import explain.saliency as sal
+import explain.saliency_methods as methods
 from atloc.errors import AtLocError
 from atloc.models.atloc import AtLoc, AtLocPlus
 from atloc.runs import open_run
 from explain.cache import open_sequence, sequence_dir
+from explain.map_normalisation import min_max_maps
+from explain.saliency_targets import DEFAULT_TARGET, RELEASE_TARGET
 from tests.helpers import record_saliency_computations
 
 CROP = 32  # the smallest crop the encoder takes: the tests stay fast
@@ -93,15 +96,15 @@ def smooth():
 def test_release_maps_equal_the_hand_written_computation_frame_by_frame(model):
     """Each frame alone, as the release ran it (batches of one): AtLoc, AtLoc-LSTM, AtLoc-basic."""
     x = images()
-    one_by_one = torch.cat([sal.saliency_maps(model, x[i:i + 1], "release", None) for i in range(len(x))])
+    one_by_one = torch.cat([methods.saliency_maps(model, x[i:i + 1], "release", None) for i in range(len(x))])
     np.testing.assert_allclose(one_by_one, min_max(release_raw(model, x)), atol=1e-5)
 
 
 def test_release_maps_of_a_batch_equal_the_hand_written_per_frame_computation(smooth):
     x = images(4, seed=9)
     want = min_max(release_raw(smooth, x))
-    np.testing.assert_allclose(sal.saliency_maps(smooth, x, "release", None), want, atol=1e-5)
-    single = torch.cat([sal.saliency_maps(smooth, x[i:i + 1], "release", None) for i in range(len(x))])
+    np.testing.assert_allclose(methods.saliency_maps(smooth, x, "release", None), want, atol=1e-5)
+    single = torch.cat([methods.saliency_maps(smooth, x[i:i + 1], "release", None) for i in range(len(x))])
     np.testing.assert_allclose(single, want, atol=1e-5)
 
 
@@ -110,10 +113,10 @@ def test_release_raw_map_is_the_gradient_of_the_mean_of_each_frames_six_outputs(
     (1/B) would not match."""
     x = images(4, seed=9)
     want = release_raw(smooth, x)
-    np.testing.assert_allclose(sal.raw_saliency_maps(smooth, x, "release", None), want, rtol=1e-5,
+    np.testing.assert_allclose(methods.raw_saliency_maps(smooth, x, "release", None), want, rtol=1e-5,
                                atol=1e-6 * float(want.max()))
     want = release_raw(model, x[:1])
-    np.testing.assert_allclose(sal.raw_saliency_maps(model, x[:1], "release", None), want, rtol=1e-5,
+    np.testing.assert_allclose(methods.raw_saliency_maps(model, x[:1], "release", None), want, rtol=1e-5,
                                atol=1e-6 * float(want.max()))
 
 
@@ -123,9 +126,9 @@ def test_a_frames_map_in_a_batch_comes_from_that_frame_alone(model):
     x = images(3, seed=9)
     others = images(3, seed=21)
     others[1] = x[1]
-    batched = sal.saliency_maps(model, x, "release", None)
-    np.testing.assert_allclose(sal.saliency_maps(model, others, "release", None)[1], batched[1], atol=1e-6)
-    single = torch.cat([sal.saliency_maps(model, x[i:i + 1], "release", None) for i in range(len(x))])
+    batched = methods.saliency_maps(model, x, "release", None)
+    np.testing.assert_allclose(methods.saliency_maps(model, others, "release", None)[1], batched[1], atol=1e-6)
+    single = torch.cat([methods.saliency_maps(model, x[i:i + 1], "release", None) for i in range(len(x))])
     for b, s in zip(batched, single):
         assert float(torch.corrcoef(torch.stack([b.flatten(), s.flatten()]))[0, 1]) > 0.999
 
@@ -133,17 +136,17 @@ def test_a_frames_map_in_a_batch_comes_from_that_frame_alone(model):
 def test_release_runs_the_model_in_eval_mode(model):
     """A model handed over in training mode (dropout 0.5, BatchNorm of the batch) gives the eval-mode maps."""
     x = images()
-    want = sal.saliency_maps(model, x, "release", None)
+    want = methods.saliency_maps(model, x, "release", None)
     model.train()
     try:
-        got = sal.saliency_maps(model, x, "release", None)
+        got = methods.saliency_maps(model, x, "release", None)
     finally:
         model.eval()
     np.testing.assert_allclose(got, want, atol=1e-6)
 
 
 def test_release_maps_lie_in_the_unit_range_with_min_0_and_max_1_per_frame(model):
-    maps = sal.saliency_maps(model, images(), "release", None)
+    maps = methods.saliency_maps(model, images(), "release", None)
     assert maps.shape == (3, CROP, CROP)
     np.testing.assert_allclose(maps.flatten(1).amin(1), 0, atol=0)
     np.testing.assert_allclose(maps.flatten(1).amax(1), 1, atol=1e-6)
@@ -152,7 +155,7 @@ def test_release_maps_lie_in_the_unit_range_with_min_0_and_max_1_per_frame(model
 
 def test_release_is_the_mean_of_all_six_outputs_not_of_the_translation_alone(model):
     x = images()
-    got = sal.saliency_maps(model, x, "release", None)
+    got = methods.saliency_maps(model, x, "release", None)
     translation_only = min_max(release_raw(model, x, slice(0, 3)))
     assert float((got - translation_only).abs().amax(dim=(1, 2)).min()) > 0.05  # every frame differs
 
@@ -166,8 +169,8 @@ def test_release_is_exact_on_a_linear_model():
     net = torch.nn.Sequential(torch.nn.Flatten(), model)
     x = torch.randn(5, 3, 8, 8, generator=g)
     raw = (W.mean(0).reshape(1, 3, 8, 8) * x).abs().amax(dim=1)
-    np.testing.assert_allclose(sal.raw_saliency_maps(net, x, "release", None), raw, rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(sal.saliency_maps(net, x, "release", None), min_max(raw), atol=1e-5)
+    np.testing.assert_allclose(methods.raw_saliency_maps(net, x, "release", None), raw, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(methods.saliency_maps(net, x, "release", None), min_max(raw), atol=1e-5)
 
 
 def test_atloc_plus_maps_are_per_frame_as_the_releases_window_would_give():
@@ -180,26 +183,26 @@ def test_atloc_plus_maps_are_per_frame_as_the_releases_window_would_give():
     window = x[None].clone().requires_grad_(True)  # (1, T, 3, H, W), the release's MF batch
     (grad,) = torch.autograd.grad(model(window).mean(), window)
     from_window = min_max((grad * window)[0].abs().amax(dim=1).detach())
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "release", None), from_window, atol=1e-5)
-    np.testing.assert_allclose(sal.saliency_maps(model, x, "release", None),
-                               sal.saliency_maps(model.atlocplus, x, "release", None), atol=1e-6)
+    np.testing.assert_allclose(methods.saliency_maps(model, x, "release", None), from_window, atol=1e-5)
+    np.testing.assert_allclose(methods.saliency_maps(model, x, "release", None),
+                               methods.saliency_maps(model.atlocplus, x, "release", None), atol=1e-6)
 
 
 def test_a_flat_map_is_zero_not_nan():
     flat = torch.stack([torch.full((4, 4), 2.0), torch.arange(16.0).reshape(4, 4)])
-    out = sal.min_max_maps(flat)
+    out = min_max_maps(flat)
     assert torch.equal(out[0], torch.zeros(4, 4)) and float(out[1].min()) == 0 and float(out[1].max()) == 1
 
 
 def test_release_has_its_own_target_and_refuses_another():
     model = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(3 * CROP * CROP, 6))
-    assert sal.check_choice("release", None) == sal.check_choice("release", sal.RELEASE_TARGET) == "output_mean"
-    assert sal.check_choice("gradxinput", None) == sal.DEFAULT_TARGET == "t_norm"
+    assert methods.check_choice("release", None) == methods.check_choice("release", RELEASE_TARGET) == "output_mean"
+    assert methods.check_choice("gradxinput", None) == DEFAULT_TARGET == "t_norm"
     with pytest.raises(AtLocError, match="method release has a fixed target.*leave out target 't_norm'"):
-        sal.saliency_maps(model, images(1), "release", "t_norm")
+        methods.saliency_maps(model, images(1), "release", "t_norm")
     with pytest.raises(AtLocError, match="target 'output_mean' does not exist"):
-        sal.check_choice("gradxinput", sal.RELEASE_TARGET)  # the release's scalar is not a target of the others
-    assert sal.method_caption("release", None, model, CROP) == "release of output_mean, min-max per frame"
+        methods.check_choice("gradxinput", RELEASE_TARGET)  # the release's scalar is not a target of the others
+    assert methods.method_caption("release", None, model, CROP) == "release of output_mean, min-max per frame"
 
 
 def test_release_maps_go_through_the_cache_under_a_key_of_their_own(atloc_run, monkeypatch):
@@ -207,31 +210,31 @@ def test_release_maps_go_through_the_cache_under_a_key_of_their_own(atloc_run, m
     ref = open_sequence(run, "LOOP1")
     computed = record_saliency_computations(monkeypatch)
     first = sal.sequence_saliency(ref, "release", frames=[0, 2])
-    again = sal.sequence_saliency(ref, "release", sal.RELEASE_TARGET, frames=[2])  # read back, not computed
-    assert [c[:3] for c in computed] == [("release", "output_mean", [0, 2])]
+    again = sal.sequence_saliency(ref, "release", RELEASE_TARGET, frames=[2])  # read back, not computed
+    assert [(c[0].name, *c[1:3]) for c in computed] == [("release", "output_mean", [0, 2])]
     np.testing.assert_array_equal(again[0], first[1])
     assert (sequence_dir(ref) / "saliency_release_output_mean.npz").is_file()
     key = sal.saliency_key(ref, "release", None)
-    assert key == sal.saliency_key(ref, "release", sal.RELEASE_TARGET)
+    assert key == sal.saliency_key(ref, "release", RELEASE_TARGET)
     assert key != sal.saliency_key(ref, "gradxinput", None) and key["method"] == "release"
     sal.sequence_saliency(ref, "gradxinput", frames=[0])  # another method: computed, another file
-    assert [c[0] for c in computed] == ["release", "gradxinput"]
+    assert [c[0].name for c in computed] == ["release", "gradxinput"]
     # what was cached is this method's map of those frames (stored as float16)
     from atloc.data.transforms import ImageNormalizer
 
     ds = run.dataset(ref.index, progress=False)
     x = ImageNormalizer(run.stats.image)(torch.stack([ds[i]["image"] for i in (0, 2)]))
-    np.testing.assert_allclose(first, sal.saliency_maps(run.model, x, "release", None), atol=2e-3)
+    np.testing.assert_allclose(first, methods.saliency_maps(run.model, x, "release", None), atol=2e-3)
 
 
 def test_cli_release_writes_its_folder_and_refuses_a_target(atloc_run, capsys):
-    assert sal.cli(["--run", str(atloc_run), "--no-progress", "--method", "release", "--frames", "0", "1",
-                    "--pngs", "1", "--no-video"]) == 0
+    assert sal.COMMAND.cli(["--run", str(atloc_run), "--no-progress", "--method", "release", "--frames", "0", "1",
+                            "--pngs", "1", "--no-video"]) == 0
     out = capsys.readouterr().out
     folder = next((atloc_run / "explain" / "saliency").glob("LOOP1_*/release_output_mean"))
     meta = json.loads((folder / "saliency.json").read_text())
     assert meta["method"] == "release" and meta["target"] == "output_mean" and meta["options"] == {}
     assert "release of output_mean, min-max per frame on 2 frames" in out
-    code = sal.cli(["--run", str(atloc_run), "--no-progress", "--method", "release", "--target", "x"])
+    code = sal.COMMAND.cli(["--run", str(atloc_run), "--no-progress", "--method", "release", "--target", "x"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "method release has a fixed target" in err, err

@@ -11,13 +11,15 @@ import pytest
 import torch
 from scipy.stats import spearmanr
 
+import explain.control_runs as control_runs
 import explain.controls as controls
 import explain.sanity as san
+import explain.sanity_verdict as verdict
 from atloc.errors import AtLocError
 from atloc.runs import open_run
 from explain.cache import frame_batches, open_sequence
-from explain.randomise import Randomisation, fresh_model, randomised_copy
-from explain.saliency import saliency_maps
+from explain.randomise import Randomisation, check_modes, fresh_model, model_stages, randomised_copy
+from explain.saliency_methods import saliency_maps, saliency_method
 
 
 def _series(mean: float, n: int = 120, sd: float = 0.02, seed: int = 0) -> np.ndarray:
@@ -25,38 +27,38 @@ def _series(mean: float, n: int = 120, sd: float = 0.02, seed: int = 0) -> np.nd
 
 
 def test_a_map_that_depends_on_learning_passes():
-    v, _ = san.decide(trained_vs_random=_series(0.1), seeds=_series(0.8, seed=1), trained_vs_input=_series(0.3, seed=2),
-                      random_vs_input=_series(0.5, seed=3))
-    assert v.verdict == san.PASSES
+    v, _ = verdict.decide(trained_vs_random=_series(0.1), seeds=_series(0.8, seed=1),
+                          trained_vs_input=_series(0.3, seed=2), random_vs_input=_series(0.5, seed=3))
+    assert v.verdict == verdict.PASSES
 
 
 def test_a_map_as_close_to_the_random_models_as_to_another_seed_fails():
-    v, tests = san.decide(_series(0.7), _series(0.7, seed=1), _series(0.3, seed=2), _series(0.5, seed=3))
-    assert v.verdict == san.FAILS and "no farther from the fully randomised" in v.reason
+    v, tests = verdict.decide(_series(0.7), _series(0.7, seed=1), _series(0.3, seed=2), _series(0.5, seed=3))
+    assert v.verdict == verdict.FAILS and "no farther from the fully randomised" in v.reason
     assert tests["seeds_minus_random"].lo < 0 < tests["seeds_minus_random"].hi
 
 
 def test_a_map_closer_to_the_input_than_the_random_models_map_fails():
-    v, _ = san.decide(_series(0.1), _series(0.8, seed=1), _series(0.6, seed=2), _series(0.4, seed=3))
-    assert v.verdict == san.FAILS and "closer to the input alone" in v.reason
+    v, _ = verdict.decide(_series(0.1), _series(0.8, seed=1), _series(0.6, seed=2), _series(0.4, seed=3))
+    assert v.verdict == verdict.FAILS and "closer to the input alone" in v.reason
     assert "randomised" not in v.reason.split(";")[0][:20]
 
 
 def test_the_permuted_pose_model_counts_when_present():
     args = (_series(0.1), _series(0.8, seed=1), _series(0.3, seed=2), _series(0.5, seed=3))
-    assert san.decide(*args, trained_vs_permuted=_series(0.2, seed=4))[0].verdict == san.PASSES
-    v, _ = san.decide(*args, trained_vs_permuted=_series(0.8, seed=4))
-    assert v.verdict == san.FAILS and "permuted-pose" in v.reason
+    assert verdict.decide(*args, trained_vs_permuted=_series(0.2, seed=4))[0].verdict == verdict.PASSES
+    v, _ = verdict.decide(*args, trained_vs_permuted=_series(0.8, seed=4))
+    assert v.verdict == verdict.FAILS and "permuted-pose" in v.reason
 
 
 def test_without_a_second_seed_nothing_passes():
-    v, _ = san.decide(_series(0.1), None, _series(0.3), _series(0.5))
-    assert v.verdict == san.FAILS and "--train-controls" in v.reason
+    v, _ = verdict.decide(_series(0.1), None, _series(0.3), _series(0.5))
+    assert v.verdict == verdict.FAILS and "--train-controls" in v.reason
 
 
 def test_too_few_frames_give_no_verdict():
-    v, _ = san.decide(_series(0.1, n=3), _series(0.8, n=3), _series(0.3, n=3), _series(0.5, n=3))
-    assert v.verdict == san.TOO_SHORT and v.reason
+    v, _ = verdict.decide(_series(0.1, n=3), _series(0.8, n=3), _series(0.3, n=3), _series(0.5, n=3))
+    assert v.verdict == verdict.TOO_SHORT and v.reason
 
 
 def _direct_maps(model, ref, rows, method="gradxinput", target="t_norm"):
@@ -68,9 +70,9 @@ def test_every_similarity_is_the_one_computed_from_maps_made_directly(atloc_run)
     run = open_run(atloc_run)
     ref = open_sequence(run, "LOOP1")
     rows = np.arange(6)
-    table, maps = san.sanity_table(ref, "gradxinput", "t_norm", rows, seed_ref=ref, permuted_ref=None, seed=2,
-                                  modes=("cascade", "independent"))
-    stages = san.model_stages(run.model)
+    table, maps = san.sanity_table(ref, saliency_method("gradxinput"), "t_norm", rows, seed_ref=ref,
+                                   permuted_ref=None, seed=2, modes=("cascade", "independent"))
+    stages = model_stages(run.model)
     # a stage randomised: the maps of the copy made by hand, their Spearman correlation with the trained maps
     trained = _direct_maps(run.model, ref, rows)
     for r in (Randomisation("cascade", 3, 2), Randomisation("independent", 5, 2)):
@@ -101,14 +103,15 @@ def test_maps_are_cached_per_randomisation_and_its_seed(atloc_run, monkeypatch):
     real = controls.compute_maps
     monkeypatch.setattr(controls, "compute_maps", lambda ref, model, *a: calls.append(a[:1]) or real(ref, model, *a))
     rows = np.arange(4)
-    a = controls.model_maps(ref, "saliency", "x", rows, Randomisation("cascade", 2, 0))
-    b = controls.model_maps(ref, "saliency", "x", rows, Randomisation("cascade", 2, 0))
+    gradient = saliency_method("saliency")
+    a = controls.model_maps(ref, gradient, "x", rows, Randomisation("cascade", 2, 0))
+    b = controls.model_maps(ref, gradient, "x", rows, Randomisation("cascade", 2, 0))
     assert len(calls) == 1 and np.array_equal(a.absolute, b.absolute) and a.signed is not None
-    controls.model_maps(ref, "saliency", "x", rows, Randomisation("cascade", 2, 1))  # another seed
-    controls.model_maps(ref, "saliency", "x", rows, Randomisation("independent", 2, 0))  # another stage set
-    controls.model_maps(ref, "saliency", "x", rows[:2], Randomisation("cascade", 2, 0))  # other frames
+    controls.model_maps(ref, gradient, "x", rows, Randomisation("cascade", 2, 1))  # another seed
+    controls.model_maps(ref, gradient, "x", rows, Randomisation("independent", 2, 0))  # another stage set
+    controls.model_maps(ref, gradient, "x", rows[:2], Randomisation("cascade", 2, 0))  # other frames
     assert len(calls) == 4
-    key = controls.sanity_key(ref, "saliency", "x", rows, Randomisation("independent", 3, 5))
+    key = controls.sanity_key(ref, gradient, "x", rows, Randomisation("independent", 3, 5))
     assert key["randomisation"] == {"mode": "independent", "depth": 3, "seed": 5, "stages": ["fc"]}
 
 
@@ -122,7 +125,7 @@ def test_main_writes_the_tables_figures_and_a_verdict_the_app_reads(atloc_run, c
         assert {"frame", "comparison", "mode", "depth", "label", "measure", "similarity"} <= set(frames.columns)
         assert set(frames["frame"]) == set(range(8))
         summary = json.loads((out / f"summary_{stem}.json").read_text())
-        assert summary["verdict"] in (san.PASSES, san.FAILS, san.TOO_SHORT) and summary["reason"]
+        assert summary["verdict"] in (verdict.PASSES, verdict.FAILS, verdict.TOO_SHORT) and summary["reason"]
         assert summary["stages"] == ["heads", "attention", "fc", "layer4", "layer3", "layer2", "layer1", "conv1"]
         assert (out / f"sanity_{stem}.png").stat().st_size > 10_000
         assert (out / f"examples_{stem}.png").stat().st_size > 5_000
@@ -154,7 +157,7 @@ def test_the_command_line_and_its_one_line_errors(atloc_run, capsys):
     both = pd.read_csv(written)
     assert set(both["mode"]) == {"cascade", "independent", "reference"}
     with pytest.raises(AtLocError, match="randomisation mode 'sideways'"):
-        san.check_modes(["sideways"])
+        check_modes(["sideways"])
     assert atloc_main(["explain", "sanity", "--run", str(atloc_run), "--method", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "method 'nope' does not exist" in err[0]
@@ -164,13 +167,13 @@ def test_the_command_line_and_its_one_line_errors(atloc_run, capsys):
 
 def test_controls_are_trained_with_the_runs_config_and_found_again(atloc_run, monkeypatch):
     run = open_run(atloc_run)
-    cfgs = san.control_configs(run)
+    cfgs = control_runs.control_configs(run)
     assert set(cfgs) == {"seed-1", "permuted-poses"}
     assert cfgs["seed-1"].seed == run.config.seed + 1 and cfgs["seed-1"].data.permute_poses is None
     assert cfgs["permuted-poses"].data.permute_poses == run.config.seed
     assert cfgs["permuted-poses"].seed == run.config.seed and cfgs["permuted-poses"].optim == run.config.optim
     trained = []
     monkeypatch.setattr("atloc.train.concurrent.train_runs", lambda todo, progress: trained.extend(todo))
-    san.train_missing_controls(run, progress=False)
+    control_runs.train_missing_controls(run, progress=False)
     assert sorted(c.out.name for c in trained) == ["permuted-poses", "seed-1"]
     assert all(c.out.parent == atloc_run / "explain" / "sanity" / "controls" for c in trained)
