@@ -11,6 +11,7 @@ import pandas as pd
 import streamlit as st
 
 from app.runs import OpenedRun
+from app.trajectories import recording_panel, trajectories_panel, viser_panel
 from atloc.errors import AtLocError
 from atloc.models import ATTENTION_MODELS
 from atloc.models.attention import UNIFORM_ROW_ENTROPY
@@ -263,8 +264,6 @@ def embeddings_view(opened: list[OpenedRun]) -> None:
 @_error_box
 def trajectories_view(opened: list[OpenedRun]) -> None:
     """Ground truth against prediction in 3D, coloured by error; the Rerun recording; the viser scene."""
-    from app.trajectories import recording_panel, trajectories_panel, viser_panel
-
     st.header("Trajectories")
     st.caption("Where along the route does each model go wrong, and by how much?")
     seq = _sequence_picker(opened, key="traj_seq")

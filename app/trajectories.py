@@ -9,6 +9,9 @@ import streamlit as st
 from app.runs import OpenedRun
 from explain.cache import open_sequence, run_labels, sequence_features
 from views.frames import display_frame, display_positions
+from views.rerun_view import write_recording
+from views.trajectory import open_run_view
+from views.viser_view import main as viser_main
 
 
 def trajectories_panel(opened: list[OpenedRun], seq: str) -> None:
@@ -48,9 +51,6 @@ def trajectories_panel(opened: list[OpenedRun], seq: str) -> None:
 
 def recording_panel(opened: list[OpenedRun], seq: str) -> None:
     """The Rerun recording of the first run's sequence (written once into the run's views/), for download."""
-    from views.rerun_view import write_recording
-    from views.trajectory import open_run_view
-
     run = opened[0].run
     ref = open_sequence(run, seq)
     path = run.dir.path / "views" / f"{ref.stem}.rrd"
@@ -65,8 +65,6 @@ def recording_panel(opened: list[OpenedRun], seq: str) -> None:
 
 def viser_panel(opened: list[OpenedRun], seq: str) -> None:
     """Start the viser scene of the runs on 127.0.0.1 (a free port) and link to it; it runs until the app stops."""
-    from views.viser_view import main as viser_main
-
     servers = st.session_state.setdefault("viser_servers", {})
     key = (str(opened[0].run.dir.path), seq)
     if key not in servers and st.button("start the 3D scene (viser, 127.0.0.1)", key="viser_start"):

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from atloc.demo.defaults import MODELS, TARGET_RATIO, TEST_SEQUENCES
-from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
+from atloc.demo.config import DemoConfig
+from atloc.demo.run import ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.evaluate import evaluate_run
 from atloc.fileio import atomic_path, write_json_atomic

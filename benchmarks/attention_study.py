@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from atloc.demo.defaults import TEST_SEQUENCES
-from atloc.demo.run import DemoConfig, ensure_scenes, ensure_trained
+from atloc.demo.config import DemoConfig
+from atloc.demo.run import ensure_scenes, ensure_trained
 from atloc.demo.recipe import train_config
 from atloc.runs.config import TrainConfig
 

@@ -142,7 +142,8 @@ def with_prediction(view, image_size: int, seed: int = 1):
 def viser_scene(view, result: dict) -> None:
     import socket
 
-    from views.viser_view import DEFAULT_CAMERAS, Source, ViserScene, start_server
+    from views.viser_scene import DEFAULT_CAMERAS, Source, ViserScene
+    from views.viser_view import start_server
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -76,8 +76,8 @@ COMPUTED_BY: dict[str | None, tuple[str, ...]] = {
     "saliency": FORWARD_PASS + ("explain.saliency",) + SALIENCY_METHOD_MODULES,
     "attention": FORWARD_PASS + ("explain.attention",),
     "sanity": FORWARD_PASS + SALIENCY_METHOD_MODULES + ("explain.randomise", "explain.controls"),
-    "embedding": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics"),
-    "embedding-metrics": FORWARD_PASS + ("explain.split_features", "explain.embeddings", "explain.embedding_metrics",
+    "embedding": FORWARD_PASS + ("explain.split_features", "explain.embedding_maps", "explain.embedding_metrics"),
+    "embedding-metrics": FORWARD_PASS + ("explain.split_features", "explain.embedding_maps", "explain.embedding_metrics",
                                          "explain.knn"),
 }
 #: The DataConfig fields left out of ``data``, and why: none changes the test-time frames.

@@ -420,7 +420,7 @@ _COMMAND_MODULES = ("atloc.cli.app", "atloc.cli.data", "atloc.cli.demo", "atloc.
 _CACHE_KEY_MODULES = (
     "atloc.data", "atloc.evaluate", "atloc.geometry", "atloc.models", "atloc.runs.checkpoint", "atloc.runs.data",
     "atloc.runs.open", "atloc.runs.run_dir", "explain.attention", "explain.cache", "explain.cache_key",
-    "explain.controls", "explain.embedding_metrics", "explain.embeddings", "explain.gradcam_layer", "explain.knn",
+    "explain.controls", "explain.embedding_maps", "explain.embedding_metrics", "explain.gradcam_layer", "explain.knn",
     "explain.map_normalisation", "explain.method_options", "explain.randomise", "explain.saliency",
     "explain.saliency_methods", "explain.saliency_targets", "explain.split_features")
 

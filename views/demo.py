@@ -6,6 +6,9 @@ from pathlib import Path
 
 from atloc.demo.defaults import DEFAULT_OUT, MODELS, demo_runs
 from atloc.errors import AtLocError
+from atloc.runs import open_run
+from views import rerun_view
+from views.trajectory import open_run_view, predicted_sequences
 
 
 def build_demo_views(out: Path = DEFAULT_OUT, progress: bool = True) -> dict[str, list[Path]]:
@@ -14,10 +17,6 @@ def build_demo_views(out: Path = DEFAULT_OUT, progress: bool = True) -> dict[str
     One file per run and evaluated sequence; returns them under a name that
     says how to open them (``rerun FILE ...``; ``atloc view viser RUN`` for the viser scene).
     """
-    from atloc.runs import open_run
-    from views import rerun_view
-    from views.trajectory import open_run_view, predicted_sequences
-
     written: list[Path] = []
     runs = [p for p in demo_runs(out) if p.is_dir()]
     if not runs:

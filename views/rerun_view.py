@@ -46,19 +46,24 @@ import shutil
 import subprocess
 from functools import partial
 from pathlib import Path
+from urllib.parse import quote
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
+os.environ.setdefault("RERUN_ANALYTICS", "off")  # rerun-sdk's telemetry switch, read when it is imported
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
 from atloc.command import Command, add_progress_argument, add_seq_argument, positive_int, tcp_port
-from atloc.ports import check_port
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
+from atloc.ports import check_port
 from atloc.servers import run_until_stopped
 from views import frames as fr
 from views.flags import add_ground_truth_arguments
-from views.trajectory import SequenceView
+from views.trajectory import SequenceView, open_dataset_view, open_run_view, predicted_sequences
 
 log = logging.getLogger(__name__)
 
@@ -106,8 +111,6 @@ def _encode_jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
 
 def blueprint(view: SequenceView):
     """The default layout: the 3D scene, the camera's image (and saliency), the error plots, the legend."""
-    import rerun.blueprint as rrb
-
     side = [rrb.Spatial2DView(name="camera image", origin="world/camera/image", contents=["$origin"])]
     if view.saliency_name:
         side.append(rrb.Spatial2DView(name=f"saliency ({view.saliency_name})", origin="saliency"))
@@ -129,8 +132,6 @@ def blueprint(view: SequenceView):
 
 def log_sequence(rec, view: SequenceView, image_every: int | None = None, progress: bool = True) -> dict:
     """Log ``view`` to the recording stream ``rec`` (module docstring); returns what was logged (counts)."""
-    import rerun as rr
-
     n = len(view)
     rows = np.arange(n, dtype=np.int64)
     indexes = [rr.TimeColumn("frame", sequence=rows)]
@@ -215,9 +216,6 @@ def log_sequence(rec, view: SequenceView, image_every: int | None = None, progre
 
 def write_recording(view: SequenceView, path: Path, image_every: int | None = None, progress: bool = True) -> Path:
     """Write ``view`` as a .rrd file with its default blueprint, atomically; returns the path."""
-    import rerun as rr
-
-    os.environ.setdefault("RERUN_ANALYTICS", "off")
     path = Path(path)
     if path.suffix != ".rrd":
         raise AtLocError(f"--save {path}: expected a .rrd file name")
@@ -257,7 +255,6 @@ def serve_web(paths: list[Path], host: str, port: int, web_port: int) -> int:
     """Serve the recordings to a browser (``rerun --serve-web``) until interrupted; returns its exit status."""
     cmd = [rerun_command(), "--serve-web", "--bind", host, "--port", str(port), "--web-viewer-port", str(web_port),
            *map(str, paths)]
-    from urllib.parse import quote
 
     url = f"http://{host}:{web_port}/?url={quote(f'rerun+http://{host}:{port}/proxy', safe='')}"
     print(f"serving {len(paths)} recording(s): open {url} (Ctrl-C stops)", flush=True)
@@ -287,8 +284,6 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
         host, port, web_port: where ``serve`` listens (127.0.0.1 unless told otherwise).
     Returns the files written.
     """
-    from views.trajectory import open_dataset_view, open_run_view, predicted_sequences
-
     if (run is None) == (dataset is None):
         raise AtLocError("give a run directory, or --dataset and --root for ground truth alone (not both)")
     if spawn and serve:

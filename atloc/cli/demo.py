@@ -10,7 +10,7 @@ from pathlib import Path
 import atloc.demo as demo_module
 from atloc.cli.dataclass_args import add_dataclass_arguments, dataclass_from_args
 from atloc.command import Command
-from atloc.demo.run import DemoConfig, main
+from atloc.demo.config import DemoConfig
 
 
 def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
@@ -27,6 +27,8 @@ def build_outputs(out: Path, progress: bool) -> dict[str, list[Path]]:
 
 def demo_from_flags(**flags) -> int:
     """Run the demo of the ``DemoConfig`` the flags give."""
+    from atloc.demo.run import main  # torch and the trainer: not for `atloc demo --help`
+
     main(dataclass_from_args(DemoConfig, argparse.Namespace(**flags)), build_explain=build_outputs)
     return 0
 

@@ -9,13 +9,14 @@ from atloc.cli.dataclass_args import add_dataclass_arguments, add_retired_flag, 
 from atloc.command import Command
 from atloc.runs import RunDir
 from atloc.runs.config import TrainConfig
-from atloc.train.loop import train
 
 
 def train_from_flags(**flags) -> int:
     """Train the ``TrainConfig`` the flags give (by their dotted destinations, ``optim.lr``); with ``--resume``
     over the run's saved configuration, so a resumed run keeps it and the flags given now override it (e.g. more
     ``--epochs``)."""
+    from atloc.train.loop import train  # torch and the trainer: not for `atloc train --help`
+
     given = argparse.Namespace(**flags)
     base = TrainConfig.load(RunDir(flags.get("out", TrainConfig().out)).config) if flags.get("resume") else None
     train(dataclass_from_args(TrainConfig, given, base))

@@ -10,58 +10,27 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional
 
-from atloc.demo.defaults import (DEFAULT_OUT, EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, TARGET_RATIO,
-                               TEST_SEQUENCES)
-from atloc.demo.plan import BUDGET_MINUTES, DemoPlan, plan_demo
-from atloc.demo.recipe import RECIPE, train_config
-from atloc.errors import AtLocError
+from atloc.cpu import cpu_model, cpu_speed_flags
+from atloc.data.synth import indoor, street
+from atloc.demo.defaults import EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, TARGET_RATIO, TEST_SEQUENCES
+from atloc.demo.config import DemoConfig
+from atloc.demo.plan import DemoPlan, plan_demo
+from atloc.demo.recipe import train_config
+from atloc.evaluate import evaluate_run, format_table
 from atloc.fileio import write_json_atomic
+from atloc.precision import default_device, resolve_precision
 from atloc.runs.config import TrainConfig
+from atloc.runs.data import open_split
 from atloc.runs.run_dir import RunDir
+from atloc.train.concurrent import runs_at_once, split_threads, train_runs
+from atloc.train import throughput
 
 log = logging.getLogger(__name__)
 
 
-@dataclass
-class DemoConfig:
-    out: Path = field(default=DEFAULT_OUT, metadata={"help": "folder of the two runs and the comparison"})
-    data: Path = field(default=Path("data/embedded"), metadata={"help": "where the embedded scenes are generated"})
-    seed: int = field(default=0, metadata={"help": "seed of the scenes and the training"})
-    precision: Literal["auto", "bf16", "fp32"] = field(
-        default="auto", metadata={"help": "auto: bf16 where this CPU/GPU runs it fast"})
-    max_minutes: Optional[float] = field(default=None, metadata={
-        "help": f"cap the whole demo (default: plan for {BUDGET_MINUTES:g} minutes, and take longer on a machine "
-                f"too slow to reach the target in that time)"})
-    max_images: Optional[int] = field(default=None, metadata={"help": "train each model on at most this many images"})
-    epochs: Optional[int] = field(default=None, metadata={"help": "train this many epochs instead of planning"})
-    lr: float = field(default=RECIPE.lr, metadata={"help": "peak learning rate (cosine decay)"})
-    batch_size: int = field(default=RECIPE.batch_size, metadata={"help": "training batch"})
-    crop_size: int = field(default=RECIPE.crop_size, metadata={"help": "training/test crop of the stored images"})
-    resize: int = field(default=RECIPE.resize, metadata={"help": "short side of the stored images"})
-    indoor: bool = field(default=True, metadata={"help": "also generate the indoor scene"})
-    explain: Literal["auto", "on", "off"] = field(default="auto", metadata={
-        "help": "build the explain outputs: auto: when the plan fits them in the budget"})
-    progress: bool = field(default=True, metadata={"help": "progress bars"})
-
-    def validate(self) -> "DemoConfig":
-        """Raise AtLocError naming the first bad value, before anything is generated or trained."""
-        for flag, value, ok in (("--max-minutes", self.max_minutes, self.max_minutes is None or self.max_minutes > 0),
-                                ("--max-images", self.max_images, self.max_images is None or self.max_images >= 1),
-                                ("--epochs", self.epochs, self.epochs is None or self.epochs >= 1)):
-            if not ok:
-                raise AtLocError(f"{flag} {value}: must be positive")
-        for model in MODELS:  # the recipe's own checks, as atloc train would make them
-            train_config(self, model, epochs=1).validate()
-        return self
-
-
 def ensure_scenes(cfg: DemoConfig) -> None:
-    from atloc.data.synth import indoor, street
-
     for name, module, wanted in (("street", street, True), ("indoor", indoor, cfg.indoor)):
         if wanted and not (cfg.data / name / "atloc_dataset.json").is_file():
             t0 = time.perf_counter()
@@ -94,8 +63,6 @@ def pending(cfg: TrainConfig) -> TrainConfig | None:
 def ensure_trained(cfgs: list[TrainConfig], progress: bool = True, processes: int | None = None) -> int:
     """Train what is left of each config (``pending``), ``processes`` at once (default: several on a CPU,
     ``atloc.train.concurrent``). Returns how many runs trained at once (0: nothing was left to train)."""
-    from atloc.train.concurrent import train_runs
-
     todo = [c for c in map(pending, cfgs) if c is not None]
     return train_runs(todo, progress, processes) if todo else 0
 
@@ -106,12 +73,6 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     With ``--explain auto`` the explain outputs are planned in when the plan
     still fits the budget with them, else left for afterwards (said in the plan).
     """
-    from atloc.cpu import cpu_model
-    from atloc.precision import default_device, resolve_precision
-    from atloc.runs.data import open_split
-    from atloc.train.concurrent import runs_at_once, split_threads
-    from atloc.train.throughput import measure_train_throughput
-
     t0 = time.perf_counter()
     probe = train_config(cfg, "atloc", epochs=1)
     device = default_device()
@@ -120,10 +81,10 @@ def make_plan(cfg: DemoConfig, elapsed_s: float) -> DemoPlan:
     test_frames = len(open_split(probe.data, "test", TEST_SEQUENCES, require_images=False))
     # one model on every thread, and (on a CPU) one on its share of them: the two models train at the same time
     # only where that trains more images per second in all (it does on two AVX2 cores; docs/demo.md)
-    ips = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
+    ips = throughput.measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device)
     at_once = runs_at_once(device.type, most=len(MODELS))
     if at_once > 1:
-        shared = measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device,
+        shared = throughput.measure_train_throughput("atloc", cfg.crop_size, cfg.batch_size, precision, device,
                                           threads=split_threads(at_once))
         if at_once * shared > ips:
             ips = shared
@@ -153,9 +114,6 @@ def main(cfg: DemoConfig, build_explain: Callable[[Path, bool], dict[str, list[P
     ``build_explain(out, progress)``: builds the explain outputs of the runs in
     ``out`` and returns what it wrote by analysis (``explain.demo.build``).
     """
-    from atloc.cpu import cpu_model, cpu_speed_flags
-    from atloc.evaluate import evaluate_run, format_table
-
     cfg.validate()
     start = time.perf_counter()
     timings: dict[str, float] = {}

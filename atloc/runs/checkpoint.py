@@ -21,7 +21,7 @@ from pathlib import Path
 
 import torch
 
-from atloc.errors import CheckpointError
+from atloc.errors import CheckpointError, first_line
 from atloc.fileio import atomic_path
 from atloc.models.release_checkpoint import read_torch_file
 
@@ -41,7 +41,6 @@ def save_checkpoint(path: Path, payload: dict) -> None:
         with atomic_path(path) as tmp:
             torch.save({"format": FORMAT, **payload}, tmp)
     except (OSError, RuntimeError) as exc:  # torch's zip writer reports a failed write as RuntimeError
-        from atloc.errors import first_line
 
         kept = "the previous one is intact" if Path(path).is_file() else "no earlier one"
         raise CheckpointError(f"{path}: cannot write the checkpoint ({first_line(exc)}); {kept}; free space and "

@@ -29,7 +29,15 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
+
+from atloc.data.formats import dataset_format
+from atloc.data.geomapnet import LICENCE, RECORDED, read_geomapnet_stats
+from atloc.data.pairing import release_shifts
+from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError, CheckpointError
+from atloc.models import build_model, infer_model_name
+from atloc.models.release_checkpoint import read_torch_file
 from atloc.runs.release_import import (ImportedStats, ImportResult, check_import_target, check_test_split,
                                        epoch_note, import_statistics, imported_data_config, scene_train_mean,
                                        write_import)
@@ -94,11 +102,6 @@ def load_geomapnet_checkpoint(path: str | Path, name: str | None = None) -> Geom
     (``read_torch_file``), no ``model_state_dict``, the other variant's keys, missing or extra keys, or weights
     of other shapes.
     """
-    import torch
-
-    from atloc.models import build_model, infer_model_name
-    from atloc.models.release_checkpoint import read_torch_file
-
     path = Path(path)
     if name is not None and name not in GEOMAPNET_MODELS:
         raise AtLocError(f"--model {name}: a geomapnet checkpoint is one of {', '.join(GEOMAPNET_MODELS)}")
@@ -164,11 +167,6 @@ def import_geomapnet(checkpoint: Path, dataset: str, root: Path, scene: str, out
 
     Raises AtLocError (one line naming the file or value) before anything is written.
     """
-    from atloc.data.formats import dataset_format
-    from atloc.data.geomapnet import LICENCE, RECORDED, read_geomapnet_stats
-    from atloc.data.pairing import release_shifts
-    from atloc.data.stats import PoseStats
-
     if model is not None and model not in GEOMAPNET_MODELS:
         raise AtLocError(f"--model {model}: a geomapnet checkpoint is one of {', '.join(GEOMAPNET_MODELS)}")
     root, out = check_import_target(dataset, root, scene, out, camera_models)
@@ -213,8 +211,6 @@ def import_geomapnet(checkpoint: Path, dataset: str, root: Path, scene: str, out
 def looks_like_mapnet(path: Path) -> bool:
     """Whether a readable checkpoint's ``model_state_dict`` keys are geomapnet's MapNet's (for a hint; any
     failure to read it answers False)."""
-    from atloc.models.release_checkpoint import read_torch_file
-
     try:
         raw = read_torch_file(Path(path), "a geomapnet checkpoint", mmap=True)
     except AtLocError:

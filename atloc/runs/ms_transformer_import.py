@@ -37,7 +37,35 @@ from pathlib import Path
 
 import numpy as np
 
+from atloc.data.release import ReleaseStats
+from atloc.data.sevenscenes import SEVEN_SCENES as SEVEN_SCENES_FORMAT
+from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError, CheckpointError
+from atloc.geometry import matrix_to_quat, rotation_error_deg
+from atloc.models.ms_regressor import MSTransformerRegressor
+from atloc.models.ms_transformer import (
+    CAMBRIDGE_FOUR,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    SEVEN_SCENES,
+    TEST_CROP,
+    TEST_RESIZE,
+)
+from atloc.models.ms_transformer_checkpoint import (
+    load_ms_transformer_state_dict,
+    ms_transformer_config_from_state_dict,
+)
+from atloc.models.uninitialised import without_weight_init
+from atloc.runs.config import DataConfig
+from atloc.runs.data import open_split
+from atloc.runs.release_import import (
+    ImportResult,
+    ImportedStats,
+    check_import_target,
+    check_test_split,
+    scene_train_mean,
+    write_import,
+)
 
 log = logging.getLogger(__name__)
 
@@ -96,9 +124,6 @@ def read_labels(path: Path, scene: str) -> list[Label]:
 def compare_labels(labels: list[Label], data) -> dict:
     """The labels against the scene's own poses: every labelled frame must exist; returns the largest position
     (metres) and rotation (degrees) difference and the labelled test sequences."""
-    from atloc.geometry import matrix_to_quat, rotation_error_deg
-    from atloc.runs.data import open_split
-
     seqs = sorted({lab.seq for lab in labels})
     index = open_split(data, "test", seqs, require_images=False)
     where = {}
@@ -127,8 +152,6 @@ def compare_labels(labels: list[Label], data) -> dict:
 
 
 def scene_names(num_scenes: int) -> tuple[str, ...]:
-    from atloc.models.ms_transformer import CAMBRIDGE_FOUR, SEVEN_SCENES
-
     names = {len(SEVEN_SCENES): SEVEN_SCENES, len(CAMBRIDGE_FOUR): CAMBRIDGE_FOUR}
     if num_scenes not in names:
         raise CheckpointError(f"a checkpoint of {num_scenes} scenes: the scene names are known for the released "
@@ -142,23 +165,11 @@ def import_ms_transformer(checkpoint: Path, dataset: str, root: Path, scene: str
     """Write the run folder ``out`` for an MS-Transformer ``checkpoint`` (module docstring); arguments as
     ``atloc.runs.release_import.import_release``'s, and ``labels`` (its label CSV), ``ms_scene`` (the scene's
     name in the checkpoint, default ``scene``). AtLocError (one line) before anything is written."""
-    from atloc.data.release import ReleaseStats
-    from atloc.data.stats import PoseStats
-    from atloc.models.ms_regressor import MSTransformerRegressor
-    from atloc.models.ms_transformer import IMAGENET_MEAN, IMAGENET_STD, TEST_CROP, TEST_RESIZE
-    from atloc.models.ms_transformer_checkpoint import (load_ms_transformer_state_dict,
-                                                        ms_transformer_config_from_state_dict)
-    from atloc.models.uninitialised import without_weight_init
-    from atloc.runs.config import DataConfig
-    from atloc.runs.release_import import (ImportedStats, ImportResult, check_import_target, check_test_split,
-                                           scene_train_mean, write_import)
-
     if model not in (None, "ms-transformer"):
         raise AtLocError(f"--model {model}: this importer reads MS-Transformer checkpoints")
     if stats is not None:
         raise AtLocError("--stats: MS-Transformer normalises with ImageNet's statistics and not its poses; "
                          "leave it out")
-    from atloc.data.sevenscenes import SEVEN_SCENES as SEVEN_SCENES_FORMAT
 
     if dataset != SEVEN_SCENES_FORMAT.name:  # the one format whose label files this importer checks
         raise AtLocError(f"--dataset {dataset}: MS-Transformer runs are read on 7scenes here (its Cambridge "

@@ -19,10 +19,11 @@ from pathlib import Path
 from torch import nn
 
 from atloc.data.aliases import sequence_label, sequence_stem
-from atloc.data.image_store import ImageStore
-from atloc.data.index import DatasetIndex
 from atloc.data.datasets import PoseDataset
 from atloc.data.formats import EMBEDDED_FORMAT
+from atloc.data.image_store import ImageStore
+from atloc.data.index import DatasetIndex
+from atloc.data.readers import ground_truth_choices, scene_aliases, sequence_names
 from atloc.errors import AtLocError, CheckpointError
 from atloc.fileio import FileChanged, content_digest, file_identity
 from atloc.models import build_model
@@ -73,8 +74,6 @@ class Run:
     @property
     def ground_truth(self) -> str:
         """The ground truth the run trained on: its config's, else its dataset's default."""
-        from atloc.data.readers import ground_truth_choices
-
         return self.config.data.ground_truth or ground_truth_choices(self.kind)[0]
 
     @property
@@ -84,14 +83,10 @@ class Run:
 
     def sequence_names(self) -> list[str]:
         """Every name ``--seq`` takes for this run's scene (aliases first), as the reader resolves them."""
-        from atloc.data.readers import sequence_names
-
         return sequence_names(self.kind, self.scene_dir)
 
     def aliases(self) -> dict[str, str]:
         """The alias table (alias -> folder) the reader applies to this run's scene."""
-        from atloc.data.readers import scene_aliases
-
         return scene_aliases(self.kind, self.scene_dir)
 
     def index(self, split: str = "test", sequences: list[str] | None = None,

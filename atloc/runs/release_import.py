@@ -51,10 +51,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from atloc.data.formats import dataset_format
+from atloc.data.index import METADATA_FILE
+from atloc.data.release import DATASET_FOLDERS, RECORDED, read_release_stats
+from atloc.data.stats import PoseStats
+from atloc.data.transforms import ImageStats
 from atloc.errors import AtLocError, first_line
 from atloc.fileio import file_digest, write_json_atomic
+from atloc.models import MODEL_NAMES
+from atloc.models.release_checkpoint import load_original_checkpoint
+from atloc.runs.checkpoint import inference_payload, save_checkpoint
+from atloc.runs.config import DataConfig, OptimConfig, TrainConfig
+from atloc.runs.data import open_split
+from atloc.runs.run_dir import RunDir, RunStats
 
 log = logging.getLogger(__name__)
 
@@ -98,11 +109,6 @@ def import_release(checkpoint: Path, dataset: str, root: Path, scene: str, out: 
 
     Raises AtLocError (one line naming the file or value) before anything is written.
     """
-    from atloc.data.release import RECORDED, read_release_stats
-    from atloc.data.stats import PoseStats
-    from atloc.models import MODEL_NAMES
-    from atloc.models.release_checkpoint import load_original_checkpoint
-
     if model is not None and model not in MODEL_NAMES:
         raise AtLocError(f"--model {model}: must be one of {', '.join(MODEL_NAMES)}")
     root, out = check_import_target(dataset, root, scene, out, camera_models)
@@ -180,8 +186,6 @@ def imported_data_config(dataset: str, root: Path, scene: str, camera_models: Pa
     """The DataConfig of an imported run: torchvision 0.2's ``Resize(256)`` (``preprocess="release"``), the
     square centre crop 256 (the release's test-time crop; what the explain layer reads), no validation, and
     for RobotCar the release's ground truth."""
-    from atloc.runs.config import DataConfig
-
     return DataConfig(dataset=dataset, root=root, scene=scene, resize=RELEASE_SIZE, crop_size=RELEASE_SIZE,
                       preprocess="release", camera_models=Path(camera_models).absolute() if camera_models else None,
                       val_fraction=0.0,
@@ -204,11 +208,6 @@ def write_import(out: Path, checkpoint: Path, name: str, model, trained: int | N
     ``weights`` (the source's names), ``data``, the statistics, the recorded splits, the ``protocol`` ``atloc
     eval`` defaults to, the notes and ``extra`` keys of ``import.json``; ``architecture``: the network's
     settings an imported family is rebuilt from (``PoseRegressor.architecture()``), kept in the checkpoint."""
-    from atloc.data.index import METADATA_FILE
-    from atloc.data.transforms import ImageStats
-    from atloc.runs.config import OptimConfig, TrainConfig
-    from atloc.runs.run_dir import RunStats
-
     files = stats.files
     run_stats = RunStats(data.dataset, stats.pose, ImageStats(files.image_mean, files.image_std), stats.train_mean)
     # epoch_N is saved before epoch N (0-based) trains: N epochs done, the last of them N - 1, as our checkpoints
@@ -255,8 +254,6 @@ def check_import_target(dataset: str, root: Path, scene: str, out: Path, camera_
                         ) -> tuple[Path, Path]:
     """(root, out) made absolute, after the checks every import makes before reading anything: the dataset kind,
     the scene folder, ``--camera-models`` for RobotCar only, and an ``--out`` that holds no run."""
-    from atloc.data.release import DATASET_FOLDERS
-
     if dataset not in DATASET_FOLDERS:
         raise AtLocError(f"--dataset {dataset}: must be {' or '.join(DATASET_FOLDERS)} (the datasets the "
                          f"imported code bases read)")
@@ -281,9 +278,6 @@ def write_run_folder(out: Path, cfg, run_stats, payload: dict, provenance: dict)
     """Write an imported run: ``config.json``, ``stats.json``, ``checkpoints/last.pt`` (the inference part of
     ``payload``) and ``import.json``, assembled in a temporary folder beside ``out`` and renamed into place (an
     empty ``out`` is replaced; nothing is left behind on failure)."""
-    from atloc.runs.checkpoint import inference_payload, save_checkpoint
-    from atloc.runs.run_dir import RunDir
-
     tmp = out.parent / f".{out.name}.import-{socket.gethostname()}-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     try:
@@ -303,8 +297,6 @@ def write_run_folder(out: Path, cfg, run_stats, payload: dict, provenance: dict)
 def scene_train_mean(data, splits: dict | None) -> np.ndarray:
     """Mean training position of a scene over the recorded training split (the scene's own when ``splits`` is
     None): the mean-position baseline, from its pose files alone."""
-    from atloc.runs.data import open_split
-
     index = open_split(data, "train", list(splits["train"]) if splits else None, require_images=False)
     return index.positions.mean(axis=0)
 
@@ -313,8 +305,6 @@ def check_test_split(data, splits: dict | None, whose: str) -> None:
     """AtLocError (one line) unless the scene holds every sequence of the recorded test split (``whose``: the
     release's, geomapnet's; the scene's own when ``splits`` is None) with readable poses: the evaluation an
     imported run is for reads them."""
-    from atloc.runs.data import open_split
-
     names = list(splits["test"]) if splits else None
     try:
         open_split(data, "test", names, require_images=False)
@@ -334,8 +324,6 @@ def protocol_sequences(run: Path, data, kind: str, split: str, protocol: str = "
     source's recorded split (``atloc.data.release.RECORDED``, ``atloc.data.geomapnet.RECORDED``; geomapnet's
     7-Scenes split is the dataset's own). Otherwise (None, the scene's own split files).
     """
-    from atloc.data.index import METADATA_FILE
-
     provenance = read_import(run)
     if provenance is not None and provenance.get("protocol", "release") == protocol:
         recorded = provenance.get("splits")
@@ -376,8 +364,6 @@ def release_caveats(cfg, kind: str, generated: bool, who: str = "the release") -
 
 
 def _scalar(value: float):
-    import torch
-
     if not math.isfinite(value):
         raise AtLocError(f"a learned loss weight is {value}")
     return torch.tensor(float(value))

@@ -370,15 +370,15 @@ def test_code_version_covers_the_modules_that_compute(fresh_code_version):
         assert name in features and features[name].is_file(), name
     assert not any(name.startswith("atloc.data.synth") for name in features)
     assert "explain.saliency" in dict(ck.source_files("saliency")) and "explain.saliency" not in features
-    assert "explain.embeddings" in dict(ck.source_files("embedding"))
+    assert "explain.embedding_maps" in dict(ck.source_files("embedding"))
     assert "explain.knn" in dict(ck.source_files("embedding-metrics"))
     # each kind: the forward pass and exactly the modules that compute it
     forward = set(dict(ck.source_files(None)))
     assert set(dict(ck.source_files("attention"))) - forward == {"explain.attention"}
-    assert set(dict(ck.source_files("embedding"))) - forward == {"explain.split_features", "explain.embeddings",
+    assert set(dict(ck.source_files("embedding"))) - forward == {"explain.split_features", "explain.embedding_maps",
                                                                   "explain.embedding_metrics"}
     assert set(dict(ck.source_files("embedding-metrics"))) - forward == {
-        "explain.split_features", "explain.embeddings", "explain.embedding_metrics", "explain.knn"}
+        "explain.split_features", "explain.embedding_maps", "explain.embedding_metrics", "explain.knn"}
     methods = set(ck.SALIENCY_METHOD_MODULES)
     assert set(dict(ck.source_files("saliency"))) - forward == {"explain.saliency"} | methods
     assert set(dict(ck.source_files("sanity"))) - forward == {"explain.randomise", "explain.controls"} | methods

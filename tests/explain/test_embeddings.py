@@ -18,6 +18,7 @@ from scipy.stats import spearmanr
 from sklearn.manifold import trustworthiness as sklearn_trustworthiness
 
 from explain import embedding_metrics as em
+from explain import embedding_maps as maps
 from explain import embeddings as emb
 from explain.split_features import split_features
 
@@ -28,19 +29,19 @@ from tests.helpers import count_calls, direct_own_group_share, direct_trustworth
 
 def test_tsne_adapts_its_perplexity_to_a_small_split_and_refuses_a_tiny_one(caplog):
     rng = np.random.default_rng(4)
-    with caplog.at_level(logging.INFO, logger="explain.embeddings"):
-        coords, params = emb.embed(rng.normal(size=(12, 6)), "tsne", seed=0)
+    with caplog.at_level(logging.INFO, logger="explain.embedding_maps"):
+        coords, params = maps.embed(rng.normal(size=(12, 6)), "tsne", seed=0)
     assert coords.shape == (12, 2) and np.isfinite(coords).all()
     assert params["perplexity"] == pytest.approx(11 / 3)
     assert "perplexity lowered" in caplog.text
     with pytest.raises(AtLocError, match="at least 5 frames, got 4"):
-        emb.embed(rng.normal(size=(4, 6)), "tsne")
+        maps.embed(rng.normal(size=(4, 6)), "tsne")
 
 
 def test_bad_names_list_what_exists():
     with pytest.raises(AtLocError, match="methods: tsne, umap"):
-        emb.check_methods(["pca"])
-    assert emb.check_methods(["umap", "tsne", "umap"]) == ["umap", "tsne"]
+        maps.check_methods(["pca"])
+    assert maps.check_methods(["umap", "tsne", "umap"]) == ["umap", "tsne"]
 
 
 def fake_table() -> tuple[pd.DataFrame, dict]:
@@ -101,56 +102,56 @@ def counting(monkeypatch):
     """Counts of t-SNE fits and metric computations made through explain.embeddings."""
     calls = {"tsne": 0, "metrics": 0}
 
-    class CountingTSNE(emb.TSNE):
+    class CountingTSNE(maps.TSNE):
         def fit_transform(self, *args, **kwargs):
             calls["tsne"] += 1
             return super().fit_transform(*args, **kwargs)
 
-    monkeypatch.setattr(emb, "TSNE", CountingTSNE)
-    count_calls(monkeypatch, calls, "metrics", emb, "retrieval_errors")
+    monkeypatch.setattr(maps, "TSNE", CountingTSNE)
+    count_calls(monkeypatch, calls, "metrics", maps, "retrieval_errors")
     return calls
 
 
 def test_cache_is_reused_and_invalidated(runs, counting):
     run = open_run(runs[0])
-    shutil.rmtree(emb.cache_dir(run), ignore_errors=True)
-    first = emb.analyse_run(run, "atloc", "test", ["tsne"], seed=0)
+    shutil.rmtree(maps.cache_dir(run), ignore_errors=True)
+    first = maps.analyse_run(run, "atloc", "test", ["tsne"], seed=0)
     assert counting == {"tsne": 1, "metrics": 1}
-    again = emb.analyse_run(open_run(runs[0]), "atloc", "test", ["tsne"], seed=0)
+    again = maps.analyse_run(open_run(runs[0]), "atloc", "test", ["tsne"], seed=0)
     assert counting == {"tsne": 1, "metrics": 1}  # nothing recomputed
     pd.testing.assert_frame_equal(first.table, again.table)
     assert first.metrics == again.metrics
 
-    emb.analyse_run(run, "atloc", "test", ["tsne"], seed=1)
+    maps.analyse_run(run, "atloc", "test", ["tsne"], seed=1)
     assert counting == {"tsne": 2, "metrics": 1}  # another seed: a new map, the same numbers
-    emb.analyse_run(run, "atloc", "test", ["tsne"], feature="encoder")
+    maps.analyse_run(run, "atloc", "test", ["tsne"], feature="encoder")
     assert counting == {"tsne": 3, "metrics": 2}
-    emb.analyse_run(run, "atloc", "test", ["tsne"], seed=0, overwrite=True)
+    maps.analyse_run(run, "atloc", "test", ["tsne"], seed=0, overwrite=True)
     assert counting == {"tsne": 4, "metrics": 3}
-    emb.analyse_run(run, "atloc", "test", ["tsne"], seed=0)
+    maps.analyse_run(run, "atloc", "test", ["tsne"], seed=0)
     assert counting == {"tsne": 4, "metrics": 3}
 
 
 def test_cache_keys_name_everything_a_map_depends_on(runs):
     run = open_run(runs[0])
     data = split_features(run, "test")
-    base = emb.embedding_key(data, "tsne", 0)
-    assert base != emb.embedding_key(data, "umap", 0)
-    assert base != emb.embedding_key(data, "tsne", 1)
-    assert base != emb.embedding_key(split_features(run, "test", "encoder"), "tsne", 0)
-    assert base != emb.embedding_key(split_features(run, "train"), "tsne", 0)
+    base = maps.embedding_key(data, "tsne", 0)
+    assert base != maps.embedding_key(data, "umap", 0)
+    assert base != maps.embedding_key(data, "tsne", 1)
+    assert base != maps.embedding_key(split_features(run, "test", "encoder"), "tsne", 0)
+    assert base != maps.embedding_key(split_features(run, "train"), "tsne", 0)
     assert [s["frames"] for s in base["sequences"]] == [len(r) for r in data.refs]
     assert all(s["digest"] == run.digest for s in base["sequences"])  # a retrained run never reads it
-    path = emb.embedding_path(data, "tsne", 0)
+    path = maps.embedding_path(data, "tsne", 0)
     assert path.parent == runs[0] / "explain" / run.digest / "embeddings"
 
 
 def test_train_split_matches_other_sequences_only(runs, counting):
-    result = emb.analyse_run(open_run(runs[1]), "atloc-basic", "train", ["tsne"])
+    result = maps.analyse_run(open_run(runs[1]), "atloc-basic", "train", ["tsne"])
     table = result.table
     assert len(table) == result.metrics["frames"] == result.metrics["reference_frames"]
     data = split_features(open_run(runs[1]), "train")
-    found = emb.split_metrics(data, data)
+    found = maps.split_metrics(data, data)
     assert not np.any(data.sequence[found["nn_index"]] == data.sequence)
     assert (table["nn_t_error_m"] > 0).all()
 
@@ -251,5 +252,5 @@ def test_umap_map_and_figure(runs, tmp_path):
     assert np.isfinite(table[["umap_x", "umap_y"]].to_numpy()).all()
     saved = json.loads(paths["metrics"].read_text())
     assert 0 <= saved["runs"]["atloc"]["trust_map_umap"] <= 1
-    again = emb.analyse_run(open_run(runs[0]), "atloc", "test", ["umap"])  # cached: no second numba fit
+    again = maps.analyse_run(open_run(runs[0]), "atloc", "test", ["umap"])  # cached: no second numba fit
     np.testing.assert_allclose(again.table[["umap_x", "umap_y"]].to_numpy(), table[["umap_x", "umap_y"]].to_numpy())

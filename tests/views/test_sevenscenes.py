@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from atloc.data.synth.writers import format_pose_txt
 from views import frames as fr
-from views import rerun_view, viser_view
+from views import rerun_view, viser_scene, viser_view
 from views.trajectory import open_dataset_view
 
 from tests.helpers import free_port, logged, rrd_entities
@@ -70,7 +70,7 @@ def test_viser_scene_of_7scenes(chess):
         assert sc.node("/truth/path") is not None and sc.node("/prediction/path") is None
         thumb = sc.node("/cameras/2").image  # the frame's image, shrunk to a thumbnail
         assert thumb.shape == (72, 96, 3)
-        np.testing.assert_array_equal(thumb, viser_view._thumbnail(sc.view.images(np.array([2]))[0]))
+        np.testing.assert_array_equal(thumb, viser_scene._thumbnail(sc.view.images(np.array([2]))[0]))
         np.testing.assert_array_equal(sc.node("/current/truth").image, sc.view.images(np.array([0]))[0])
         sc.slider.value = 4
         np.testing.assert_allclose(np.asarray(sc.node("/current/truth").position), poses[4, :3, 3], atol=1e-6)

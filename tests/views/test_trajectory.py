@@ -11,8 +11,7 @@ from atloc.errors import AtLocError
 from atloc.runs.predictions import read_predictions_csv
 from atloc.runs import open_run
 from views import frames as fr
-from views.trajectory import (ErrorScale, nice_ceiling, open_dataset_view, open_run_view, predicted_sequences,
-                              strided_rows)
+from views.trajectory import open_dataset_view, open_run_view, predicted_sequences, strided_rows
 
 from tests.helpers import REAL_SEQ, ins_heading_enu, link_copy
 
@@ -132,14 +131,5 @@ def test_ground_truth_alone_on_the_real_loop(real_loop):
         open_dataset_view("robotcar", real_loop, "LOOP1")
 
 
-def test_error_scale_and_strides():
-    assert [nice_ceiling(x) for x in (0.7, 1.0, 1.3, 2.2, 3.0, 7.0, 42.0)] == [1.0, 1.0, 2.0, 2.5, 5.0, 10.0, 50.0]
-    scale = ErrorScale.for_errors(np.r_[np.linspace(0, 9, 99), 500.0])  # one outlier does not set the top
-    assert scale.vmax == 10.0
-    c = scale.colors(np.array([0.0, 10.0, 1000.0, np.nan]))
-    assert (c[0] != c[1]).any() and (c[1] == c[2]).all() and (c[2] == c[3]).all()
-    assert scale.levels(np.array([0.0, 4.99, 10.0, 99.0]), 10).tolist() == [0, 4, 9, 9]
-    legend = scale.legend_image()
-    assert legend.ndim == 3 and legend.dtype == np.uint8
-    assert "10 m+" in scale.legend_markdown("path")
+def test_strides():
     assert strided_rows(10, 4).tolist() == [0, 3, 6, 9] and strided_rows(3, 10).tolist() == [0, 1, 2]

@@ -14,7 +14,7 @@ from atloc.cli import main as atloc_main
 from atloc.errors import AtLocError
 from views import frames as fr
 from atloc.ports import port_free
-from views import viser_view
+from views import viser_scene, viser_view
 
 from tests.helpers import REAL_SEQ, free_port
 
@@ -158,7 +158,7 @@ def test_ground_truth_alone_on_the_real_loop(real_loop):
     sc = viser_view.main(dataset="robotcar", root=real_loop, seq=REAL_SEQ, port=port, block=False)
     try:
         assert sc.node("/truth/path") is not None and sc.node("/prediction/path") is None
-        assert sum(sc.node(f"/cameras/{i}") is not None for i in range(len(sc.view))) == viser_view.DEFAULT_CAMERAS
+        assert sum(sc.node(f"/cameras/{i}") is not None for i in range(len(sc.view))) == viser_scene.DEFAULT_CAMERAS
         sc.slider.value = 1000
         np.testing.assert_allclose(pose_of(sc.node("/current/truth"))[0], sc.view.truth[1000, :3, 3], atol=1e-4)
         assert set(sc.seq_choice.options) == {"2014-06-26-08-53-56", "2014-06-26-09-24-58"}

@@ -76,7 +76,8 @@ def test_the_explain_outputs_are_planned_inside_the_budget():
                                                  (5000.0, "off", False)])
 def test_make_plan_keeps_the_explain_outputs_only_where_they_fit(tiny_street, monkeypatch, ips, explain, planned):
     import atloc.train.throughput as throughput
-    from atloc.demo.run import DemoConfig, make_plan
+    from atloc.demo.config import DemoConfig
+    from atloc.demo.run import make_plan
 
     monkeypatch.setattr(throughput, "measure_train_throughput", lambda *a, **k: ips)
     cfg = DemoConfig(data=tiny_street, explain=explain, batch_size=8, resize=48, crop_size=32)
@@ -99,7 +100,8 @@ def test_two_models_at_once_take_half_the_training_time():
 def test_make_plan_trains_both_models_at_once_only_where_that_is_faster(tiny_street, monkeypatch, full, shared,
                                                                        at_once):
     import atloc.train.throughput as throughput
-    from atloc.demo.run import DemoConfig, make_plan
+    from atloc.demo.config import DemoConfig
+    from atloc.demo.run import make_plan
 
     asked = []
 

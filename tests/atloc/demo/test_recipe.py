@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from atloc.demo.run import DemoConfig
+from atloc.demo.config import DemoConfig
 from atloc.demo.recipe import train_config
 
 DOC = Path(__file__).resolve().parents[3] / "docs" / "demo.md"
