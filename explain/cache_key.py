@@ -41,9 +41,11 @@ import functools
 import hashlib
 import importlib.util
 import json
+from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from atloc.data.index import ANNOTATIONS_FILE
@@ -131,10 +133,6 @@ LIBRARIES = ("torch", "torchvision", "captum", "scikit-learn", "umap-learn", "sc
 def library_versions() -> dict[str, str | None]:
     """The installed version of each of ``LIBRARIES`` (None: not installed) and OpenCV's (``cv2.__version__``:
     its wheels go by several names, headless or not)."""
-    from importlib import metadata
-
-    import cv2
-
     versions: dict[str, str | None] = {}
     for name in LIBRARIES:
         try:

@@ -22,6 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from atloc.errors import AtLocError
 
@@ -200,8 +202,6 @@ def colorbar_figure(display: Display = Display(), width_px: int | None = None):
     display size), 0 to 1 drawn as the overlay draws it, over mid grey (a mid-grey crop, dimmed) with the colour
     of value v at weight ``alpha * v`` (so low values are as faint as on the map; raw: the colour map alone),
     labelled with what 1 means and the blur."""
-    from matplotlib.figure import Figure
-
     width = width_px or display.size
     fig = Figure(figsize=(width / 100, 0.66), dpi=100, facecolor="white")
     ax = fig.add_axes((0.05, 0.4, 0.9, 0.24))
@@ -227,8 +227,6 @@ def bar_colours(display: Display = Display(), steps: int = 256) -> np.ndarray:
 
 @functools.lru_cache(maxsize=16)
 def _colorbar_pixels(display: Display, width: int) -> np.ndarray:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     fig = colorbar_figure(display, width)
     canvas = FigureCanvasAgg(fig)
     canvas.draw()

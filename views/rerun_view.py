@@ -60,6 +60,7 @@ from atloc.command import Command, add_progress_argument, add_seq_argument, posi
 from atloc.errors import AtLocError
 from atloc.fileio import atomic_path
 from atloc.ports import check_port
+from atloc.runs import open_run
 from atloc.servers import run_until_stopped
 from views import frames as fr
 from views.flags import add_ground_truth_arguments
@@ -304,8 +305,6 @@ def main(run: Path | None = None, seq: list[str] | None = None, save: Path | Non
         targets = [Path(save) if save else Path("runs/views") / (scene or Path(root).name) / f"{v.stem}.rrd"
                    for v in views]
     else:
-        from atloc.runs import open_run
-
         opened = open_run(Path(run), checkpoint, load_model=False)
         names = list(seq) if seq else predicted_sequences(opened)
         if not names:
