@@ -608,3 +608,15 @@ def each_app_view_opens(at) -> None:
         at.sidebar.radio(key="view").set_value(view).run()
         assert not at.exception, (view, [e.value for e in at.exception])
         assert not at.error, (view, [e.value for e in at.error])
+
+
+def fake_package_tree(root: Path, packages: tuple[str, ...], files: dict[str, str]) -> Path:
+    """A source tree under ``root`` for the import scans' controls: each of ``packages`` with an empty
+    ``__init__.py``, then ``files`` (path -> text)."""
+    for package in packages:
+        (root / package).mkdir(exist_ok=True)
+        (root / package / "__init__.py").write_text("")
+    for path, text in files.items():
+        (root / path).parent.mkdir(parents=True, exist_ok=True)
+        (root / path).write_text(text)
+    return root

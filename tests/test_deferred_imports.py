@@ -34,6 +34,8 @@ from pathlib import Path
 
 from tests.test_layers import DYNAMIC_IMPORTS, ROOT, Site, all_sites, project_files
 
+from tests.helpers import fake_package_tree
+
 #: The packages scanned, and what is left out of them: the dispatcher.
 SCANNED = ("atloc", "explain", "views", "app")
 EXCLUDED = ("atloc.cli",)
@@ -442,20 +444,10 @@ def test_the_cost_table_covers_the_heavy_libraries():
     assert all(re.fullmatch(r"\d+ ms", c) for c in IMPORT_COSTS.values()), IMPORT_COSTS
 
 
-def _fake_tree(root: Path, files: dict[str, str]) -> Path:
-    for package in SCANNED:
-        (root / package).mkdir(exist_ok=True)
-        (root / package / "__init__.py").write_text("")
-    for path, text in files.items():
-        (root / path).parent.mkdir(parents=True, exist_ok=True)
-        (root / path).write_text(text)
-    return root
-
-
 def test_the_scan_sees_imports_in_functions_at_any_depth(tmp_path):
     """A method's, a nested function's, a lambda's ``__import__``, ``import_module("x")``, a relative one: seen;
     the module level, a class body, ``if TYPE_CHECKING``, the dispatcher: not; the listing is held to them."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, SCANNED, {
         "atloc/data/__init__.py": "", "atloc/data/index.py": "",
         "atloc/a.py": ("import json\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import torch\n"
                        "class C:\n    import os\n    def m(self):\n        import torch\n"
@@ -488,7 +480,7 @@ def test_the_scan_sees_imports_in_functions_at_any_depth(tmp_path):
 def test_the_generator_tells_a_cycle_from_a_sibling(tmp_path):
     """A deferred import whose target imports the deferring module at its top is a cycle (it cannot move up); one
     that reaches it only through the package both are in is not (that package is being imported already)."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, SCANNED, {
         "atloc/p/__init__.py": "from atloc.p import a, b\nVALUE = 1\n",
         "atloc/p/a.py": "def f():\n    from atloc.p import b\n",
         "atloc/p/b.py": "def g():\n    from atloc.p import VALUE\n",

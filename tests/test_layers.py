@@ -34,6 +34,8 @@ from typing import Callable, Iterable
 
 import pytest
 
+from tests.helpers import fake_package_tree
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("atloc", "explain", "views", "app")
 #: What each layer may import of the project (besides itself and, for the dispatcher, everything).
@@ -592,19 +594,9 @@ def test_the_command_layer_imports_only_the_bottom():
         assert any(_is(m, "atloc.command") for m in graph[user]), user
 
 
-def _fake_tree(root: Path, files: dict[str, str]) -> Path:
-    for package in PACKAGES:
-        (root / package).mkdir(exist_ok=True)
-        (root / package / "__init__.py").write_text("")
-    for path, text in files.items():
-        (root / path).parent.mkdir(parents=True, exist_ok=True)
-        (root / path).write_text(text)
-    return root
-
-
 def test_the_checker_sees_lazy_imports_and_import_module(tmp_path):
     """The graph must catch what a plain top-of-file scan misses (else the test above proves nothing)."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, PACKAGES, {
         "views/trajectory.py": "",
         "explain/a.py": "def f():\n    from views import trajectory\n",
         "atloc/b.py": "import importlib\nimportlib.import_module('app.d')\n",
@@ -624,7 +616,7 @@ def test_the_checker_sees_import_module_however_it_is_reached(tmp_path):
     """Aliases of importlib and of import_module, the ``name=`` keyword, ``__import__`` (builtin, keyword, fromlist,
     relative level), find_spec, resolve_name, runpy.run_module, importlib.resources, relative names with
     ``package=__package__``, the string code of ``exec``: each is an edge, each caught pointing upward."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, PACKAGES, {
         "views/v1.py": "", "views/v2.py": "", "views/v3.py": "", "views/v4.py": "", "views/v5.py": "",
         "views/v6.py": "", "views/v7.py": "", "views/v8.py": "", "views/v9.py": "", "views/v10.py": "",
         "views/v11.py": "", "views/v12.py": "", "views/v13.py": "", "views/v14.py": "",
@@ -665,7 +657,7 @@ def test_a_dynamic_import_fails_unless_listed(tmp_path):
     """An f-string, a concatenation, a variable, a table lookup, ``runpy.run_path``, a loader of a file, an
     importer handed on (assigned, passed, fetched with getattr or ``__dict__``), code not written out and
     ``python -m`` of a name: each a site to list."""
-    root = _fake_tree(tmp_path, {"atloc/a.py": (
+    root = fake_package_tree(tmp_path, PACKAGES, {"atloc/a.py": (
         "import importlib, runpy\n"
         "import importlib.util as iu\n"
         "from importlib import import_module\n"
@@ -703,7 +695,7 @@ def test_a_dynamic_import_fails_unless_listed(tmp_path):
 def test_a_listed_dynamic_site_is_checked_against_its_table(tmp_path):
     """A listing must match the code's table, name sites that exist, stay within its f-string's pattern, and
     what it reaches is held to the layers."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, PACKAGES, {
         "atloc/a.py": "import importlib\nNAMES = ('b', 'c')\ndef f(n):\n    importlib.import_module(f'atloc.{n}')\n",
         "atloc/b.py": "", "atloc/c.py": "",
         "explain/d.py": "import importlib\nMODULES = {'v': 'views.w'}\n"
@@ -730,7 +722,7 @@ def test_a_listed_dynamic_site_is_checked_against_its_table(tmp_path):
 def test_the_floor_check_sees_an_import_up_the_floors(tmp_path):
     """A data module importing a run module (lazily, even), a model importing evaluation through importlib: caught;
     the other way round is fine; a module on no floor is reported."""
-    root = _fake_tree(tmp_path, {
+    root = fake_package_tree(tmp_path, PACKAGES, {
         "atloc/data/__init__.py": "", "atloc/data/index.py": "def f():\n    from atloc.runs import open\n",
         "atloc/data/scene.py": "from ..runs import open\n__import__('runs', globals(), None, ['open'], 2)\n",
         "atloc/runs/__init__.py": "", "atloc/runs/open.py": "from atloc.data import index\n",
