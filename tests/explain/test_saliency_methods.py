@@ -91,10 +91,23 @@ def test_the_by_name_functions_are_the_registrys_methods():
 KNOWN = {("app/pages.py", "frames_view")}
 
 
+#: The modules the saliency methods' tuples are read from.
+REGISTRY_MODULES = ("explain.saliency_methods", "explain.saliency")
+
+
 def _method_comparisons(path: Path, rel: str) -> set[tuple[str, str]]:
     """(file, function) of every ==, !=, in, not in comparison of a method name (a str constant of ``METHODS``
-    or a tuple/list/set of them) or of membership in a ``*METHODS`` tuple."""
+    or a tuple/list/set of them) or of membership in the registry's ``*METHODS`` tuples (a name imported from it, or
+    an attribute of the module imported under a name)."""
     tree = ast.parse(path.read_text())
+    tuples, modules = set(), set()  # the names bound to the registry's tuples, and to its modules
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module in REGISTRY_MODULES:
+            tuples |= {a.asname or a.name for a in node.names if a.name.endswith("METHODS")}
+        elif isinstance(node, ast.ImportFrom) and node.module == "explain":
+            modules |= {a.asname or a.name for a in node.names if f"explain.{a.name}" in REGISTRY_MODULES}
+        elif isinstance(node, ast.Import):
+            modules |= {a.asname for a in node.names if a.name in REGISTRY_MODULES and a.asname}
     found = set()
 
     def names(node: ast.AST) -> set[str]:
@@ -104,6 +117,12 @@ def _method_comparisons(path: Path, rel: str) -> set[tuple[str, str]]:
             return set().union(*(names(e) for e in node.elts)) if node.elts else set()
         return set()
 
+    def registry_tuple(node: ast.AST) -> bool:
+        if isinstance(node, ast.Name):
+            return node.id in tuples
+        return (isinstance(node, ast.Attribute) and node.attr.endswith("METHODS") and isinstance(node.value, ast.Name)
+                and node.value.id in modules)
+
     def visit(node: ast.AST, function: str) -> None:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             function = node.name
@@ -111,9 +130,7 @@ def _method_comparisons(path: Path, rel: str) -> set[tuple[str, str]]:
                                                  for op in node.ops):
             operands = [node.left, *node.comparators]
             strings = set().union(*(names(o) for o in operands))
-            listed = any(isinstance(o, (ast.Name, ast.Attribute)) and
-                         (o.id if isinstance(o, ast.Name) else o.attr).endswith("METHODS") for o in operands)
-            if strings & set(methods.METHODS) or listed:
+            if strings & set(methods.METHODS) or any(registry_tuple(o) for o in operands):
                 found.add((rel, function))
         for child in ast.iter_child_nodes(node):
             visit(child, function)
@@ -127,7 +144,7 @@ def method_comparisons(root: Path = ROOT) -> set[tuple[str, str]]:
     for package in ("explain", "views", "app"):
         for path in sorted((root / package).rglob("*.py")):
             rel = path.relative_to(root).as_posix()
-            if rel != "explain/saliency_methods.py" and rel != "explain/embeddings.py":  # embeddings: its own METHODS
+            if rel != "explain/saliency_methods.py":
                 found |= _method_comparisons(path, rel)
     return found
 
@@ -142,9 +159,14 @@ def test_the_scan_sees_a_comparison(tmp_path):
     (tmp_path / "explain").mkdir()
     (tmp_path / "explain" / "x.py").write_text('def f(method):\n    return method == "gradcam"\n')
     (tmp_path / "views").mkdir()
-    (tmp_path / "views" / "y.py").write_text("def g(m, METHODS):\n    return m in SIGNED_METHODS\n")
+    (tmp_path / "views" / "y.py").write_text("from explain.saliency_methods import SIGNED_METHODS\n\n\n"
+                                             "def g(m):\n    return m in SIGNED_METHODS\n")
     (tmp_path / "app").mkdir()
-    assert method_comparisons(tmp_path) == {("explain/x.py", "f"), ("views/y.py", "g")}
+    (tmp_path / "app" / "z.py").write_text("from explain import embeddings, saliency\n\n\n"
+                                           "def h(m):\n    return m in saliency.METHODS\n\n\n"
+                                           "def other(m):  # another registry's names: not the saliency methods\n"
+                                           "    return m in embeddings.METHODS\n")
+    assert method_comparisons(tmp_path) == {("explain/x.py", "f"), ("views/y.py", "g"), ("app/z.py", "h")}
 
 
 @pytest.mark.parametrize("name", ["saliency", "sanity", "faithfulness", "distractors"])
