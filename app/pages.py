@@ -132,9 +132,10 @@ def frames_view(opened: list[OpenedRun]) -> None:
     c1, c2, c3, c4, c5 = st.columns([3, 2, 2, 2, 2])
     frame = c1.slider("frame", 0, n - 1, min(n - 1, st.session_state.get("frame", 0)), key="frame")
     method = c2.selectbox("method", saliency.METHODS, key="method")
-    if method == "release":  # its target is the method's own: shown, not chosen (a widget of its own key, so the
-        # targets' selector never sees its options change under it)
-        target = c3.selectbox("target", [saliency.RELEASE_TARGET], key="release_target", disabled=True,
+    if not saliency.saliency_method(method).takes_target:  # the release's: its target is its own, shown, not
+        # chosen (a widget of its own key, so the targets' selector never sees its options change under it)
+        target = c3.selectbox("target", [saliency.saliency_method(method).fixed_target], key="release_target",
+                              disabled=True,
                               help="the release's map is of the mean of the six normalised outputs")
     else:
         target = c3.selectbox("target", saliency.TARGETS, index=saliency.TARGETS.index(saliency.DEFAULT_TARGET),

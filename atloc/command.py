@@ -116,7 +116,10 @@ class Command:
 
     @property
     def module(self) -> str:
-        return self.main.__module__
+        """The module ``main`` is defined in, by its import name (``__main__`` when it runs as ``python -m``)."""
+        name = self.main.__module__
+        spec = getattr(sys.modules.get(name), "__spec__", None) if name == "__main__" else None
+        return spec.name if spec is not None else name
 
     @property
     def prog(self) -> str:
@@ -127,7 +130,8 @@ class Command:
         """The command's parser: one-line errors, its flags, ``prog`` in its usage and messages."""
         description = self.description
         if description is None:
-            doc = sys.modules[self.module].__doc__ if self.module in sys.modules else None
+            module = sys.modules.get(self.main.__module__)
+            doc = module.__doc__ if module is not None else None
             description = (doc or "").strip().splitlines()[0] if doc else None
         parser = OneLineErrorParser(prog=prog or self.prog, description=description, epilog=self.epilog,
                                     formatter_class=argparse.RawDescriptionHelpFormatter if self.epilog else

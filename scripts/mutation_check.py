@@ -148,10 +148,10 @@ MUTATIONS = {
     "pinhole-native-intrinsics": ("views/trajectory.py", "    view.intrinsics = fr.crop_intrinsics(native, shape, data.crop_size, data.preprocess)\n", "", "tests/views/test_rerun_view.py -k point_ahead"),
     "crop-offset-forgotten": ("views/frames.py", "    return Intrinsics(scaled.fx, scaled.fy, scaled.cx - left, scaled.cy - top, crop, crop)", "    return Intrinsics(scaled.fx, scaled.fy, scaled.cx, scaled.cy, crop, crop)", "tests/views/test_frames.py -k crop"),
     "errors-series-swapped": ("views/rerun_view.py", "(\"position_m\", view.t_error_m, ", "(\"position_m\", view.r_error_deg, ", "tests/views/test_rerun_view.py -k paths_and_series"),
-    "colour-ignores-error": ("views/trajectory.py", "        x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)\n        return (colormaps", "        x = np.zeros(len(errors))\n        return (colormaps", "tests/views/test_trajectory.py -k error_scale"),
+    "colour-ignores-error": ("views/error_scale.py", "        x = np.clip(np.nan_to_num(np.asarray(errors, np.float64), nan=self.vmax) / self.vmax, 0.0, 1.0)\n        return (colormaps", "        x = np.zeros(len(errors))\n        return (colormaps", "tests/views/test_error_scale.py"),
     "image-every-ignored": ("views/rerun_view.py", "        every = image_every or default_image_every(n)", "        every = default_image_every(n)", "tests/views/test_rerun_view.py -k every_kth"),
     "saliency-rows-misaligned": ("views/trajectory.py", "        maps = held[\"maps\"][[where[int(r)] for r in kept]].astype(np.float32)", "        maps = held[\"maps\"][:len(kept)].astype(np.float32)\n        mask = np.ones(len(rows), bool)", "tests/views/test_trajectory.py -k predictions_csv"),
-    "stale-csv-accepted": ("views/trajectory.py", "    if ids is None or len(ids) != len(index_frame_ids) or not np.array_equal(ids.astype(np.int64), index_frame_ids):", "    if ids is None:", "tests/views/test_trajectory.py -k stale"),
+    "stale-csv-accepted": ("views/trajectory.py", "    if len(ids) != len(index_frame_ids) or not np.array_equal(ids, index_frame_ids):", "    if False:", "tests/views/test_trajectory.py -k stale"),
     "no-eval-hint": ("views/trajectory.py", "                         f\"run `{hint}` first\")", "                         f\"run it first\")", "tests/views/test_trajectory.py -k without_predictions"),
     "viser-binds-all": ("views/viser_view.py", "    server = viser.ViserServer(host=host, port=port, verbose=False)", "    server = viser.ViserServer(host=\"0.0.0.0\", port=port, verbose=False)", "tests/views/test_viser_view.py -k 127"),
     "viser-no-port-check": ("views/viser_view.py", "    if port != 0:\n        check_port(host, port, \"--port\")\n    server = viser.ViserServer(host=host, port=port, verbose=False)\n    if port != 0 and server.get_port() != port:", "    server = viser.ViserServer(host=host, port=port, verbose=False)\n    if False:", "tests/views/test_viser_view.py -k port_in_use"),
@@ -193,7 +193,7 @@ MUTATIONS = {
     "call-main-positional": ("atloc/command.py", "    return main(**given)\n", "    return main(*given.values())\n", "tests/atloc/test_command.py -k whatever_the_order"),
     "explain-own-flags": ("atloc/cli/__init__.py", 'command_for(words).cli(rest, prog=prog)', 'command_for(words).cli(rest[1:], prog=prog)', "tests/atloc/test_command.py -k calls_main"),
     "explain-prog-python-m": ("atloc/cli/__init__.py", '    prog = "atloc " + " ".join(ours[len(ours) - len(words):])\n', '    prog = "python -m explain." + words[-1]\n', "tests/atloc/test_command.py -k one_line_with_its_own_name"),
-    "layers-skip-lazy": ("tests/test_layers.py", "    for node in ast.walk(ast.parse(source)):\n", "    for node in ast.parse(source).body:\n", "tests/test_layers.py -k lazy"),
+    "layers-skip-lazy": ("tests/test_layers.py", "        self.functions += 1\n        for stmt in node.body:\n            self.visit(stmt)\n", "        self.functions += 1\n", "tests/test_layers.py -k lazy"),
     "explain-imports-views": ("explain/feature_distance.py", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n", "def distances_to(features: np.ndarray, start: int) -> np.ndarray:\n    from views import frames  # noqa\n", "tests/test_layers.py -k upward"),
     "sequence-names-no-aliases": ("atloc/data/readers.py", "    return [a for f in folders if (a := alias_of(f, aliases))] + folders\n", "    return folders\n", "tests/explain/test_cache.py -k unknown"),
     "store-in-place": ("atloc/data/image_store.py", "    with atomic_path(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "    with contextlib.nullcontext(path) as tmp:\n        out = np.lib.format.open_memmap(tmp,", "tests/faults/test_cache_writers.py -k store_build"),
@@ -323,6 +323,7 @@ MUTATIONS = {
     "stem-not-read-back": ("atloc/data/aliases.py", "    return rest if rest and (aliases or {}).get(alias) == rest else stem", "    return stem", "tests/atloc/runs/test_predictions.py -k stem"),
     "command-drops-main-status": ("atloc/command.py", "        return result if isinstance(result, int) and not isinstance(result, bool) else 0", "        return 0", "tests/atloc/test_command.py -k status"),
     "seq-flag-arity-lost": ("atloc/command.py", 'nargs="+" if many else None', 'nargs=None', "tests/atloc/test_command.py -k shared_flags"),
+    "prog-names-main": ("atloc/command.py", "        return spec.name if spec is not None else name", "        return name", "tests/atloc/test_command.py -k names_the_module"),
 }
 
 def _ignore(folder: str, names: list[str]) -> list[str]:

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import importlib
 import inspect
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -139,6 +140,24 @@ def test_a_command_exits_with_its_mains_status_or_zero_and_parses_with_its_own_p
     assert command.cli(["--code", "3"]) == 3 and command.cli(["--flag"]) == 0 and command.cli([]) == 0
     assert command.cli(["--code", "x"], prog="atloc t") == 2
     assert capsys.readouterr().err.startswith("atloc t: error: argument --code: invalid int value")
+
+
+def test_python_m_names_the_module_in_usage_and_errors(tmp_path):
+    """Run as ``python -m pkg.tool``, ``main`` is defined in ``__main__``: the usage still names ``pkg.tool``."""
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "__init__.py").write_text("")
+    (tmp_path / "pkg" / "tool.py").write_text(
+        '"""A tool."""\nfrom atloc.command import Command\n\n\ndef main(k: int = 1):\n    return k\n\n\n'
+        'COMMAND = Command(main, lambda p: p.add_argument("--k", type=int, default=1))\n\n'
+        'if __name__ == "__main__":\n    COMMAND.run_as_main()\n')
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(Path(__file__).resolve().parents[2])])}
+    shown = subprocess.run([sys.executable, "-m", "pkg.tool", "--help"], capture_output=True, text=True, env=env,
+                           cwd=tmp_path)
+    assert shown.returncode == 0 and shown.stdout.startswith("usage: python -m pkg.tool") and "A tool." in shown.stdout
+    refused = subprocess.run([sys.executable, "-m", "pkg.tool", "--k", "x"], capture_output=True, text=True, env=env,
+                             cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.startswith("python -m pkg.tool: error: argument --k")
+    assert subprocess.run([sys.executable, "-m", "pkg.tool", "--k", "4"], env=env, cwd=tmp_path).returncode == 4
 
 
 def test_the_shared_flags_and_validators():

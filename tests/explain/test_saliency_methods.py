@@ -86,9 +86,9 @@ def test_the_by_name_functions_are_the_registrys_methods():
 
 # ------------------------------------------------------------------ no method names compared outside the registry
 
-#: The places outside ``explain.saliency_methods`` known to compare a method's name, and why they stay: none of
-#: the explain layer's; the app's frames view is the app's owner's to change (``saliency_method(method).takes_target``).
-KNOWN = {("app/pages.py", "frames_view")}
+#: The places outside ``explain.saliency_methods`` known to compare a method's name, and why they stay: none (the
+#: app's frames view asks ``saliency_method(method).takes_target``).
+KNOWN: set[tuple[str, str]] = set()
 
 
 #: The modules the saliency methods' tuples are read from.
