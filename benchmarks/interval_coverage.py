@@ -8,7 +8,7 @@ at lag 1, 0.16 at lag 5); ``ar95``, an AR(1) with phi = 0.95. Two statistics:
 - ``ratio``: sum(o) / sum(d) with d = 0.1 + 0.02 X, o = 0.8 d + 0.03 Y (X, Y
   independent series of the kind): positive, correlated, true ratio 0.8;
 - ``nulls``: the distractor share against its location-matched nulls
-  estimated from the other frames (``explain.distractors.location_nulls``):
+  estimated from the other frames (``explain.distractor_stats.location_nulls``):
   a map place x_t and a mask place z_t (correlation 0.5 within a frame),
   areas a_t, C[i, j] = a_j (1 + 0.5 tanh(x_i + 0.5) tanh(z_j + 0.3)) and the
   observed share C[i, i] times (1 + 0.3 e_i); the true ratio, the population's
