@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from atloc.data.formats import dataset_format
 from atloc.fileio import atomic_path
 
 
@@ -23,8 +24,6 @@ def top_view_axes(kind: str, positions: np.ndarray) -> tuple[int, int, str, str]
     altitude), plotted east right, north up). Others (7-Scenes, Cambridge Landmarks) have no fixed up axis:
     plot the two axes the ground-truth path spreads over most, in increasing index order.
     """
-    from atloc.data.formats import dataset_format
-
     fixed = dataset_format(kind).display.top_view
     if fixed is not None:
         return fixed

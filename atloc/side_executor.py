@@ -16,6 +16,9 @@ either way, ``submit(fn, ...)`` returning a ``Future``.
 
 from __future__ import annotations
 
+import atexit
+import gc
+import io
 import logging
 import multiprocessing
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -43,10 +46,6 @@ def _warm_up() -> None:
 
     Its exit skips the garbage collection of what it imported, as ``atloc.command.exit_process`` does
     (the worker process ends through ``sys.exit``, which runs atexit handlers first)."""
-    import atexit
-    import gc
-    import io
-
     from matplotlib.figure import Figure
 
     atexit.register(gc.freeze)

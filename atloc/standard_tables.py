@@ -23,6 +23,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from atloc.data.formats import FORMAT_NAMES, dataset_format
 from atloc.errors import AtLocError
 
 #: (position threshold in metres, rotation threshold in degrees)
@@ -61,16 +62,12 @@ OTHER_FORMAT = StandardTables(HLOC_OUTDOOR, "median errors per scene", ("median"
 
 def standard_tables(kind: str) -> StandardTables:
     """The thresholds and layout of dataset format ``kind`` (``DatasetFormat.tables``, else ``OTHER_FORMAT``)."""
-    from atloc.data.formats import dataset_format
-
     return dataset_format(kind).tables or OTHER_FORMAT
 
 
 def __getattr__(name: str):
     """``DATASET_TABLES``: format name -> its ``StandardTables``, from the registry (``atloc.data.formats``)."""
     if name == "DATASET_TABLES":
-        from atloc.data.formats import FORMAT_NAMES
-
         return {kind: standard_tables(kind) for kind in FORMAT_NAMES}
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

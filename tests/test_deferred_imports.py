@@ -32,9 +32,8 @@ import re
 import sys
 from pathlib import Path
 
-from tests.test_layers import DYNAMIC_IMPORTS, ROOT, Site, all_sites, project_files
-
 from tests.helpers import fake_package_tree
+from tests.test_layers import DYNAMIC_IMPORTS, ROOT, Site, all_sites, project_files
 
 #: The packages scanned, and what is left out of them: the dispatcher.
 SCANNED = ("atloc", "explain", "views", "app")
@@ -69,66 +68,24 @@ IMPORT_COSTS: dict[str, str] = {
 # (file, function, imported module) -> (reason, cost)
 # ------------------------------------------------------------------------------------------------------------
 DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
-    ('app/pages.py', 'trajectories_view', 'app.trajectories'): (
-        'TODO: move it to the top (7 ms)',
-        '7 ms after app.pages'),
-    ('app/trajectories.py', 'recording_panel', 'views.rerun_view'): (
-        'measured: keeps it out of `import app.trajectories`',
-        '583 ms after app.trajectories (brings in matplotlib, pandas)'),
-    ('app/trajectories.py', 'recording_panel', 'views.trajectory'): (
-        'measured: keeps it out of `import app.trajectories`',
-        '640 ms after app.trajectories (brings in matplotlib, pandas)'),
-    ('app/trajectories.py', 'viser_panel', 'views.viser_view'): (
-        'measured: keeps it out of `import app.trajectories`',
-        '804 ms after app.trajectories (brings in matplotlib, pandas)'),
     ('atloc/data/release.py', 'ReleaseRobotCarLoader.__call__', 'colour_demosaicing'): (
-        'measured: keeps it out of `import atloc.data.release`',
+        "only the release's RobotCar image loader (atloc import of a release RobotCar run) demosaics as it did",
         '1707 ms after atloc.data.release (brings in colour_demosaicing, matplotlib, pandas, scipy, tqdm)'),
     ('atloc/data/robotcar_images.py', 'robotcar_image_loader', 'atloc.data.release'): (
         'cycle: atloc.data.release -> atloc.data.robotcar -> atloc.data.robotcar_images, each at its top',
         ''),
     ('atloc/data/robotcar_ins.py', 'interpolate_ins', 'scipy.spatial.transform'): (
-        'measured: keeps it out of `import atloc.data.robotcar_ins`',
+        'only when a RobotCar ground truth is computed; training, eval and the analyses read the cached poses',
         '403 ms after atloc.data.robotcar_ins (brings in scipy)'),
     ('atloc/data/robotcar_ins.py', 'read_ins', 'pandas'): (
-        'measured: keeps it out of `import atloc.data.robotcar_ins`',
+        'only when ins.csv is read; training, eval and the analyses read the cached poses',
         '335 ms after atloc.data.robotcar_ins (brings in pandas)'),
     ('atloc/data/robotcar_release_poses.py', 'release_ins_poses', 'scipy.spatial.transform'): (
-        'measured: keeps it out of `import atloc.data.robotcar_release_poses`',
+        'only for --ground-truth release, computed once and cached',
         '389 ms after atloc.data.robotcar_release_poses (brings in scipy)'),
     ('atloc/data/undistort.py', 'CameraModel.undistort_as_sdk', 'scipy.ndimage'): (
-        'measured: keeps it out of `import atloc.data.undistort`',
+        "only with --camera-models (the SDK's undistortion); every other reader of the module is spared",
         '284 ms after atloc.data.undistort (brings in scipy)'),
-    ('atloc/demo/run.py', 'ensure_scenes', 'atloc.data.synth.indoor'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '111 ms after atloc.demo.run (brings in cv2, skimage, tqdm)'),
-    ('atloc/demo/run.py', 'ensure_scenes', 'atloc.data.synth.street'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '96 ms after atloc.demo.run (brings in cv2, skimage, tqdm)'),
-    ('atloc/demo/run.py', 'ensure_trained', 'atloc.train.concurrent'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '2344 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/demo/run.py', 'main', 'atloc.cpu'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.demo.run'),
-    ('atloc/demo/run.py', 'main', 'atloc.evaluate'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '1982 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/demo/run.py', 'make_plan', 'atloc.cpu'): (
-        'TODO: move it to the top (1 ms)',
-        '1 ms after atloc.demo.run'),
-    ('atloc/demo/run.py', 'make_plan', 'atloc.precision'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '3422 ms after atloc.demo.run (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/demo/run.py', 'make_plan', 'atloc.runs.data'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '3773 ms after atloc.demo.run (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/demo/run.py', 'make_plan', 'atloc.train.concurrent'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '2778 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/demo/run.py', 'make_plan', 'atloc.train.throughput'): (
-        'measured: keeps it out of `import atloc.demo.run`',
-        '1199 ms after atloc.demo.run (brings in PIL, cv2, efficientnet_pytorch, torch, tqdm)'),
     ('atloc/ground_truths.py', 'score', 'atloc.evaluate'): (
         'cycle: atloc.evaluate -> atloc.ground_truths, each at its top',
         ''),
@@ -136,243 +93,39 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
         'cycle: atloc.models -> atloc.models.release_checkpoint, each at its top',
         ''),
     ('atloc/plots.py', 'plot_trajectory', 'matplotlib.figure'): (
-        'measured: keeps it out of `import atloc.plots`',
+        'atloc eval draws in its side process (atloc.side_executor); the main process, busy importing torch, never needs matplotlib',
         '280 ms after atloc.plots (brings in PIL, matplotlib)'),
-    ('atloc/plots.py', 'top_view_axes', 'atloc.data.formats'): (
-        'TODO: move it to the top (8 ms)',
-        '8 ms after atloc.plots'),
-    ('atloc/runs/checkpoint.py', 'save_checkpoint', 'atloc.errors'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.runs.checkpoint'),
     ('atloc/runs/config.py', 'TrainConfig.validate', 'atloc.data.transforms'): (
-        'measured: keeps it out of `import atloc.runs.config`',
+        'the command-line parsers read TrainConfig and DataConfig without torch (atloc train --help, atloc data inspect)',
         '1284 ms after atloc.runs.config (brings in PIL, cv2, numpy, torch, tqdm)'),
     ('atloc/runs/config.py', 'check_ground_truth', 'atloc.data.pseudo_gt'): (
-        'measured: keeps it out of `import atloc.runs.config`',
+        'the command-line parsers read this module; only a checked 7-Scenes pseudo ground truth needs the reader',
         '107 ms after atloc.runs.config (brings in numpy)'),
     ('atloc/runs/config.py', 'check_ground_truth', 'atloc.data.readers'): (
-        'measured: keeps it out of `import atloc.runs.config`',
+        'the command-line parsers read this module; only a checked ground truth needs the readers',
         '91 ms after atloc.runs.config (brings in numpy)'),
-    ('atloc/runs/data.py', 'resolve_dataset', 'atloc.data.synth.street'): (
-        'TODO: move it to the top (41 ms)',
-        '41 ms after atloc.runs.data (brings in skimage)'),
-    ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.formats'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.runs.geomapnet_import'),
-    ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.geomapnet'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '86 ms after atloc.runs.geomapnet_import (brings in PIL, cv2)'),
-    ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.pairing'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '62 ms after atloc.runs.geomapnet_import (brings in cv2)'),
-    ('atloc/runs/geomapnet_import.py', 'import_geomapnet', 'atloc.data.stats'): (
-        'TODO: move it to the top (25 ms)',
-        '25 ms after atloc.runs.geomapnet_import'),
-    ('atloc/runs/geomapnet_import.py', 'load_geomapnet_checkpoint', 'atloc.models'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '1405 ms after atloc.runs.geomapnet_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/geomapnet_import.py', 'load_geomapnet_checkpoint', 'atloc.models.release_checkpoint'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '1506 ms after atloc.runs.geomapnet_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/geomapnet_import.py', 'load_geomapnet_checkpoint', 'torch'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '1155 ms after atloc.runs.geomapnet_import (brings in torch, tqdm)'),
-    ('atloc/runs/geomapnet_import.py', 'looks_like_mapnet', 'atloc.models.release_checkpoint'): (
-        'measured: keeps it out of `import atloc.runs.geomapnet_import`',
-        '1545 ms after atloc.runs.geomapnet_import (brings in efficientnet_pytorch, torch, tqdm)'),
     ('atloc/runs/importers.py', 'import_checkpoint', 'atloc.runs.geomapnet_import'): (
         "only a checkpoint the AtLoc importer refuses is checked for MapNet's keys; the importers are imported when "
         'one runs (DYNAMIC_IMPORTS), so `atloc import --help` reads IMPORTERS without them',
         '126 ms after atloc.runs.importers (brings in numpy)'),
-    ('atloc/runs/ms_transformer_import.py', 'compare_labels', 'atloc.geometry'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1543 ms after atloc.runs.ms_transformer_import (brings in torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'compare_labels', 'atloc.runs.data'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1485 ms after atloc.runs.ms_transformer_import (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.data.release'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '69 ms after atloc.runs.ms_transformer_import (brings in PIL, cv2)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.data.sevenscenes'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '53 ms after atloc.runs.ms_transformer_import (brings in cv2)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.data.stats'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '53 ms after atloc.runs.ms_transformer_import'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.models.ms_regressor'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1762 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.models.ms_transformer'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1718 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.models.ms_transformer_checkpoint'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1565 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.models.uninitialised'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1152 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.runs.config'): (
-        'TODO: move it to the top (28 ms)',
-        '28 ms after atloc.runs.ms_transformer_import'),
-    ('atloc/runs/ms_transformer_import.py', 'import_ms_transformer', 'atloc.runs.release_import'): (
-        'TODO: move it to the top (35 ms)',
-        '35 ms after atloc.runs.ms_transformer_import'),
-    ('atloc/runs/ms_transformer_import.py', 'scene_names', 'atloc.models.ms_transformer'): (
-        'measured: keeps it out of `import atloc.runs.ms_transformer_import`',
-        '1722 ms after atloc.runs.ms_transformer_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/open.py', 'Run.aliases', 'atloc.data.readers'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.runs.open'),
-    ('atloc/runs/open.py', 'Run.ground_truth', 'atloc.data.readers'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.runs.open'),
-    ('atloc/runs/open.py', 'Run.sequence_names', 'atloc.data.readers'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.runs.open'),
-    ('atloc/runs/release_import.py', '_scalar', 'torch'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '1264 ms after atloc.runs.release_import (brings in torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'check_import_target', 'atloc.data.release'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '53 ms after atloc.runs.release_import (brings in PIL, cv2)'),
-    ('atloc/runs/release_import.py', 'check_test_split', 'atloc.runs.data'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '1401 ms after atloc.runs.release_import (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'import_release', 'atloc.data.release'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '112 ms after atloc.runs.release_import (brings in PIL, cv2)'),
-    ('atloc/runs/release_import.py', 'import_release', 'atloc.data.stats'): (
-        'TODO: move it to the top (25 ms)',
-        '25 ms after atloc.runs.release_import'),
-    ('atloc/runs/release_import.py', 'import_release', 'atloc.models'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '2785 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'import_release', 'atloc.models.release_checkpoint'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '3126 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'imported_data_config', 'atloc.runs.config'): (
-        'TODO: move it to the top (12 ms)',
-        '12 ms after atloc.runs.release_import'),
-    ('atloc/runs/release_import.py', 'protocol_sequences', 'atloc.data.index'): (
-        'TODO: move it to the top (7 ms)',
-        '7 ms after atloc.runs.release_import'),
     ('atloc/runs/release_import.py', 'recorded_files', 'atloc.data.geomapnet'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
+        "only when a source's recorded statistics are looked up; the protocol's split files are read without them",
         '63 ms after atloc.runs.release_import (brings in PIL, cv2)'),
     ('atloc/runs/release_import.py', 'recorded_files', 'atloc.data.release'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
+        "only when a source's recorded statistics are looked up; the protocol's split files are read without them",
         '105 ms after atloc.runs.release_import (brings in PIL, cv2)'),
-    ('atloc/runs/release_import.py', 'scene_train_mean', 'atloc.runs.data'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '3324 ms after atloc.runs.release_import (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'write_import', 'atloc.data.index'): (
-        'TODO: move it to the top (3 ms)',
-        '3 ms after atloc.runs.release_import'),
-    ('atloc/runs/release_import.py', 'write_import', 'atloc.data.transforms'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '2433 ms after atloc.runs.release_import (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'write_import', 'atloc.runs.config'): (
-        'TODO: move it to the top (9 ms)',
-        '9 ms after atloc.runs.release_import'),
-    ('atloc/runs/release_import.py', 'write_import', 'atloc.runs.run_dir'): (
-        'TODO: move it to the top (10 ms)',
-        '10 ms after atloc.runs.release_import'),
-    ('atloc/runs/release_import.py', 'write_run_folder', 'atloc.runs.checkpoint'): (
-        'measured: keeps it out of `import atloc.runs.release_import`',
-        '2465 ms after atloc.runs.release_import (brings in efficientnet_pytorch, torch, tqdm)'),
-    ('atloc/runs/release_import.py', 'write_run_folder', 'atloc.runs.run_dir'): (
-        'TODO: move it to the top (6 ms)',
-        '6 ms after atloc.runs.release_import'),
-    ('atloc/runs/run_dir.py', 'RunStats.from_dict', 'atloc.data.stats'): (
-        'TODO: move it to the top (48 ms)',
-        '48 ms after atloc.runs.run_dir'),
     ('atloc/runs/run_dir.py', 'RunStats.from_dict', 'atloc.data.transforms'): (
-        'measured: keeps it out of `import atloc.runs.run_dir`',
+        "a run's folder layout is read without torch (atloc train --help, the app's run list); only the statistics need it",
         '2304 ms after atloc.runs.run_dir (brings in PIL, cv2, torch, tqdm)'),
-    ('atloc/side_executor.py', '_warm_up', 'atexit'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.side_executor'),
-    ('atloc/side_executor.py', '_warm_up', 'gc'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.side_executor'),
-    ('atloc/side_executor.py', '_warm_up', 'io'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after atloc.side_executor'),
     ('atloc/side_executor.py', '_warm_up', 'matplotlib.figure'): (
-        'measured: keeps it out of `import atloc.side_executor`',
+        "the side process imports it while the main process imports torch: that overlap is the side process's point",
         '557 ms after atloc.side_executor (brings in PIL, matplotlib, numpy)'),
-    ('atloc/standard_tables.py', '__getattr__', 'atloc.data.formats'): (
-        'TODO: move it to the top (3 ms)',
-        '3 ms after atloc.standard_tables'),
-    ('atloc/standard_tables.py', 'standard_tables', 'atloc.data.formats'): (
-        'TODO: move it to the top (7 ms)',
-        '7 ms after atloc.standard_tables'),
-    ('explain/cache_key.py', 'library_versions', 'cv2'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after explain.cache_key'),
-    ('explain/cache_key.py', 'library_versions', 'importlib'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after explain.cache_key'),
-    ('explain/embeddings.py', 'embed', 'umap'): (
-        'measured: keeps it out of `import explain.embeddings`',
-        '1642 ms after explain.embeddings (brings in numba, umap)'),
-    ('explain/render.py', '_colorbar_pixels', 'matplotlib.backends.backend_agg'): (
-        'measured: keeps it out of `import explain.render`',
-        '209 ms after explain.render'),
-    ('explain/render.py', 'colorbar_figure', 'matplotlib.figure'): (
-        'measured: keeps it out of `import explain.render`',
-        '454 ms after explain.render'),
+    ('explain/embedding_maps.py', 'embed', 'umap'): (
+        'only --method umap needs it (t-SNE is the default); numba compiles on its first use as well',
+        '1454 ms after explain.embedding_maps (brings in numba, umap)'),
     ('explain/saliency_methods.py', 'captum_attr', 'captum.attr'): (
-        'measured: keeps it out of `import explain.saliency_methods`',
+        'the readers of cached maps (the app, the viewers, explain.attention) and gradxinput never need captum',
         '883 ms after explain.saliency_methods (brings in captum, matplotlib)'),
-    ('views/demo.py', 'build_demo_views', 'atloc.runs'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.demo'),
-    ('views/demo.py', 'build_demo_views', 'views.rerun_view'): (
-        'measured: keeps it out of `import views.demo`',
-        '2867 ms after views.demo (brings in PIL, cv2, efficientnet_pytorch, matplotlib, numpy, pandas, torch, tqdm)'),
-    ('views/demo.py', 'build_demo_views', 'views.trajectory'): (
-        'measured: keeps it out of `import views.demo`',
-        '2909 ms after views.demo (brings in PIL, cv2, efficientnet_pytorch, matplotlib, numpy, pandas, torch, tqdm)'),
-    ('views/frames.py', 'crop_intrinsics', 'atloc.data.transforms'): (
-        'TODO: move it to the top (42 ms)',
-        '42 ms after views.frames (brings in PIL)'),
-    ('views/rerun_view.py', 'blueprint', 'rerun.blueprint'): (
-        'measured: keeps it out of `import views.rerun_view`',
-        '422 ms after views.rerun_view (brings in rerun)'),
-    ('views/rerun_view.py', 'log_sequence', 'rerun'): (
-        'measured: keeps it out of `import views.rerun_view`',
-        '369 ms after views.rerun_view (brings in rerun)'),
-    ('views/rerun_view.py', 'main', 'atloc.runs'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.rerun_view'),
-    ('views/rerun_view.py', 'main', 'views.trajectory'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.rerun_view'),
-    ('views/rerun_view.py', 'serve_web', 'urllib.parse'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.rerun_view'),
-    ('views/rerun_view.py', 'write_recording', 'rerun'): (
-        'measured: keeps it out of `import views.rerun_view`',
-        '363 ms after views.rerun_view (brings in rerun)'),
-    ('views/viser_view.py', 'Source.sequences', 'atloc.data.readers'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.viser_view'),
-    ('views/viser_view.py', 'Source.sequences', 'views.trajectory'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.viser_view'),
-    ('views/viser_view.py', 'Source.view', 'views.trajectory'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.viser_view'),
-    ('views/viser_view.py', '_thumbnail', 'cv2'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.viser_view'),
-    ('views/viser_view.py', 'run_sources', 'atloc.runs'): (
-        'TODO: move it to the top (0 ms)',
-        '0 ms after views.viser_view'),
-    ('views/viser_view.py', 'start_server', 'viser'): (
-        'measured: keeps it out of `import views.viser_view`',
-        '259 ms after views.viser_view (brings in viser)'),
 }
 
 

@@ -37,6 +37,7 @@ import numpy as np
 from atloc.data import robotcar, robotcar_camera
 from atloc.data.formats import FORMAT_NAMES, DisplayFrame, dataset_format
 from atloc.data.index import Intrinsics
+from atloc.data.transforms import crop_origin
 from atloc.errors import DatasetError
 from atloc.geometry import matrix_to_quat, quat_to_matrix
 
@@ -182,8 +183,6 @@ def crop_intrinsics(native: Intrinsics, resized: tuple[int, int], crop: int, pre
     and the test-time sample is the centre crop (``atloc.data.transforms.crop_origin``, which places it
     by the run's ``preprocess``).
     """
-    from atloc.data.transforms import crop_origin  # torch: not for every reader of this module
-
     h, w = resized
     scaled = native.scaled(w, h)
     top, left = crop_origin(h, w, crop, train=False, preprocess=preprocess)

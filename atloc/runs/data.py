@@ -34,6 +34,7 @@ from atloc.data.image_store import ImageLoader, ImageStore, image_loader, loader
 from atloc.data.index import DatasetIndex, Sequence
 from atloc.data.readers import open_index
 from atloc.data.stats import PoseStats
+from atloc.data.synth.street import main as synth_street
 from atloc.data.transforms import ColorJitter, ImageStats
 from atloc.errors import AtLocError, DatasetError
 from atloc.runs.config import DataConfig, TrainConfig
@@ -65,8 +66,6 @@ def resolve_dataset(data: DataConfig, generate: bool = True) -> tuple[str, Path,
         raise AtLocError(f"--root needs --dataset ({' or '.join(FORMAT_NAMES)})")
     root, scene = EMBEDDED_ROOT.absolute(), EMBEDDED_SCENE
     if generate and not (root / scene / "atloc_dataset.json").is_file():
-        from atloc.data.synth.street import main as synth_street
-
         log.info("no dataset given: generating the embedded street scene in %s", root / scene)
         synth_street(out=root, scene=scene)
     return EMBEDDED_FORMAT, root, scene

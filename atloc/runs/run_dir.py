@@ -21,16 +21,15 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError, first_line
 from atloc.fileio import file_digest, write_json_atomic, write_text_atomic
 
-if TYPE_CHECKING:  # the statistics' modules import torch; the CLI's parsers read this module without it
-    from atloc.data.stats import PoseStats
+if TYPE_CHECKING:  # the image statistics' module imports torch; the CLI's parsers read this module without it
     from atloc.data.transforms import ImageStats
 
 
@@ -161,7 +160,6 @@ class RunStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RunStats":
-        from atloc.data.stats import PoseStats
         from atloc.data.transforms import ImageStats
 
         return cls(d["kind"], PoseStats.from_dict(d["pose"]), ImageStats.from_dict(d["image"]),
