@@ -166,7 +166,7 @@ def test_no_runs_found_is_one_line(tmp_path, monkeypatch, capsys):
 ])
 def test_bad_input_is_one_line_listing_what_exists(run_paths, tmp_path, capsys, flags, listed):
     argv = [a for p in run_paths for a in ("--run", str(p))] + ["--out", str(tmp_path), "--no-progress", *flags]
-    assert cli(argv) == 2
+    assert COMMAND.cli(argv) == 2
     line = error_line(capsys)
     for word in listed:
         assert word in line

@@ -36,7 +36,7 @@ from tests.helpers import World, changes, snapshot, write_pose_txt, write_sevens
 class Case:
     """A command and what its one error line must name."""
 
-    entry: str  # "atloc" or a module with ``cli(argv)``: "explain.saliency", "views.viser_view"
+    entry: str  # "atloc" or a module with ``COMMAND``: "explain.saliency", "views.viser_view"
     argv: list[str]
     named: tuple[str, ...]  # each must appear in the line
     allowed_new: tuple[str, ...] = ("cache/",)  # where new files may appear (image stores)
@@ -519,7 +519,7 @@ def viewer_port_out_of_range(w):
 def run_entry(entry: str, argv: list[str]) -> int:
     if entry == "atloc":
         return atloc_main(argv)
-    return importlib.import_module(entry).cli(argv)
+    return importlib.import_module(entry).COMMAND.cli(argv)
 
 
 def test_at_least_30_bad_inputs_and_some_for_every_part():
