@@ -19,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from atloc.data.scene import read_image
 from atloc.errors import DatasetError
 
 _GBRG_TO_RGB = getattr(cv2, "COLOR_BayerGBRG2RGB", cv2.COLOR_BayerGR2RGB)
@@ -52,11 +53,7 @@ def demosaic_gbrg(raw: np.ndarray) -> np.ndarray:
 def read_bayer(path: Path) -> np.ndarray:
     """A centre-camera PNG's raw mosaic, (H, W) uint8 or uint16; DatasetError naming the file otherwise."""
     path = Path(path)
-    if not path.is_file():
-        raise DatasetError("image file not found", path)
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise DatasetError("cannot decode image", path)
+    raw = read_image(path, cv2.IMREAD_UNCHANGED)
     if raw.ndim != 2:
         raise DatasetError(f"expected a single-channel Bayer image, got shape {raw.shape}", path)
     if raw.dtype not in (np.uint8, np.uint16):

@@ -18,6 +18,9 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
+import cv2
+import numpy as np
+
 from atloc.data.aliases import SPLITS
 from atloc.data.index import METADATA_FILE, DatasetMetadata
 from atloc.errors import DatasetError, NoSuchSequence
@@ -35,6 +38,17 @@ def read_text(path: Path) -> str:
         return path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise DatasetError(f"cannot read ({type(exc).__name__})", path) from None
+
+
+def read_image(path: Path, flags: int) -> np.ndarray:
+    """``cv2.imread(path, flags)``; ``DatasetError`` naming the file when it is missing or does not decode."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError("image file not found", path)
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise DatasetError("cannot decode image", path)
+    return image
 
 
 def check_scene_folder(root: Path, scene: str, split: str, kind: str) -> tuple[Path, DatasetMetadata | None]:

@@ -32,7 +32,7 @@ from atloc.data.aliases import SEVENSCENES_SPLITS, resolve_sequences
 from atloc.data.formats import DatasetFormat, plain_image_loader
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.pseudo_gt import PSEUDO_GROUND_TRUTHS, check_sequences_exist, read_pseudo_gt, with_pseudo_gt
-from atloc.data.scene import check_scene_folder, read_text, sequence_dirs, split_lines, wanted_sequences
+from atloc.data.scene import check_scene_folder, read_image, read_text, sequence_dirs, split_lines, wanted_sequences
 from atloc.errors import DatasetError
 from atloc.data.rigid import rotation_deviation
 from atloc.standard_tables import SEVEN_SCENES_5CM_5DEG, StandardTables
@@ -204,13 +204,7 @@ def read_sevenscenes(
 
 def load_image(path: Path) -> np.ndarray:
     """A colour image as (H, W, 3) uint8 RGB."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError("image file not found", path)
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise DatasetError("cannot decode image", path)
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(read_image(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 # ---------------------------------------------------------------- helpers
