@@ -65,6 +65,12 @@ COMMANDS: dict[str, tuple[str, str | dict[str, tuple[str | None, str]]]] = {
     }),
     "app": ("the workbench app in a browser (streamlit, on 127.0.0.1)", "atloc.cli.app"),
 }
+#: What a group's ``--help`` says below its list.
+GROUP_NOTES = {
+    "explain": "Each analysis also runs as `python -m explain.NAME`, with the same flags; "
+               "`atloc explain NAME --help` lists them.",
+    "view": "Each viewer also runs as `python -m views.rerun_view` / `views.viser_view`, the run given as --run.",
+}
 #: Other spellings of a group's words: ``atloc explain feature_distance`` is ``feature-distance``.
 ALIASES = {"explain": {m: command_name(m) for m in ANALYSES if command_name(m) != m}}
 
@@ -118,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
         if not isinstance(target, dict):
             commands.add_parser(word, help=help_, add_help=False)
             continue
-        group = commands.add_parser(word, help=help_, description=help_[:1].upper() + help_[1:] + ".")
+        group = commands.add_parser(word, help=help_, description=help_[:1].upper() + help_[1:] + ("" if help_.endswith(".") else "."),
+                                    epilog=GROUP_NOTES.get(word))
         sub = group.add_subparsers(dest="subcommand", metavar="NAME")
         aliases = {new: old for old, new in ALIASES.get(word, {}).items()}
         for name, (sub_help, sub_target) in target.items():
