@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -19,6 +20,8 @@ import pytest
 from tests.helpers import REAL_LOOP_TRAIN, REAL_ROBOTCAR, link_copy, tiny_config
 
 _SESSION_CACHE: list[str] = []
+#: the session's own ``__main__`` (pytest's), put back around every test: see ``_main_module_is_pytests``
+_MAIN_MODULE = sys.modules["__main__"]
 
 
 def pytest_configure(config):
@@ -32,6 +35,17 @@ def pytest_configure(config):
 def pytest_unconfigure(config):
     for folder in _SESSION_CACHE:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.fixture(autouse=True)
+def _main_module_is_pytests():
+    """Streamlit's AppTest runs app/main.py as ``__main__`` and leaves it there. A process spawned after it
+    (``atloc eval``'s side process, ``atloc.train.concurrent``'s trainers) imports the parent's ``__main__`` as
+    ``__mp_main__``: the whole app, streamlit and torch included, seconds of every later spawn (7 s against
+    0.5 s for one ``side_executor``, measured on the suite's Xeon)."""
+    sys.modules["__main__"] = _MAIN_MODULE
+    yield
+    sys.modules["__main__"] = _MAIN_MODULE
 
 
 @pytest.fixture(scope="session")

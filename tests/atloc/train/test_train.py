@@ -13,8 +13,9 @@ import pytest
 import torch
 
 from atloc.cli import main
-from atloc.runs.predictions import read_predictions_csv
+from atloc.precision import resolve_precision
 from atloc.runs import RunDir, TrainConfig
+from atloc.runs.predictions import read_predictions_csv
 from atloc.runs.checkpoint import save_checkpoint
 from atloc.train.loop import TrainStep, TrainingError, lr_factor, train
 
@@ -144,7 +145,10 @@ def _kill_after_first_epoch(args: list[str], run: RunDir) -> None:
 @pytest.mark.slow
 def test_a_killed_cosine_run_resumed_with_only_out_and_epochs_matches_an_uninterrupted_one(
         tiny_street, cache_dir, tmp_path):
-    flags = ["--epochs", "3", "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "5"]
+    # the precision this machine's `auto` chose, for both runs: the killed run's process measures again, and
+    # under load it may choose the other and train other weights (CI saw exactly that)
+    flags = ["--epochs", "3", "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "5",
+             "--precision", resolve_precision("auto", "cpu")]
     full, split = RunDir(tmp_path / "full"), RunDir(tmp_path / "split")
     assert main(tiny_args(tiny_street, full.path, cache_dir, *flags)) == 0
     _kill_after_first_epoch(tiny_args(tiny_street, split.path, cache_dir, *flags), split)
@@ -159,6 +163,7 @@ def test_a_killed_cosine_run_resumed_with_only_out_and_epochs_matches_an_uninter
         torch.testing.assert_close(b["criterion_state_dict"][k], v, atol=RESUME_ATOL, rtol=0)
     la, lb = full.read_metrics_log(), split.read_metrics_log()
     assert [r["epoch"] for r in lb] == [1, 2, 3]
+    assert {r["precision"] for r in la} == {r["precision"] for r in lb} == {flags[-1]}
     assert [r["lr"] for r in lb] == pytest.approx([r["lr"] for r in la], rel=1e-9)
     assert la[0]["lr"] > la[1]["lr"] > la[2]["lr"] == pytest.approx(0.0, abs=1e-12)  # warm-up, then cosine to 0
     assert lb[-1]["val"]["median_t_m"] == pytest.approx(la[-1]["val"]["median_t_m"], rel=1e-4)
