@@ -91,6 +91,7 @@ def drive(frames: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def write_sequence(root: Path, frames: int, name: str = "2014-12-09-13-21-02") -> Path:
     """One RobotCar sequence folder under ``root/full``; returns the scene folder."""
+    from atloc.data.synth.street import UTM_ZONE
     from atloc.data.synth.writers import write_ins_csv, write_stereo_timestamps
 
     ts, nea, vel, rpy = drive(frames)
@@ -101,7 +102,7 @@ def write_sequence(root: Path, frames: int, name: str = "2014-12-09-13-21-02") -
     status = ["INS_SOLUTION_GOOD"] * len(ts)
     zeros = np.zeros(len(ts))
     write_ins_csv(seq / "gps" / "ins.csv", ts, status, zeros + 51.76, zeros - 1.26, nea[:, 0], nea[:, 1], nea[:, 2],
-                  vel, rpy)
+                  vel, rpy, UTM_ZONE)
     return root / "full"
 
 

@@ -27,7 +27,6 @@ from atloc.data.synth.annotations import frame_record, save_annotations, stack_r
 from atloc.data.synth.distractors import WALK_FRAMES
 from atloc.data.synth.indoor_world import N_SPRITE_PEOPLE, WINDOW, IndoorWorld, People
 from atloc.data.synth.light import FrameLight, add_flare, glare_strength, sensor
-from atloc.data.synth.street import check_size
 from atloc.errors import AtLocError
 
 log = logging.getLogger(__name__)
@@ -292,7 +291,7 @@ def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DE
          workers: int | None = None, format: str = FORMATS[0]) -> Path:
     """Generate the room under ``<out>/<scene>`` in the 7-Scenes format (``format``: or ``cambridge``); returns
     that folder."""
-    check_size(width, height, frames)
+    writers.check_size(width, height, frames)
     if format not in FORMATS:
         raise AtLocError(f"--format {format}: the room is written as {' or '.join(FORMATS)}")
     out = Path(out)

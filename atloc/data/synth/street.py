@@ -194,19 +194,12 @@ def _write_cambridge_sequence(job: StreetJob, tr: Traversal, results: list[dict]
     return [writers.cambridge_pose_line(f"{seq_dir.name}/{writers.cambridge_image(i)}", T) for i, T in enumerate(cams)]
 
 
-def check_size(width: int, height: int, frames: int) -> None:
-    if width < 16 or height < 16 or width % 2 or height % 2:
-        raise AtLocError(f"image size {width}x{height}: width and height must be even and at least 16")
-    if frames < 5:
-        raise AtLocError(f"--frames {frames}: at least 5 frames per training sequence")
-
-
 def main(out: Path, seed: int = 0, frames: int = DEFAULT_FRAMES, width: int = DEFAULT_WIDTH,
          height: int = DEFAULT_HEIGHT, scene: str = "street", overwrite: bool = False,
          workers: int | None = None, format: str = FORMATS[0]) -> Path:
     """Generate the street loop under ``<out>/<scene>`` in the RobotCar format (``format``: or ``cambridge``);
     returns that folder."""
-    check_size(width, height, frames)
+    writers.check_size(width, height, frames)
     if format not in FORMATS:
         raise AtLocError(f"--format {format}: the street is written as {' or '.join(FORMATS)}")
     out = Path(out)

@@ -15,7 +15,7 @@
 - ``run_frames``, ``render_sequences``: render frames in worker processes
   (fork), in order, so the output does not depend on the number of workers.
 - ``generator_record``: what ``atloc_dataset.json`` says about the run that
-  wrote a scene.
+  wrote a scene; ``check_size``: the image size and frame count both generators accept.
 """
 
 from __future__ import annotations
@@ -130,13 +130,22 @@ def write_bayer_png(path: Path, rgb: np.ndarray) -> None:
         raise AtLocError(f"{path}: could not write the image")
 
 
+def check_size(width: int, height: int, frames: int) -> None:
+    """Even sides of at least 16 pixels (the Bayer mosaic tiles 2x2) and at least 5 frames per training
+    sequence, or an AtLocError naming the value."""
+    if width < 16 or height < 16 or width % 2 or height % 2:
+        raise AtLocError(f"image size {width}x{height}: width and height must be even and at least 16")
+    if frames < 5:
+        raise AtLocError(f"--frames {frames}: at least 5 frames per training sequence")
+
+
 def write_stereo_timestamps(path: Path, timestamps: np.ndarray) -> None:
     write_lines(path, [f"{int(t)} 1" for t in timestamps])
 
 
 def write_ins_csv(path: Path, timestamps: np.ndarray, status: Sequence[str], lat: np.ndarray, lon: np.ndarray,
                   northing: np.ndarray, easting: np.ndarray, altitude: np.ndarray, velocity_ned: np.ndarray,
-                  rpy: np.ndarray, utm_zone: str = "30U") -> None:
+                  rpy: np.ndarray, utm_zone: str) -> None:
     """``gps/ins.csv`` with the real header; one row per timestamp (M,), velocities (M, 3), roll/pitch/yaw (M, 3)."""
     rows = [",".join(INS_HEADER)]
     for i in range(len(timestamps)):
