@@ -463,6 +463,16 @@ def test_output_safety_and_cli(tmp_path, monkeypatch):
     assert not (tmp_path / "indoor").exists() and not (tmp_path / ".indoor.partial").exists()
 
 
+@pytest.mark.parametrize("module", [street, indoor], ids=["street", "indoor"])
+@pytest.mark.parametrize("size, named", [((33, 24, 5), "33x24"), ((32, 14, 5), "32x14"), ((32, 24, 4), "--frames 4")])
+def test_both_generators_refuse_a_size_the_mosaic_or_the_splits_cannot_take_before_writing(module, size, named,
+                                                                                           tmp_path):
+    width, height, frames = size
+    with pytest.raises(AtLocError, match=named):
+        module.main(tmp_path, frames=frames, width=width, height=height)
+    assert list(tmp_path.iterdir()) == []
+
+
 # ---------------------------------------------------------------- the real readers
 
 
