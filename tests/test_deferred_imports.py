@@ -89,9 +89,6 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
     ('atloc/ground_truths.py', 'score', 'atloc.evaluate'): (
         'cycle: atloc.evaluate -> atloc.ground_truths, each at its top',
         ''),
-    ('atloc/models/release_checkpoint.py', 'load_original_checkpoint', 'atloc.models'): (
-        'cycle: atloc.models -> atloc.models.release_checkpoint, each at its top',
-        ''),
     ('atloc/plots.py', 'plot_trajectory', 'matplotlib.figure'): (
         'atloc eval draws in its side process (atloc.side_executor); the main process, busy importing torch, never needs matplotlib',
         '280 ms after atloc.plots (brings in PIL, matplotlib)'),

@@ -18,7 +18,7 @@ from typing import Literal, Union
 import torch
 from torch import nn
 from atloc.errors import AtLocError, first_line
-from atloc.models.release_checkpoint import read_torch_file
+from atloc.models.torch_file import read_torch_file
 from atloc.models.resnet import ResNet, resnet34
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ import torch
 
 from atloc.errors import AtLocError, CheckpointError
 from atloc.models.ms_transformer import MSTransformer, MSTransformerConfig
-from atloc.models.release_checkpoint import read_torch_file
+from atloc.models.torch_file import read_torch_file
 from atloc.models.uninitialised import without_weight_init
 
 _LAYER = re.compile(r"^transformer_(t|rot)\.(encoder|decoder)\.layers\.(\d+)\.")

@@ -23,7 +23,7 @@ import torch
 
 from atloc.errors import CheckpointError, first_line
 from atloc.fileio import atomic_path
-from atloc.models.release_checkpoint import read_torch_file
+from atloc.models.torch_file import read_torch_file
 
 FORMAT = "atloc-run-checkpoint/1"
 #: What an inference checkpoint keeps of a resume checkpoint.

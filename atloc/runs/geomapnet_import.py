@@ -37,7 +37,7 @@ from atloc.data.pairing import release_shifts
 from atloc.data.stats import PoseStats
 from atloc.errors import AtLocError, CheckpointError
 from atloc.models import build_model, infer_model_name
-from atloc.models.release_checkpoint import read_torch_file
+from atloc.models.torch_file import read_torch_file
 from atloc.runs.release_import import (ImportedStats, ImportResult, check_import_target, check_test_split,
                                        epoch_note, import_statistics, imported_data_config, scene_train_mean,
                                        write_import)

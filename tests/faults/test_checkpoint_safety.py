@@ -69,7 +69,7 @@ def _never_ran(marker: Path) -> None:
 
 
 def test_read_torch_file_refuses_it_naming_the_global(crafted):
-    from atloc.models.release_checkpoint import read_torch_file
+    from atloc.models.torch_file import read_torch_file
 
     path, marker = crafted
     with pytest.raises(AtLocError, match=r"not loaded: holds Python objects beyond tensors \(posix.system\)") as info:

@@ -64,7 +64,7 @@ def test_a_checkpoint_of_another_model_names_both(trained_run, trained_basic_run
 def test_opening_for_the_weights_maps_the_file_and_reads_the_same_tensors(trained_run, tmp_path):
     """``load_checkpoint`` (not for resuming) maps ``last.pt``: its tensors equal a full read's, are backed by the
     file rather than copied out of it; an older, non-zip torch file is read whole by the same call."""
-    from atloc.models.release_checkpoint import read_torch_file
+    from atloc.models.torch_file import read_torch_file
 
     last = RunDir(trained_run).last
     mapped, read = load_checkpoint(last, "atloc"), torch.load(last, weights_only=True)
