@@ -26,6 +26,7 @@ from atloc.data.index import DatasetIndex
 from atloc.data.pseudo_gt import PSEUDO_GROUND_TRUTHS, FrameFit, common_frames, fit_frames
 from atloc.errors import AtLocError
 from atloc.geometry import matrix_to_quat, quat_hemisphere, quat_to_matrix
+from atloc.pose_metrics import FramePoses, sequence_metrics
 
 #: ``--align``: ``none`` (a ground truth in another frame than the run's is refused) or ``similarity``.
 ALIGNMENTS = ("none", "similarity")
@@ -149,10 +150,8 @@ def format_side_by_side(metrics: dict) -> str:
 
 
 def score(gt: ScoredGroundTruth, predicted, train_mean_m: np.ndarray, thresholds=()) -> tuple:
-    """(the frames' poses under ``gt`` with the predictions in its frame, ``atloc.evaluate.FramePoses``; their
+    """(the frames' poses under ``gt`` with the predictions in its frame, ``atloc.pose_metrics.FramePoses``; their
     ``sequence_metrics``) of predictions made on ``gt.index``'s frames in its order."""
-    from atloc.evaluate import FramePoses, sequence_metrics
-
     T = gt.index.poses
     t_pred, q_pred = gt.predictions(predicted.t_pred, predicted.q_pred)
     poses = FramePoses(T[:, :3, 3], matrix_to_quat(T[:, :3, :3]), t_pred, q_pred)

@@ -54,7 +54,7 @@ def original_eval(run: Path, seqs: list[str]) -> dict:
     from PIL import Image
 
     from atloc.data.image_store import image_loader, resize_short_side
-    from atloc.evaluate import FramePoses
+    from atloc.pose_metrics import FramePoses
     from atloc.runs import open_run
 
     t0 = time.perf_counter()

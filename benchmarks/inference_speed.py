@@ -170,7 +170,7 @@ def main(crop: int = 256, images: int = 16, repeats: int = 5, run: Path | None =
         with torch.no_grad():
             diff = float((fn(x[:8]).float() - reference).abs().max() / reference.abs().max())
         if run is not None:
-            from atloc.evaluate import FramePoses
+            from atloc.pose_metrics import FramePoses
 
             with torch.no_grad():
                 out = torch.cat([fn(x[i:i + 64]).float() for i in range(0, len(x), 64)]).numpy()

@@ -36,7 +36,7 @@ from atloc.data.readers import unknown_sequence
 from atloc.data.transforms import ImageNormalizer
 from atloc.demo.defaults import demo_runs
 from atloc.errors import AtLocError, NoSuchSequence
-from atloc.evaluate import FramePoses
+from atloc.pose_metrics import FramePoses
 from atloc.fileio import atomic_path
 from atloc.models.attention import attention_statistics
 from atloc.runs import Run, open_run

@@ -65,7 +65,7 @@ PRECISION = "fp32"
 #: The modules of the forward pass: the model, reading and preparing the frames, the poses and their errors
 #: (a package stands for its modules, not its subpackages: ``atloc.data`` without the scene generator).
 FORWARD_PASS = ("explain.cache", "explain.cache_key", "atloc.models", "atloc.data", "atloc.geometry",
-                "atloc.evaluate", "atloc.runs.checkpoint", "atloc.runs.data", "atloc.runs.run_dir", "atloc.runs.open")
+                "atloc.pose_metrics", "atloc.runs.checkpoint", "atloc.runs.data", "atloc.runs.run_dir", "atloc.runs.open")
 #: The modules of the saliency methods: the classes and their registry, the targets, the options, Grad-CAM's layer
 #: and the maps' scaling.
 SALIENCY_METHOD_MODULES = ("explain.saliency_methods", "explain.saliency_targets", "explain.method_options",

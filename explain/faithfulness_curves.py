@@ -10,7 +10,7 @@ step steps - k of the other, and each is made and passed once. After each
 step: the change of the saliency target, |target(x_k) - target(x)|
 (``explain.saliency_targets.target_values``, normalised units), and the
 position error (m) and rotation error (degrees) of the prediction against the
-ground truth (denormalised as ``atloc.evaluate.FramePoses`` does). Areas under
+ground truth (denormalised as ``atloc.pose_metrics.FramePoses`` does). Areas under
 the curves are trapezoids over the fraction (0..1).
 """
 
@@ -25,7 +25,7 @@ from torch import nn
 from tqdm import tqdm
 
 from atloc.data.stats import PoseStats
-from atloc.evaluate import FramePoses
+from atloc.pose_metrics import FramePoses
 from explain.deletion_orders import block_order, check_settings, removed_pixels, steps_blocks
 from explain.imputation import IMPUTATIONS, ROAD_NOISE, blurred, impute
 from explain.saliency_targets import target_values

@@ -23,9 +23,9 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1]
 MUTATIONS = {
     # name: (file, old, new, tests)
-    "eval-no-denormalise": ("atloc/evaluate.py", "stats.denormalize(outputs[:, :3].astype(np.float64))", "outputs[:, :3].astype(np.float64)", "tests/atloc/test_evaluate.py"),
-    "eval-rotation-self": ("atloc/evaluate.py", "return rotation_error_deg(self.q_pred, self.q_true)", "return rotation_error_deg(self.q_pred, self.q_pred)", "tests/atloc/test_evaluate.py"),
-    "eval-baseline-test-mean": ("atloc/evaluate.py", "np.broadcast_to(train_mean_m, poses.t_true.shape)", "np.broadcast_to(poses.t_true.mean(axis=0), poses.t_true.shape)", "tests/atloc/test_evaluate.py"),
+    "eval-no-denormalise": ("atloc/pose_metrics.py", "stats.denormalize(outputs[:, :3].astype(np.float64))", "outputs[:, :3].astype(np.float64)", "tests/atloc/test_evaluate.py"),
+    "eval-rotation-self": ("atloc/pose_metrics.py", "return rotation_error_deg(self.q_pred, self.q_true)", "return rotation_error_deg(self.q_pred, self.q_pred)", "tests/atloc/test_evaluate.py"),
+    "eval-baseline-test-mean": ("atloc/pose_metrics.py", "np.broadcast_to(train_mean_m, poses.t_true.shape)", "np.broadcast_to(poses.t_true.mean(axis=0), poses.t_true.shape)", "tests/atloc/test_evaluate.py"),
     "resume-no-scheduler": ("atloc/train/loop.py", '            self.scheduler.load_state_dict(ck["scheduler_state_dict"])\n', "", "tests/atloc/train/test_train.py -k killed"),
     "resume-no-best": ("atloc/train/loop.py", 'self.start_epoch, self.best = ck["epoch"] + 1, ck["best_median_t_m"]', 'self.start_epoch = ck["epoch"] + 1', "tests/atloc/train/test_train.py -k survives"),
     "resume-forgets-config": ("atloc/cli/train.py", '    base = TrainConfig.load(RunDir(flags.get("out", TrainConfig().out)).config) if flags.get("resume") else None\n', "    base = None\n", "tests/atloc/train/test_train.py -k killed"),
@@ -295,7 +295,7 @@ MUTATIONS = {
     # issue 33 item 4, the standard tables: recall at thresholds (strict, as hloc), its defaults, --recall, the paper's layout
     "recall-at-or-equal": ("atloc/standard_tables.py", "float(np.mean((t_err < t) & (r_err < r)))", "float(np.mean((t_err <= t) & (r_err <= r)))", "tests/atloc/test_standard_tables.py -k exactly_on"),
     "recall-either-threshold": ("atloc/standard_tables.py", "float(np.mean((t_err < t) & (r_err < r)))", "float(np.mean((t_err < t) | (r_err < r)))", "tests/atloc/test_standard_tables.py -k exactly_on"),
-    "recall-sequence-of-all-frames": ("atloc/evaluate.py", '"recall": recall_at(t_err[m], r_err[m], recall)}', '"recall": recall_at(t_err, r_err, recall)}', "tests/atloc/test_standard_tables.py -k per_sequence"),
+    "recall-sequence-of-all-frames": ("atloc/pose_metrics.py", '"recall": recall_at(t_err[m], r_err[m], recall)}', '"recall": recall_at(t_err, r_err, recall)}', "tests/atloc/test_standard_tables.py -k per_sequence"),
     "recall-7scenes-outdoor-default": ("atloc/data/sevenscenes.py", '    tables=StandardTables(\n        SEVEN_SCENES_5CM_5DEG,', '    tables=StandardTables(\n        HLOC_OUTDOOR,', "tests/atloc/test_standard_tables.py -k default_thresholds"),
     "recall-given-ignored": ("atloc/evaluate.py", "    thresholds = recall_thresholds(opened.kind, recall)\n", "    thresholds = recall_thresholds(opened.kind)\n", "tests/atloc/test_standard_tables.py -k predictions_csvs"),
     "recall-pairs-unchecked": ("atloc/standard_tables.py", "    if not (math.isfinite(t) and math.isfinite(r) and t > 0 and r > 0):", "    if False:", "tests/atloc/test_standard_tables.py -k malformed"),

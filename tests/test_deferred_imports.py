@@ -86,9 +86,6 @@ DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
     ('atloc/data/undistort.py', 'CameraModel.undistort_as_sdk', 'scipy.ndimage'): (
         "only with --camera-models (the SDK's undistortion); every other reader of the module is spared",
         '284 ms after atloc.data.undistort (brings in scipy)'),
-    ('atloc/ground_truths.py', 'score', 'atloc.evaluate'): (
-        'cycle: atloc.evaluate -> atloc.ground_truths, each at its top',
-        ''),
     ('atloc/plots.py', 'plot_trajectory', 'matplotlib.figure'): (
         'atloc eval draws in its side process (atloc.side_executor); the main process, busy importing torch, never needs matplotlib',
         '280 ms after atloc.plots (brings in PIL, matplotlib)'),

@@ -63,7 +63,7 @@ FLOORS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("models: the networks and what runs them", ("atloc.models", "atloc.losses", "atloc.precision")),
     ("runs: the run folder, its config and checkpoint, opening it, importing one", ("atloc.runs",)),
     ("evaluate: scoring a run and what reports on it",
-     ("atloc.evaluate", "atloc.ground_truths", "atloc.plots", "atloc.environment")),
+     ("atloc.evaluate", "atloc.pose_metrics", "atloc.ground_truths", "atloc.plots", "atloc.environment")),
     ("train: training runs (validating with atloc.evaluate)", ("atloc.train",)),
     ("demo: the demo's recipe, plan and run (training and evaluating)", ("atloc.demo",)),
     ("command line: the dispatcher", ("atloc.cli", "atloc.__main__")),
@@ -420,7 +420,7 @@ _COMMAND_MODULES = ("atloc.cli.app", "atloc.cli.data", "atloc.cli.demo", "atloc.
                     "explain.robustness", "explain.saliency", "explain.sanity", "views.rerun_view",
                     "views.viser_view")
 _CACHE_KEY_MODULES = (
-    "atloc.data", "atloc.evaluate", "atloc.geometry", "atloc.models", "atloc.runs.checkpoint", "atloc.runs.data",
+    "atloc.data", "atloc.geometry", "atloc.models", "atloc.pose_metrics", "atloc.runs.checkpoint", "atloc.runs.data",
     "atloc.runs.open", "atloc.runs.run_dir", "explain.attention", "explain.cache", "explain.cache_key",
     "explain.controls", "explain.embedding_maps", "explain.embedding_metrics", "explain.gradcam_layer", "explain.knn",
     "explain.map_normalisation", "explain.method_options", "explain.randomise", "explain.saliency",

@@ -22,7 +22,8 @@ def evaluate(run: Path, split: str = "test", seq: list[str] | None = None, check
     """Evaluate ``run`` (``atloc.evaluate.evaluate_run``) and print what was scored, how, and the tables."""
     with side_executor() as side:  # started first: its matplotlib import overlaps torch's, below
         # deferred on purpose (tests/test_deferred_imports.py): torch's import overlaps the side process's start
-        from atloc.evaluate import OWN_PROTOCOL, PROTOCOL_SOURCES, WHOLE_IMAGE_PROTOCOLS, evaluate_run, format_table
+        from atloc.evaluate import OWN_PROTOCOL, PROTOCOL_SOURCES, WHOLE_IMAGE_PROTOCOLS, evaluate_run
+        from atloc.pose_metrics import format_table
 
         metrics = evaluate_run(run, split=split, sequences=seq, checkpoint=checkpoint, root=root,
                                batch_size=batch_size, workers=workers, progress=progress, ground_truth=ground_truth,

@@ -18,7 +18,8 @@ from atloc.demo.defaults import EXPLAIN_SEQUENCES, MODELS, SALIENCY_SEQUENCES, T
 from atloc.demo.config import DemoConfig
 from atloc.demo.plan import DemoPlan, plan_demo
 from atloc.demo.recipe import train_config
-from atloc.evaluate import evaluate_run, format_table
+from atloc.evaluate import evaluate_run
+from atloc.pose_metrics import format_table
 from atloc.fileio import write_json_atomic
 from atloc.precision import default_device, resolve_precision
 from atloc.runs.config import TrainConfig

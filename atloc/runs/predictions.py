@@ -30,7 +30,7 @@ VALUE_COLUMNS = TRUE_COLUMNS + PREDICTED_COLUMNS + ERROR_COLUMNS
 
 
 class PosePairs(Protocol):
-    """What a predictions CSV is written from (``atloc.evaluate.FramePoses``): (N, 3) and (N, 4) arrays."""
+    """What a predictions CSV is written from (``atloc.pose_metrics.FramePoses``): (N, 3) and (N, 4) arrays."""
 
     t_true: np.ndarray
     q_true: np.ndarray

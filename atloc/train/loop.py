@@ -28,7 +28,8 @@ from atloc.data.transforms import ImageNormalizer
 from atloc.memory import reuse_freed_memory
 from atloc.precision import autocast, resolve_precision
 from atloc.errors import AtLocError
-from atloc.evaluate import FramePoses, predict, predict_with_attention, summarize_errors
+from atloc.evaluate import predict, predict_with_attention
+from atloc.pose_metrics import FramePoses, summarize_errors
 from atloc.losses import LossTerms, build_criterion
 from atloc.models import ATTENTION_MODELS, TRAINABLE_MODELS, build_model
 from atloc.models.attention import mean_statistics

@@ -12,7 +12,7 @@ import pytest
 
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.data.stats import PoseStats
-from atloc.evaluate import FramePoses, format_table, sequence_metrics
+from atloc.pose_metrics import FramePoses, format_table, sequence_metrics
 from atloc.runs.predictions import read_predictions_csv, write_predictions_csv
 from atloc.geometry import qlog
 

@@ -15,7 +15,7 @@ import pytest
 from atloc.cli import main
 from atloc.data.index import DatasetIndex, Intrinsics, Sequence
 from atloc.errors import AtLocError
-from atloc.evaluate import FramePoses, format_table, sequence_metrics
+from atloc.pose_metrics import FramePoses, format_table, sequence_metrics
 from atloc.runs.predictions import read_predictions_csv
 from atloc.standard_tables import (HLOC_OUTDOOR, SEVEN_SCENES_5CM_5DEG, paper_table, recall_at, recall_key,
                                    recall_thresholds)

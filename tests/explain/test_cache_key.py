@@ -366,7 +366,7 @@ def test_code_version_covers_the_modules_that_compute(fresh_code_version):
     features = dict(ck.source_files("features"))
     for name in ("explain.cache", "explain.cache_key", "atloc.models.atloc", "atloc.models.attention",
                  "atloc.models.backbone", "atloc.data.transforms", "atloc.data.datasets", "atloc.data.image_store",
-                 "atloc.data.robotcar", "atloc.data.bayer", "atloc.data.undistort", "atloc.evaluate"):
+                 "atloc.data.robotcar", "atloc.data.bayer", "atloc.data.undistort", "atloc.pose_metrics"):
         assert name in features and features[name].is_file(), name
     assert not any(name.startswith("atloc.data.synth") for name in features)
     assert "explain.saliency" in dict(ck.source_files("saliency")) and "explain.saliency" not in features

@@ -13,7 +13,6 @@ from scipy.spatial.transform import Rotation
 from atloc.data.robotcar import read_robotcar
 from atloc.data.robotcar_ins import MAX_GAP_S, read_ins
 from atloc.data.robotcar_poses import GROUND_TRUTHS, read_timestamps
-from atloc.data.robotcar_release_poses import release_ins_poses
 from atloc.errors import DatasetError
 
 from tests.helpers import REAL_LOOP_TRAIN, T0, Circle, make_ins, write_robotcar_sequence

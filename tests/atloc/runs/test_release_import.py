@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from atloc.cli import main as atloc_main
-from atloc.errors import AtLocError, CheckpointError
+from atloc.errors import CheckpointError
 from atloc.models import build_model
 from atloc.runs.release_import import import_release
 from tests.helpers import (LOOP1_FOLDER, LOOP2_FOLDER, textured_robotcar_loop, textured_sevenscenes_scene,
