@@ -57,7 +57,7 @@ def image_loader(kind: str, camera_models: Path | None = None, preprocess: str =
     ``camera_models``: RobotCar only, the SDK's ``models/`` folder; the images
     are then undistorted with its look-up table (``atloc.data.undistort``).
     ``preprocess`` ``release``: RobotCar images demosaiced and cast as the
-    original release prepared them (``atloc.data.release.ReleaseRobotCarLoader``).
+    original release prepared them (``atloc.data.release_images.ReleaseRobotCarLoader``).
     """
     return dataset_format(kind).image_loader(camera_models, preprocess)
 

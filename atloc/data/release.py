@@ -14,17 +14,7 @@ own pipeline (``atloc.data.image_store.resize_short_side`` and
   ``round`` takes halves away from zero, so an odd margin (341 - 256 = 85)
   puts the crop one pixel right of the floor-centred crop.
 
-RobotCar images: the release's ``process_robotcar.py`` read each centre image
-with the SDK's ``image.load_image`` (``colour_demosaicing``'s bilinear
-demosaicing, GBRG, in float64; then ``CameraModel.undistort``, in float64 too)
-and cast the result with ``np.uint8`` (truncation; the few border values the
-bilinear kernels push past 255 wrap around), before the resize.
-``ReleaseRobotCarLoader`` does the same. (The script as shipped cannot run:
-its dataset's image paths point into ``centre_processed``, the folder it is
-to write, even with undistortion on; and it saves item i under the i-th
-timestamp of the split, not of the list the dataset's images were taken
-from, which adds a frame of lag: ``atloc.data.pairing``, pairing
-``release-processed``.)
+RobotCar images as the release's ``process_robotcar.py`` prepared them: ``atloc.data.release_images``.
 
 ``stats.txt`` holds the per-channel mean (row 1) and *variance* (row 2) of the
 pixels in [0, 1]; ``pose_stats.txt`` the translation mean (row 1) and standard
@@ -37,14 +27,12 @@ their verbatim copies in ``atloc.data.release_files``.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from atloc.data.bayer import read_bayer
 from atloc.data.formats import dataset_format
 from atloc.data.release_files import FILES, SOURCE_COMMIT, SOURCE_REPOSITORY
 from atloc.data.robotcar import ROBOTCAR
@@ -220,42 +208,3 @@ def python2_round(x: float) -> int:
 def release_centre_origin(height: int, width: int, size: int) -> tuple[int, int]:
     """Top-left corner of torchvision 0.2's ``CenterCrop(size)`` under Python 2."""
     return python2_round((height - size) / 2.0), python2_round((width - size) / 2.0)
-
-
-# ---------------------------------------------------------------- RobotCar images as process_robotcar.py prepared them
-
-
-class ReleaseRobotCarLoader:
-    """A RobotCar centre image as the release's ``process_robotcar.py`` stored it, before its resize: the SDK's
-    demosaicing (``colour_demosaicing.demosaicing_CFA_Bayer_bilinear``, pattern GBRG) in float64, the SDK
-    camera model's undistortion in float64 when given (``CameraModel.undistort_as_sdk``), then ``np.uint8``
-    (module docstring). (H, W, 3) uint8 RGB."""
-
-    def __init__(self, camera=None):
-        self.camera = camera  # atloc.data.undistort.CameraModel or None
-
-    @property
-    def cache_name(self) -> str:
-        base = f"{__name__}.ReleaseRobotCarLoader"
-        # "as-sdk": images stored before the undistortion followed the SDK's float64 arithmetic are not served
-        return base if self.camera is None else f"{base}+undistort-as-sdk:{self.camera.name}:{self.camera.digest}"
-
-    def __call__(self, path: Path) -> np.ndarray:
-        with warnings.catch_warnings():  # its other algorithms import scipy names scipy deprecates
-            warnings.simplefilter("ignore", DeprecationWarning)
-            from colour_demosaicing import demosaicing_CFA_Bayer_bilinear
-
-        mosaic = read_bayer(path)
-        raw = mosaic.astype(np.float64)
-        if mosaic.dtype == np.uint16:  # the release's files are 8-bit; a 16-bit mosaic to 8-bit units first
-            raw = raw / 257.0
-        rgb = demosaicing_CFA_Bayer_bilinear(raw, "GBRG")
-        if self.camera is not None:
-            # in float64 as the SDK: a value a rounding error below a whole number truncates a level lower
-            rgb = self.camera.undistort_as_sdk(rgb)
-        return release_uint8(rgb)
-
-
-def release_uint8(values: np.ndarray) -> np.ndarray:
-    """``np.uint8(float array)`` as the release's numpy did it on x86: truncation toward zero, then modulo 256."""
-    return np.trunc(values).astype(np.int64).astype(np.uint8)

@@ -1,7 +1,7 @@
 """The images of an Oxford RobotCar sequence: ``stereo/centre/<timestamp>.png``, the centre camera's raw
 Bayer GBRG mosaic (``atloc.data.bayer``), demosaiced to RGB and, with the SDK's camera models, undistorted
 (``atloc.data.undistort``); or prepared as the original release prepared them
-(``atloc.data.release.ReleaseRobotCarLoader``).
+(``atloc.data.release_images.ReleaseRobotCarLoader``).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from atloc.data.bayer import demosaic_gbrg, read_bayer
+from atloc.data.release_images import ReleaseRobotCarLoader
 from atloc.data.undistort import CameraModel
 from atloc.errors import DatasetError
 
@@ -57,10 +58,8 @@ class RobotCarImageLoader:
 def robotcar_image_loader(camera_models: Path | None = None, preprocess: str = "atloc"):
     """The image loader of a RobotCar scene: ``load_image``, undistorted with the SDK's ``models/`` folder
     ``camera_models`` when given (``atloc.data.undistort``); ``preprocess`` ``release``: demosaiced and cast as
-    the original release prepared them (``atloc.data.release.ReleaseRobotCarLoader``)."""
+    the original release prepared them (``atloc.data.release_images.ReleaseRobotCarLoader``)."""
     camera = CameraModel.read(camera_models) if camera_models is not None else None
     if preprocess == "release":
-        from atloc.data.release import ReleaseRobotCarLoader
-
         return ReleaseRobotCarLoader(camera)
     return RobotCarImageLoader(camera)

@@ -14,7 +14,7 @@ truncated to uint8, where a value a rounding error below a whole number (a
 weighted sum of equal neighbours can land there) truncates a level lower
 than the same value rounded to float32 would; ``CameraModel.undistort_as_sdk`` repeats the
 SDK's own arithmetic for the release's images
-(``atloc.data.release.ReleaseRobotCarLoader``). The image
+(``atloc.data.release_images.ReleaseRobotCarLoader``). The image
 store undistorts with ``undistort`` when a run is given ``--camera-models``.
 
 The RobotCar centre camera is ``stereo_narrow_left`` (docs/design.md §4).

@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atloc.data.release import (ReleaseRobotCarLoader, python2_round, read_release_stats, read_stats_file,
-                                release_centre_origin, release_resize, release_resized_shape, release_uint8)
+from atloc.data.release import (python2_round, read_release_stats, read_stats_file, release_centre_origin,
+                                release_resize, release_resized_shape)
+from atloc.data.release_images import ReleaseRobotCarLoader, release_uint8
 from atloc.errors import AtLocError
 
 
