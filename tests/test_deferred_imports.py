@@ -7,8 +7,10 @@ and ``importlib.import_module("x")`` alike, read by ``tests.test_layers.import_s
 reason and its cost: what importing it at the top would add to importing the module that defers it, measured
 here (``python -m tests.test_deferred_imports --measure``, which times it in a fresh interpreter after that
 module; the libraries alone are ``IMPORT_COSTS``, from ``scripts/import_costs.py``). A listing whose import is
-gone fails too, and so does one whose cost is under ``MIN_COST_MS`` (then it belongs at the top), unless its
-reason is a cycle (``"cycle: ..."``: the imported module imports this one at its top, so this one cannot).
+gone fails too, and so does one whose cost is under ``MIN_COST_MS`` (then it belongs at the top), and one whose
+reason is a cycle (``"cycle: ..."``: the imported module imports this one at its top, so this one cannot move
+up): a cycle is broken by moving what both need into a module below both, as ``atloc.models.build`` /
+``torch_file``, ``atloc.pose_metrics`` and ``atloc.data.release_images`` broke the last three.
 Dynamic imports (a module name not written out) are ``tests/test_layers.py``'s ``DYNAMIC_IMPORTS``, with theirs.
 
 REGENERATING ``DEFERRED`` (the set changes whenever imports move):
@@ -20,7 +22,7 @@ REGENERATING ``DEFERRED`` (the set changes whenever imports move):
 Entries still in the code keep their reason and cost (those marked ``TODO`` are measured again with
 ``--measure``). A new
 one gets a ``"cycle: A -> B -> A, each at its top"`` reason when the import graph read from the source says the
-imported module imports this one (so the import cannot move up); otherwise, with ``--measure``, its measured cost
+imported module imports this one (so the import cannot move up, and the test fails with that chain); otherwise, with ``--measure``, its measured cost
 and the reason ``"measured: keeps it out of `import M`"`` (a person may say better who is spared), or ``"TODO:
 move it to the top (N ms)"`` under ``MIN_COST_MS``, which fails until it is moved. Paste the output over
 ``DEFERRED`` below (or ``--write``), then say better why where a "measured:" reason says too little.
@@ -159,6 +161,7 @@ def listing_problems(found: dict[tuple[str, str, str], Site], listed: dict[tuple
             problems.append(f"{key}: {reason or 'say why it is deferred'} (cost: {cost})")
             continue
         if reason.startswith("cycle:"):
+            problems.append(f"{key}: {reason}: break the cycle (what both need, in a module below both)")
             continue
         numbers = [float(n) * (1000 if unit == "s" else 1)
                    for n, unit in re.findall(r"(\d+(?:\.\d+)?) ?(ms|s)\b", cost)]
@@ -217,6 +220,8 @@ def test_the_scan_sees_imports_in_functions_at_any_depth(tmp_path):
         "tests.test_deferred_imports)",
         "DEFERRED lists ('atloc/a.py', 'gone', 'os'), which is no longer in the code",
         "('atloc/a.py', 'C.m', 'torch'): TODO (cost: torch: 1174 ms)",
+        "('atloc/a.py', 'f.g', 'atloc.data.index'): cycle: atloc.data.index imports atloc.a: break the cycle (what "
+        "both need, in a module below both)",
         "('atloc/a.py', 'k', 'importlib'): 2 ms is under 50 ms: import it at the top of the module",
         "('atloc/a.py', 'k', 'matplotlib.pyplot'): quotes matplotlib.pyplot: 999 ms, IMPORT_COSTS says 360 ms"]
 
