@@ -8,11 +8,28 @@ frames (``explain.intervals``) of its area minus the control's lies on that side
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
 from explain.faithfulness_curves import CURVES, QUANTITIES, Curves
 from explain.intervals import mean_interval
+
+
+def nan_mean(values: np.ndarray, axis: int | None = None) -> np.ndarray | float:
+    """``np.nanmean``, NaN where a slice holds only NaN (a quantity the frames lack: the pose errors of frames
+    without a ground truth) without NumPy's warning on the user's stderr."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
+        return np.nanmean(values, axis=axis)
+
+
+def nan_median(values: np.ndarray) -> float:
+    """``np.nanmedian``, NaN for values that are all NaN, without NumPy's warning (``nan_mean``)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
+        return float(np.nanmedian(values))
+
 
 def difference_row(per_frame: np.ndarray, curve: str) -> dict:
     """The mean over frames (in time order) of the map's area minus a control's, its interval
@@ -74,22 +91,21 @@ def summary(curves: Curves, infidelity: np.ndarray, sensitivity: np.ndarray) -> 
         for d in ("auc", "map_minus", "mean_curves"):
             out[d][imputation] = {}
         for c, curve in enumerate(CURVES):
-            out["auc"][imputation][curve] = {name: {q: float(np.nanmean(aucs[q][i, c, o])) for q in QUANTITIES}
+            out["auc"][imputation][curve] = {name: {q: float(nan_mean(aucs[q][i, c, o])) for q in QUANTITIES}
                                              for o, name in enumerate(curves.orders)}
             out["mean_curves"][imputation][curve] = {
-                name: {q: np.nanmean(curves.values[q][i, c, o], axis=0).tolist() for q in QUANTITIES}
+                name: {q: nan_mean(curves.values[q][i, c, o], axis=0).tolist() for q in QUANTITIES}
                 for o, name in enumerate(curves.orders)}
             if "map" in curves.orders:
                 m = curves.orders.index("map")
                 out["map_minus"][imputation][curve] = {
                     name: {q: difference_row(aucs[q][i, c, m] - aucs[q][i, c, o], curve) for q in QUANTITIES}
                     for o, name in enumerate(curves.orders) if name != "map"}
-    out["captum"] = {"infidelity": {"mean": float(np.nanmean(infidelity)), "median": float(np.nanmedian(infidelity))},
-                     "sensitivity_max": {"mean": float(np.nanmean(sensitivity)),
-                                         "median": float(np.nanmedian(sensitivity))}}
+    out["captum"] = {"infidelity": {"mean": float(nan_mean(infidelity)), "median": nan_median(infidelity)},
+                     "sensitivity_max": {"mean": float(nan_mean(sensitivity)), "median": nan_median(sensitivity)}}
     return out
 
 
 def mean_curves(curves: Curves) -> np.ndarray:
     """(imputations, curves, orders, quantities, steps + 1): the curves averaged over frames, for ``curves_figure``."""
-    return np.stack([np.nanmean(curves.values[q], axis=3) for q in QUANTITIES], axis=3)
+    return np.stack([nan_mean(curves.values[q], axis=3) for q in QUANTITIES], axis=3)

@@ -194,6 +194,7 @@ MUTATIONS = {
     "synth-size-odd-allowed": ("atloc/data/synth/writers.py", "height < 16 or width % 2 or height % 2:", "height < 16:", "tests/atloc/data/test_synth.py -k refuse"),
     "synth-few-frames-allowed": ("atloc/data/synth/writers.py", "    if frames < 5:", "    if frames < 4:", "tests/atloc/data/test_synth.py -k refuse"),
     "deferred-cycle-allowed": ("tests/test_deferred_imports.py", '            problems.append(f"{key}: {reason}: break the cycle (what both need, in a module below both)")\n', "", "tests/test_deferred_imports.py -k scan_sees"),
+    "faithfulness-all-nan-warns": ("explain/faithfulness_metrics.py", "float(nan_mean(aucs[q][i, c, o]))", "float(np.nanmean(aucs[q][i, c, o]))", "tests/explain/test_faithfulness.py -k beats_random"),
     "call-main-refuses-var-keyword": ("atloc/command.py", " and not any(p.kind is p.VAR_KEYWORD for p in params.values()):", ":", "tests/atloc/test_command.py -k any_keyword"),
     "explain-own-flags": ("atloc/cli/__init__.py", 'command_for(words).cli(rest, prog=prog)', 'command_for(words).cli(rest[1:], prog=prog)', "tests/atloc/test_command.py -k calls_main"),
     "explain-prog-python-m": ("atloc/cli/__init__.py", '    prog = "atloc " + " ".join(ours[len(ours) - len(words):])\n', '    prog = "python -m explain." + words[-1]\n', "tests/atloc/test_command.py -k one_line_with_its_own_name"),

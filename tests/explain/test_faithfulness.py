@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import cv2
 import numpy as np
@@ -102,7 +103,13 @@ def test_the_summary_says_the_map_beats_random_only_beyond_its_interval():
     scores = orders.order_scores(x.numpy(), region_map(n), np.arange(n), BLOCK, seed=0, orders=("map", "random"))
     curves = fc.faithfulness_curves(RegionPose(), x, scores, "x", fc.Settings(steps=8, block=BLOCK,
                                                                                imputations=("mean",)))
-    said = fm.summary(curves, np.zeros(n), np.zeros(n))["map_minus"]["mean"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning would be a line on the user's stderr
+        whole = fm.summary(curves, np.full(n, np.nan), np.zeros(n))
+    # this target has no pose errors: they come out NaN, as does the mean of an infidelity never measured
+    assert math.isnan(whole["auc"]["mean"]["deletion"]["map"]["t_error_m"])
+    assert math.isnan(whole["captum"]["infidelity"]["mean"]) and math.isnan(whole["captum"]["infidelity"]["median"])
+    said = whole["map_minus"]["mean"]
     deletion, insertion = said["deletion"]["random"]["target_change"], said["insertion"]["random"]["target_change"]
     assert deletion["beats"] is True and deletion["lo"] > 0 and insertion["beats"] is True and insertion["hi"] < 0
     per_frame = curves.aucs()["target_change"][0, 0]
