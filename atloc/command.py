@@ -55,14 +55,15 @@ def run_reporting_errors(prog: str, fn: Callable[[], int | None]) -> int:
         return 130
 
 
-def call_main(main: Callable[..., Any], args: argparse.Namespace) -> Any:
+def call_main(main: Callable[..., Any], args: argparse.Namespace, ignore: tuple[str, ...] = ()) -> Any:
     """``main(**flags)``: each parsed flag passed by keyword to the parameter of the same name.
 
     A flag whose destination names no parameter of ``main`` is a programming error (the parser and
-    the signature have drifted), raised as TypeError rather than silently dropped.
+    the signature have drifted), raised as TypeError rather than silently dropped; ``ignore`` names
+    the destinations a dispatcher adds (``func``, ``command``, ...).
     """
     params = inspect.signature(main).parameters
-    given = vars(args)
+    given = {k: v for k, v in vars(args).items() if k not in ignore}
     unknown = sorted(k for k in given if k not in params)
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         raise TypeError(f"{main.__module__}.{main.__qualname__} has no parameter for flag destination(s) "

@@ -51,7 +51,7 @@ def test_call_main_refuses_a_flag_main_does_not_take():
 
     with pytest.raises(TypeError, match="no parameter for flag destination.*frames"):
         call_main(main, argparse.Namespace(run="r", seq=None, frames=[1]))
-    assert call_main(main, argparse.Namespace(run="r", seq="LOOP1")) == "r"
+    assert call_main(main, argparse.Namespace(run="r", func=print), ignore=("func",)) == "r"
 
 
 def test_call_main_hands_unknown_flags_to_a_main_that_takes_any_keyword():
