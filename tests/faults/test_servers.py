@@ -25,6 +25,17 @@ REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
 
 
+@pytest.fixture(autouse=True)
+def _children_can_be_interrupted():
+    """Ctrl-C reaches the servers started here whatever started the suite. A background job of a shell without
+    job control (``cmd &`` in a script) runs with SIGINT ignored, and an ignored signal stays ignored across fork
+    and exec: the server's Python then never sees the test's SIGINT and waits on its viewer for ever. A handled
+    signal is reset to the default at exec, so this process handles it while the tests run."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def _listening(pid: int) -> set[tuple[str, int]]:
     """(address, port) of every listening TCP socket of a process and its children."""
     procs = [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]
