@@ -1,4 +1,4 @@
-"""The pose errors of frames and their metrics (docs/design.md §6): no model, no torch at this level's top.
+"""The pose errors of frames and their metrics (docs/design.md §6), from arrays: no model runs here.
 
 Per frame: position error ``|t_hat - t|_2`` in metres after un-normalising,
 rotation error ``2 arccos |<q_hat, q>|`` in degrees (``FramePoses``). Reported per sequence

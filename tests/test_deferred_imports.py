@@ -72,7 +72,7 @@ IMPORT_COSTS: dict[str, str] = {
 DEFERRED: dict[tuple[str, str, str], tuple[str, str]] = {
     ('atloc/data/release_images.py', 'ReleaseRobotCarLoader.__call__', 'colour_demosaicing'): (
         "only the release's RobotCar image loader (atloc import of a release RobotCar run) demosaics as it did",
-        '1117 ms after atloc.data.release_images (brings in PIL, colour_demosaicing, matplotlib, pandas, scipy, tqdm)'),
+        '1121 ms after atloc.data.release_images (brings in PIL, colour_demosaicing, matplotlib, pandas, scipy, tqdm)'),
     ('atloc/data/robotcar_ins.py', 'interpolate_ins', 'scipy.spatial.transform'): (
         'only when a RobotCar ground truth is computed; training, eval and the analyses read the cached poses',
         '403 ms after atloc.data.robotcar_ins (brings in scipy)'),

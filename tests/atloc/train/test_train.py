@@ -146,7 +146,7 @@ def _kill_after_first_epoch(args: list[str], run: RunDir) -> None:
 def test_a_killed_cosine_run_resumed_with_only_out_and_epochs_matches_an_uninterrupted_one(
         tiny_street, cache_dir, tmp_path):
     # the precision this machine's `auto` chose, for both runs: the killed run's process measures again, and
-    # under load it may choose the other and train other weights (CI saw exactly that)
+    # under load it may choose the other and train other weights (the likely cause of a mismatch CI saw)
     flags = ["--epochs", "3", "--schedule", "cosine", "--warmup-epochs", "1", "--seed", "5",
              "--precision", resolve_precision("auto", "cpu")]
     full, split = RunDir(tmp_path / "full"), RunDir(tmp_path / "split")
